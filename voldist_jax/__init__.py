@@ -1,0 +1,32 @@
+"""voldist_jax — volumetric distortion (qc/qi dilatations) of maps between tet meshes, in JAX.
+
+Data flow: mesh (:mod:`_mesh`, :mod:`_io`) → map (:mod:`_maps`) → Jacobians (:mod:`_jacobian`,
+Eq. 14–15) → σ (:mod:`_singular`, Eq. 16) → dilatations (:mod:`_dilatation`, Eq. 7–9, 20–21)
+→ statistics (:mod:`_stats`, Eq. 11–12, 26–27) → energies (:mod:`_energies`) → optimizer
+(:mod:`_optimize`) → files and plots.
+
+Library functions compute in the dtype of their inputs. For float64 call
+``jax.config.update("jax_enable_x64", True)`` before creating arrays (the CLI does).
+"""
+
+from ._errors import ConfigError, MapError, MeshError, MeshFormatError, SurfaceError, VoldistError
+from ._mesh import OrientationNotice, TetMesh, one_tet, signed_volumes
+from ._io import read_mesh, read_pair, read_raw, write_mesh
+from ._jacobian import (
+    RestGeometry,
+    barycentric_gradients,
+    face_area_normals,
+    mapped_jacobians,
+    rest_geometry,
+    tet_jacobians,
+    tet_jacobians_dsdm,
+    vertex_average,
+    vertex_jacobians,
+    volume_ratios,
+)
+from ._singular import sampled_singular_values, singular_values, sphere_directions
+from ._dilatation import condition_number, k_bounded_qi_dilatation, k_factor, qc_dilatation, qi_dilatation
+from ._stats import SUMMARY_KEYS, Measurement, bounding_sphere, cell_average, distortion_fields, measure, summarize
+
+__all__ = [name for name in dir() if not name.startswith("_")]
+__version__ = "0.1.0"

@@ -1,0 +1,250 @@
+"""Reading and writing tet meshes: every meshio tet format, qc_tool ``.t``, ABCD ``.mat`` pairs.
+
+Readers return raw arrays (:class:`RawMesh`); :func:`read_mesh` validates them into a
+:class:`TetMesh`, and :func:`read_pair` reads a source mesh and the image points of a map.
+Writers are atomic (a temporary file in the target folder, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ._errors import MapError, MeshFormatError, first_indices
+from ._mesh import TetMesh
+
+MESHIO_TET_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".node", ".ele", ".ply")
+
+
+@dataclasses.dataclass
+class RawMesh:
+    points: np.ndarray
+    tets: np.ndarray | None  # None: the file holds only image points (ABCD _t.mat)
+    point_data: dict
+    path: str
+
+
+def _read_t(path: Path) -> RawMesh:
+    ids, xyz, attrs, tet_rows = [], [], [], []
+    with open(path) as fh:
+        for ln, line in enumerate(fh, 1):
+            s = line.split("#", 1)[0].split()
+            if not s:
+                continue
+            kw = s[0].lower()
+            try:
+                if kw == "vertex":
+                    ids.append(int(s[1]))
+                    xyz.append([float(v) for v in s[2:5]])
+                    attrs.append([float(v.strip("{}")) for v in s[5:] if v.strip("{}")])
+                    if len(xyz[-1]) != 3:
+                        raise ValueError("needs 3 coordinates")
+                elif kw == "tet":
+                    row = [int(v) for v in s[2:6]]
+                    if len(row) != 4:
+                        raise ValueError("needs 4 vertex ids")
+                    tet_rows.append(row)
+                else:
+                    raise ValueError(f"unknown keyword {s[0]!r}")
+            except (ValueError, IndexError) as e:
+                raise MeshFormatError(f"{path}:{ln}: cannot parse {line.strip()!r} ({e})") from None
+    if not ids or not tet_rows:
+        raise MeshFormatError(f"{path}: found {len(ids)} Vertex and {len(tet_rows)} Tet lines; need both")
+    ids = np.asarray(ids, dtype=np.int64)
+    uid, first = np.unique(ids, return_index=True)
+    if uid.size != ids.size:
+        raise MeshFormatError(f"{path}: {ids.size - uid.size} repeated Vertex IDs")
+    order = np.argsort(ids, kind="stable")
+    points = np.asarray(xyz, dtype=np.float64)[order]
+    t = np.asarray(tet_rows, dtype=np.int64)
+    pos = np.searchsorted(uid, t)
+    pos_c = np.clip(pos, 0, uid.size - 1)
+    missing = uid[pos_c] != t
+    if missing.any():
+        bad = missing.any(axis=1)
+        raise MeshFormatError(
+            f"{path}: {int(bad.sum())} Tet lines name Vertex IDs that do not exist "
+            f"(IDs run {uid[0]}..{uid[-1]}), first tets {first_indices(bad)}: {t[bad][0].tolist()}"
+        )
+    pdata = {}
+    na = {len(a) for a in attrs}
+    if len(na) == 1 and (n := na.pop()) > 0:
+        arr = np.asarray(attrs, dtype=np.float64)[order]
+        for i in range(n):
+            pdata[f"attr{i}"] = arr[:, i]
+    return RawMesh(points, pos, pdata, str(path))
+
+
+def _read_mat(path: Path) -> RawMesh:
+    import scipy.io
+
+    d = scipy.io.loadmat(str(path))
+    if "V" in d and "T" in d:
+        t = np.asarray(d["T"]).astype(np.int64)
+        if t.size and t.min() < 1:
+            raise MeshFormatError(f"{path}: ABCD 'T' must be 1-based, found min index {t.min()}")
+        return RawMesh(np.asarray(d["V"], dtype=np.float64), t - 1, {}, str(path))
+    if "fV" in d:
+        return RawMesh(np.asarray(d["fV"], dtype=np.float64), None, {}, str(path))
+    keys = sorted(k for k in d if not k.startswith("__"))
+    raise MeshFormatError(f"{path}: expected ABCD variables 'T' and 'V' (_s.mat) or 'fV' (_t.mat), found {keys}")
+
+
+def _read_meshio(path: Path) -> RawMesh:
+    import meshio
+
+    try:
+        m = meshio.read(str(path))
+    except Exception as e:  # meshio raises many types; report the file and the cause
+        raise MeshFormatError(f"{path}: meshio could not read it ({type(e).__name__}: {e})") from None
+    blocks = [c for c in m.cells if c.type == "tetra"]
+    if not blocks:
+        raise MeshFormatError(f"{path}: no 'tetra' cells (found {[c.type for c in m.cells]})")
+    tets = np.concatenate([c.data for c in blocks]).astype(np.int64)
+    pdata = {k: np.asarray(v) for k, v in m.point_data.items() if np.asarray(v).shape[:1] == (len(m.points),)}
+    pts = np.asarray(m.points, dtype=np.float64)
+    if pts.shape[1] == 2:
+        raise MeshFormatError(f"{path}: points are 2-D")
+    return RawMesh(pts, tets, pdata, str(path))
+
+
+def read_raw(path) -> RawMesh:
+    """Read a mesh file into raw arrays (no validation). Formats by extension."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"mesh file not found: {p}")
+    ext = p.suffix.lower()
+    if ext == ".t":
+        return _read_t(p)
+    if ext == ".mat":
+        return _read_mat(p)
+    return _read_meshio(p)
+
+
+def read_mesh(path, name: str | None = None, **kwargs) -> TetMesh:
+    """Read and validate a tet mesh (see :class:`TetMesh` for the checks and the re-orientation).
+
+    An ABCD ``_t.mat`` file has no tets: read it with :func:`read_pair`.
+    """
+    raw = read_raw(path)
+    if raw.tets is None:
+        raise MeshFormatError(f"{path}: holds only image points ('fV'); read it as the TARGET of its _s.mat")
+    return TetMesh(raw.points, raw.tets, name=name or Path(path).name, **kwargs)
+
+
+def read_pair(source, target) -> tuple[TetMesh, np.ndarray]:
+    """Read a map: the source mesh and the image points of its vertices from ``target``.
+
+    ``target`` must have the same tets as ``source`` (as written in the files, before any
+    re-orientation), or none (ABCD ``_t.mat``). Returns the validated source mesh and the
+    ``(n, 3)`` image points; an image may contain inverted or flat tets (they are measured).
+    """
+    rs = read_raw(source)
+    if rs.tets is None:
+        raise MeshFormatError(f"{source}: holds only image points; give the _s.mat file as SOURCE")
+    rt = read_raw(target)
+    if rt.tets is not None:
+        if rt.tets.shape != rs.tets.shape or not np.array_equal(rt.tets, rs.tets):
+            if rt.tets.shape != rs.tets.shape:
+                detail = f"{len(rs.tets)} vs {len(rt.tets)} tets"
+            else:
+                diff = (rt.tets != rs.tets).any(axis=1)
+                detail = f"{int(diff.sum())} tets differ, first {first_indices(diff)}"
+            raise MapError(f"{target}: its tets are not those of {source} ({detail})")
+    if rt.points.shape != rs.points.shape:
+        raise MapError(f"{target}: has {rt.points.shape[0]} points, {source} has {rs.points.shape[0]}")
+    mesh = TetMesh(rs.points, rs.tets, name=Path(source).name)
+    return mesh, mesh.image(rt.points, name=Path(target).name)
+
+
+# ---------------------------------------------------------------------------------- writing
+def atomic_path(path, write_fn):
+    """Call ``write_fn(tmp_path)`` then move the result onto ``path`` (same folder, same suffix)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
+    os.close(fd)
+    try:
+        write_fn(tmp)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return p
+
+
+def write_text(path, text: str):
+    """Write a text file atomically."""
+    def w(tmp):
+        with open(tmp, "w") as fh:
+            fh.write(text)
+
+    return atomic_path(path, w)
+
+
+def _write_t(path, points, tets, point_data):
+    cols = [np.asarray(v, dtype=np.float64).reshape(len(points), -1) for v in point_data.values()]
+    extra = np.concatenate(cols, axis=1) if cols else np.zeros((len(points), 0))
+    with open(path, "w") as fh:
+        for i, (p, a) in enumerate(zip(points, extra)):
+            fh.write(f"Vertex {i} {p[0]:.17g} {p[1]:.17g} {p[2]:.17g}" + "".join(f" {v:.17g}" for v in a) + "\n")
+        for i, t in enumerate(tets):
+            fh.write(f"Tet {i} {t[0]} {t[1]} {t[2]} {t[3]}\n")
+
+
+def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: dict | None = None):
+    """Write a tet mesh atomically: meshio formats by extension, or qc_tool ``.t``.
+
+    ``point_data`` / ``cell_data`` map names to arrays with one row per vertex / tet; they become
+    ParaView fields in ``.vtu``. Non-finite values are written as NaN.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = np.asarray(tets, dtype=np.int64)
+    pdata = {k: np.asarray(v, dtype=np.float64) for k, v in (point_data or {}).items()}
+    cdata = {k: np.asarray(v, dtype=np.float64) for k, v in (cell_data or {}).items()}
+    for k, v in pdata.items():
+        if v.shape[0] != len(points):
+            raise MapError(f"point field {k!r} has {v.shape[0]} rows, mesh has {len(points)} vertices")
+    for k, v in cdata.items():
+        if v.shape[0] != len(tets):
+            raise MapError(f"cell field {k!r} has {v.shape[0]} rows, mesh has {len(tets)} tets")
+    ext = Path(path).suffix.lower()
+    if ext == ".t":
+        return atomic_path(path, lambda tmp: _write_t(tmp, points, tets, pdata))
+    import meshio
+
+    clean = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
+    m = meshio.Mesh(
+        points,
+        [("tetra", tets)],
+        point_data={k: clean(v) for k, v in pdata.items()},
+        cell_data={k: [clean(v)] for k, v in cdata.items()},
+    )
+
+    def w(tmp):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            meshio.write(tmp, m)
+
+    return atomic_path(path, w)
+
+
+def fields_for_vtu(fields: dict) -> tuple[dict, dict]:
+    """Split a ``distortion_fields`` result into vertex and tet fields named for ParaView."""
+    pdata, cdata = {}, {}
+    for k, v in fields.items():
+        v = np.asarray(v)
+        tgt = pdata if k.endswith("_v") else cdata
+        base = k[:-2]
+        if base == "sigma":
+            for i in range(3):
+                tgt[f"sigma{i + 1}"] = v[:, i]
+        else:
+            tgt[base] = v.astype(np.float64)
+    return pdata, cdata

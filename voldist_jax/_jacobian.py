@@ -1,0 +1,172 @@
+"""Jacobians of a piecewise-affine map: per tet (Eq. 14) and per vertex (Eq. 15).
+
+The rest geometry (barycentric gradients, volumes, ring weights, barycentric cells) is computed
+once per mesh by :func:`rest_geometry`; every function after it is a pure JAX function of the
+mapped points ``y`` and so works under ``jax.jit``, ``jax.grad`` and ``jax.vmap``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._errors import VoldistError
+from ._mesh import TET_FACES, TetMesh
+
+Weights = Literal["volume", "uniform"]
+
+
+def face_area_normals(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
+    """Outward area normals s_j of the face opposite vertex j of each tet (‖s_j‖ = Area(λ_j)).
+
+    The sign is fixed geometrically (s_j points away from v_j), so the result does not depend on
+    the tet's orientation.
+
+    >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
+    >>> face_area_normals(x)[0, 3]   # face (v0 v1 v2) lies in z = 0, points to -z, area 1/2
+    Array([ 0. ,  0. , -0.5], dtype=float32)
+    """
+    f = xt[:, TET_FACES]  # tets 4 3(face verts) 3
+    s = 0.5 * jnp.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
+    away = jnp.sum(s * (f[:, :, 0] - xt), axis=-1, keepdims=True)  # (face point - v_j) · s_j
+    return jnp.where(away < 0, -s, s)
+
+
+def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
+    """∇λ_j = -s_j / (3 m(τ)) for each tet (the coefficients of Eq. 14).
+
+    ``m(τ)`` is the unsigned volume; Σ_j ∇λ_j = 0 and Σ_j x_j ⊗ ∇λ_j = I.
+    """
+    s = face_area_normals(xt)
+    e = xt[:, 1:] - xt[:, :1]
+    vol = jnp.abs(jnp.linalg.det(e)) / 6.0
+    return -s / (3.0 * vol[:, None, None])
+
+
+def tet_jacobians_from_gradients(
+    yt: Float[Array, "tets 4 3"], grads: Float[Array, "tets 4 3"]
+) -> Float[Array, "tets 3 3"]:
+    """Eq. 14: row i of df_τ is ∇f⁽ⁱ⁾(τ) = -1/(3m(τ)) Σ_j s_j f⁽ⁱ⁾(v_j) = Σ_j f⁽ⁱ⁾(v_j) ∇λ_j."""
+    return jnp.einsum("tja,tjb->tab", yt, grads)
+
+
+def tet_jacobians(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 3 3"]:
+    """Per-tet Jacobian df_τ by the face-area-normal formula (Eq. 14).
+
+    ``xt``/``yt``: the rest and mapped corner positions of each tet.
+
+    >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
+    >>> tet_jacobians(x, 2.0 * x)[0]          # uniform scaling by 2
+    Array([[2., 0., 0.],
+           [0., 2., 0.],
+           [0., 0., 2.]], dtype=float32)
+    """
+    return tet_jacobians_from_gradients(yt, barycentric_gradients(xt))
+
+
+def tet_jacobians_dsdm(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 3 3"]:
+    """The same Jacobian as Ds · Dm⁻¹ (edge matrices of image and rest), for cross-checking Eq. 14."""
+    dm = jnp.swapaxes(xt[:, 1:] - xt[:, :1], 1, 2)
+    ds = jnp.swapaxes(yt[:, 1:] - yt[:, :1], 1, 2)
+    return ds @ jnp.linalg.inv(dm)
+
+
+class RestGeometry(eqx.Module):
+    """Everything about the rest mesh that the Jacobian pipeline needs (a JAX pytree).
+
+    Attributes: ``tets`` (m, 4); ``grads`` barycentric gradients (m, 4, 3) from Eq. 14;
+    ``volumes`` (m,); ``w_volume`` / ``w_uniform`` (m, 4): the weight of tet t in the ring of its
+    corner vertex, normalized over each ring (Eq. 15); ``cell_volumes`` (n,): volume of the
+    barycentric cell Cent(v) = Σ_{τ∋v} vol(τ)/8 (Eq. 27); ``is_boundary`` (n,).
+    """
+
+    tets: Int[Array, "tets 4"]
+    grads: Float[Array, "tets 4 3"]
+    volumes: Float[Array, " tets"]
+    w_volume: Float[Array, "tets 4"]
+    w_uniform: Float[Array, "tets 4"]
+    cell_volumes: Float[Array, " vertices"]
+    is_boundary: Array
+    n_vertices: int = eqx.field(static=True)
+
+    @property
+    def n_tets(self) -> int:
+        return self.tets.shape[0]
+
+
+def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
+    """Precompute the rest geometry of ``mesh`` (NumPy float64, then cast to ``dtype``).
+
+    ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled).
+    """
+    x = mesh.points.astype(np.float64)
+    t = mesh.tets
+    xt = x[t]
+    # Eq. 14 coefficients in float64 NumPy (done once), identical formula to barycentric_gradients.
+    f = xt[:, TET_FACES]
+    s = 0.5 * np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
+    away = np.sum(s * (f[:, :, 0] - xt), axis=-1, keepdims=True)
+    s = np.where(away < 0, -s, s)
+    vol = mesh.volumes
+    grads = -s / (3.0 * vol[:, None, None])
+    n = mesh.n_vertices
+    flat = t.ravel()
+    ring_vol = np.bincount(flat, weights=np.repeat(vol, 4), minlength=n)
+    ring_cnt = np.bincount(flat, minlength=n).astype(np.float64)
+    w_vol = vol[:, None] / ring_vol[t]
+    w_uni = 1.0 / ring_cnt[t]
+    cell = ring_vol / 8.0
+    if dtype is None:
+        dtype = jnp.zeros(()).dtype
+    cast = lambda a: jnp.asarray(a, dtype=dtype)  # noqa: E731
+    return RestGeometry(
+        tets=jnp.asarray(t, dtype=jnp.int32 if n < 2**31 else jnp.int64),
+        grads=cast(grads),
+        volumes=cast(vol),
+        w_volume=cast(w_vol),
+        w_uniform=cast(w_uni),
+        cell_volumes=cast(cell),
+        is_boundary=jnp.asarray(mesh.is_boundary_vertex),
+        n_vertices=n,
+    )
+
+
+def ring_weights(rest: RestGeometry, weights: Weights = "volume") -> Float[Array, "tets 4"]:
+    """The normalized Eq. 15 weights w(c) for each (tet, corner): ``volume`` or ``uniform``."""
+    if weights == "volume":
+        return rest.w_volume
+    if weights == "uniform":
+        return rest.w_uniform
+    raise VoldistError(f"weights must be 'volume' or 'uniform', got {weights!r}")
+
+
+def mapped_jacobians(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Array, "tets 3 3"]:
+    """Per-tet Jacobians (Eq. 14) of the map sending rest vertex v to ``y[v]``."""
+    return tet_jacobians_from_gradients(y[rest.tets], rest.grads.astype(y.dtype))
+
+
+def vertex_average(rest: RestGeometry, per_tet: Array, weights: Weights = "volume") -> Array:
+    """Σ_{c∈Ring(v)} w(c) · per_tet[c] for every vertex v (the ring average of Eq. 15)."""
+    w = ring_weights(rest, weights).astype(per_tet.dtype)
+    contrib = w.reshape(w.shape + (1,) * (per_tet.ndim - 1)) * per_tet[:, None]
+    contrib = contrib.reshape((-1,) + per_tet.shape[1:])
+    return jax.ops.segment_sum(contrib, rest.tets.reshape(-1), num_segments=rest.n_vertices)
+
+
+def vertex_jacobians(
+    rest: RestGeometry, tet_j: Float[Array, "tets 3 3"], weights: Weights = "volume"
+) -> Float[Array, "vertices 3 3"]:
+    """Eq. 15: the vertex Jacobian df_v, rows ∇f⁽ⁱ⁾(v) = Σ_{c∈Ring(v)} ∇f⁽ⁱ⁾(c) w(c)."""
+    return vertex_average(rest, tet_j, weights)
+
+
+def volume_ratios(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Array, " tets"]:
+    """Eq. 17: signed volume(f(τ)) / volume(τ) (= det df_τ)."""
+    yt = y[rest.tets]
+    e = yt[:, 1:] - yt[:, :1]
+    return jnp.linalg.det(e) / 6.0 / rest.volumes.astype(y.dtype)

@@ -1,0 +1,209 @@
+"""From image points to the paper's measures: per-vertex/per-tet fields and their statistics.
+
+``distortion_fields`` is a pure, jit-able JAX function of the mapped points. ``summarize`` reduces
+fields to maxima (Eq. 11–12), barycentric-cell averages (Eq. 26–27) and percentiles.
+:func:`measure` is the convenience entry point used by the CLI (it adds the bounding-sphere
+factor k of Eq. 21, computed outside JAX).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._dilatation import condition_number, k_factor, qc_dilatation, qi_dilatation
+from ._errors import VoldistError
+from ._jacobian import RestGeometry, Weights, mapped_jacobians, rest_geometry, vertex_average, vertex_jacobians
+from ._mesh import TetMesh
+from ._singular import sampled_singular_values, singular_values, sphere_directions
+
+Sigma = Literal["exact", "sampled"]
+DetFrom = Literal["jacobian", "volume"]
+
+SUMMARY_KEYS = (
+    "n_vertices", "n_tets", "n_inverted", "n_inverted_vertices",
+    "K_mean", "C_mean", "H_mean", "K_max", "C_max", "H_max",
+    "K_p50", "K_p99", "C_p50", "C_p99", "k", "Cb_mean",
+)  # fmt: skip
+
+
+def _check_options(weights, sigma, det_from, directions):
+    if weights not in ("volume", "uniform"):
+        raise VoldistError(f"weights must be 'volume' or 'uniform', got {weights!r}")
+    if sigma not in ("exact", "sampled"):
+        raise VoldistError(f"sigma must be 'exact' or 'sampled', got {sigma!r}")
+    if det_from not in ("jacobian", "volume"):
+        raise VoldistError(f"det_from must be 'jacobian' or 'volume', got {det_from!r}")
+    if sigma == "sampled" and (directions is None or int(directions) < 3):
+        raise VoldistError(f"sigma='sampled' needs directions >= 3, got {directions!r}")
+
+
+def distortion_fields(
+    rest: RestGeometry,
+    y: Float[Array, "vertices 3"],
+    weights: Weights = "volume",
+    sigma: Sigma = "exact",
+    directions: int | None = 64,
+    det_from: DetFrom = "jacobian",
+) -> dict[str, Array]:
+    """All per-vertex and per-tet quantities of the map ``v ↦ y[v]``.
+
+    Vertex quantities use the Eq. 15 Jacobian with ``weights``; ``sigma='sampled'`` uses the
+    Eq. 16 estimator over ``directions`` sampled directions, with det taken from the vertex
+    Jacobian (``det_from='jacobian'``) or as the ring-weighted average of tet volume ratios
+    (``'volume'``, Eq. 17). Tet quantities use the exact σ of each df_τ.
+    Keys: ``sigma_v (n,3) det_v K_v C_v H_v inverted_v`` and ``sigma_t (m,3) det_t K_t C_t H_t inverted_t``.
+    """
+    _check_options(weights, sigma, det_from, directions)
+    jt = mapped_jacobians(rest, y)
+    det_t = jnp.linalg.det(jt)  # = signed volume ratio (Eq. 17)
+    jv = vertex_jacobians(rest, jt, weights)
+    det_v = jnp.linalg.det(jv) if det_from == "jacobian" else vertex_average(rest, det_t, weights)
+    if sigma == "exact":
+        sig_v = singular_values(jv)
+    else:
+        sig_v = sampled_singular_values(jv, sphere_directions(int(directions)), det=det_v)
+    sig_t = singular_values(jt)
+    out = {"sigma_v": sig_v, "det_v": det_v, "sigma_t": sig_t, "det_t": det_t}
+    for sfx, s, d in (("v", sig_v, det_v), ("t", sig_t, det_t)):
+        out[f"K_{sfx}"] = qc_dilatation(s, d)
+        out[f"C_{sfx}"] = qi_dilatation(s, d)
+        out[f"H_{sfx}"] = condition_number(s, d)
+        out[f"inverted_{sfx}"] = d <= 0
+    return out
+
+
+def cell_average(values: Array, cell_volumes: Array, valid: Array | None = None) -> Array:
+    """Eq. 26–27: Σ F(v)·vol(Cent(v)) / Σ vol(Cent(v)) over the ``valid`` vertices.
+
+    Normalized by the total cell volume (the cells Cent(v) cover only half the domain: each tet
+    gives vol/8 to each of its four vertices), so a constant field averages to itself.
+    """
+    w = cell_volumes.astype(values.dtype)
+    if valid is not None:
+        w = jnp.where(valid, w, 0.0)
+        values = jnp.where(valid, values, 0.0)
+    return jnp.sum(w * values) / jnp.sum(w)
+
+
+def _stats(prefix, fields, sfx, weight):
+    # det <= 0: inverted. det > 0 but so small that K overflows (a numerically flat image):
+    # counted as degenerate. Both are left out of the statistics (and counted).
+    valid = ~fields[f"inverted_{sfx}"] & jnp.isfinite(fields[f"K_{sfx}"]) & jnp.isfinite(fields[f"C_{sfx}"])
+    out = {f"n_degenerate{prefix if prefix else '_vertices'}": jnp.sum(~valid & ~fields[f"inverted_{sfx}"])}
+    for q in ("K", "C", "H"):
+        v = fields[f"{q}_{sfx}"]
+        out[f"{q}{prefix}_mean"] = cell_average(v, weight, valid)
+        out[f"{q}{prefix}_max"] = jnp.max(jnp.where(valid, v, -jnp.inf))
+        masked = jnp.where(valid, v, jnp.nan)
+        p = jnp.nanpercentile(masked, jnp.array([50.0, 99.0]))
+        out[f"{q}{prefix}_p50"], out[f"{q}{prefix}_p99"] = p[0], p[1]
+    for i in range(3):
+        out[f"sigma{i + 1}{prefix}_mean"] = cell_average(fields[f"sigma_{sfx}"][:, i], weight, valid)
+    return out
+
+
+def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
+    """Maxima (Eq. 11–12), cell averages (Eq. 26–27) and percentiles (unweighted p50, p99).
+
+    Vertex statistics (``K_mean``, ``K_max``, ...) leave out vertices whose averaged Jacobian
+    has det ≤ 0 (and count separately, as ``n_degenerate_*``, those with det > 0 whose
+    dilatation overflows to inf); tet statistics (``K_tet_mean``, ...; volume-weighted) leave out inverted tets.
+    """
+    out = {
+        "n_vertices": jnp.asarray(rest.n_vertices),
+        "n_tets": jnp.asarray(rest.n_tets),
+        "n_inverted": jnp.sum(fields["inverted_t"]),
+        "n_inverted_vertices": jnp.sum(fields["inverted_v"]),
+    }
+    out.update(_stats("", fields, "v", rest.cell_volumes))
+    out.update(_stats("_tet", fields, "t", rest.volumes))
+    return out
+
+
+def bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Exact smallest enclosing sphere (center, radius) of a point set (miniball, on hull vertices)."""
+    import miniball
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = np.asarray(points, dtype=np.float64)
+    try:
+        p = p[ConvexHull(p).vertices]
+    except (QhullError, ValueError):
+        pass  # flat or tiny point sets: use them all
+    c, r2 = miniball.get_bounding_ball(p)
+    return np.asarray(c), float(np.sqrt(r2))
+
+
+@dataclasses.dataclass
+class Measurement:
+    """Result of :func:`measure`: ``summary`` (plain floats/ints) and ``fields`` (NumPy arrays)."""
+
+    summary: dict
+    fields: dict
+    options: dict
+
+    def table_rows(self):
+        s = self.summary
+        rows = []
+        for q, name in (("K", "qc dilatation K (Eq. 8)"), ("C", "qi dilatation C (Eq. 9)"), ("H", "condition number H (Eq. 7)")):
+            rows.append((name, s[f"{q}_mean"], s[f"{q}_max"], s.get(f"{q}_p50"), s.get(f"{q}_p99"),
+                         s[f"{q}_tet_mean"], s[f"{q}_tet_max"]))  # fmt: skip
+        return rows
+
+
+def _py(v):
+    a = np.asarray(v)
+    if np.issubdtype(a.dtype, np.integer) or a.dtype == bool:
+        return int(a)
+    f = float(a)
+    return f if np.isfinite(f) else None
+
+
+_fields_jit = jax.jit(distortion_fields, static_argnames=("weights", "sigma", "directions", "det_from"))
+_summary_jit = jax.jit(summarize)
+
+
+def measure(
+    source: TetMesh,
+    image,
+    weights: Weights = "volume",
+    sigma: Sigma = "exact",
+    directions: int | None = 64,
+    det_from: DetFrom = "jacobian",
+    rest: RestGeometry | None = None,
+) -> Measurement:
+    """Measure the map sending ``source.points[v]`` to ``image[v]``: fields and the summary.
+
+    The summary has at least :data:`SUMMARY_KEYS` (vertex-based, paper definitions) plus
+    tet-based statistics (``*_tet_*``), σ means, and the bounding-sphere radii ``r_source``,
+    ``r_target`` behind ``k`` (Eq. 21) and ``Cb_mean`` = C̄ / k (Eq. 20). Computed in the dtype of
+    ``image`` (float64 when x64 is enabled).
+
+    >>> import numpy as np
+    >>> from voldist_jax import one_tet
+    >>> m = one_tet()
+    >>> r = measure(m, m.points @ np.diag([2.0, 1.0, 1.0]))   # stretch x by 2
+    >>> round(r.summary["K_mean"], 6), round(r.summary["C_mean"], 6)   # K = max(2/1, 8/2) = 4
+    (4.0, 2.0)
+    """
+    _check_options(weights, sigma, det_from, directions)
+    y_np = source.image(image)
+    y = jnp.asarray(y_np)
+    if rest is None:
+        rest = rest_geometry(source, dtype=y.dtype)
+    fields = _fields_jit(rest, y, weights=weights, sigma=sigma, directions=int(directions or 0) or None, det_from=det_from)
+    summ = {k: _py(v) for k, v in _summary_jit(rest, fields).items()}
+    _, r1 = bounding_sphere(source.points)
+    _, r2 = bounding_sphere(y_np)
+    k = k_factor(r1, r2) if r2 > 0 else None
+    summ.update(r_source=r1, r_target=r2, k=k)
+    summ["Cb_mean"] = None if (k is None or summ["C_mean"] is None) else summ["C_mean"] / k
+    summ = {key: summ[key] for key in SUMMARY_KEYS} | {key: v for key, v in summ.items() if key not in SUMMARY_KEYS}
+    opts = dict(weights=weights, sigma=sigma, directions=directions if sigma == "sampled" else None, det_from=det_from)
+    return Measurement(summary=summ, fields={k: np.asarray(v) for k, v in fields.items()}, options=opts)

@@ -17,7 +17,7 @@ from ._errors import MapError, MeshError, first_indices
 
 # The four faces of a tet (v0 v1 v2 v3); face j is opposite vertex j and, for a positively
 # oriented tet, ordered so that its right-hand normal points outward.
-TET_FACES = np.array([[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]], dtype=np.int64)
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int64)
 
 
 def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:

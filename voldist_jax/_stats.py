@@ -57,6 +57,7 @@ def distortion_fields(
     Eq. 16 estimator over ``directions`` sampled directions, with det taken from the vertex
     Jacobian (``det_from='jacobian'``) or as the ring-weighted average of tet volume ratios
     (``'volume'``, Eq. 17). Tet quantities use the exact σ of each df_τ.
+    ``inverted_*`` marks det ≤ 0 (to working precision, see :func:`is_inverted`).
     Keys: ``sigma_v (n,3) det_v K_v C_v H_v inverted_v`` and ``sigma_t (m,3) det_t K_t C_t H_t inverted_t``.
     """
     _check_options(weights, sigma, det_from, directions)
@@ -74,8 +75,18 @@ def distortion_fields(
         out[f"K_{sfx}"] = qc_dilatation(s, d)
         out[f"C_{sfx}"] = qi_dilatation(s, d)
         out[f"H_{sfx}"] = condition_number(s, d)
-        out[f"inverted_{sfx}"] = d <= 0
+        out[f"inverted_{sfx}"] = is_inverted(s, d)
     return out
+
+
+def is_inverted(sigma: Float[Array, "... 3"], det: Float[Array, "..."]) -> Array:
+    """det ≤ 0 to working precision: ``det <= eps**0.75 · σ1³`` (float64: 1.8e-12 σ1³).
+
+    The relative test is scale-free; it counts images flattened to round-off (ABCD's 12K bar:
+    its 2977 zero-volume tets have |det|/σ1³ ≤ 2.5e-16, its healthy ones ≥ 7e-6) as inverted.
+    """
+    tol = jnp.finfo(det.dtype).eps ** 0.75
+    return det <= tol * sigma[..., 0] ** 3
 
 
 def cell_average(values: Array, cell_volumes: Array, valid: Array | None = None) -> Array:

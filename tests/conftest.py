@@ -1,0 +1,26 @@
+"""Test configuration: float64 and strict dtype promotion everywhere; data location."""
+
+import os
+from pathlib import Path
+
+import jax
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("VOLDIST_DATA", REPO.parent / "shared" / "data"))
+
+
+def data_path(rel: str) -> Path:
+    """Path of a file in the shared data folder, or skip the test saying where it looked."""
+    p = DATA / rel
+    if not p.exists():
+        pytest.skip(f"data file {rel} not found under {DATA} (set VOLDIST_DATA to the shared/data folder)")
+    return p
+
+
+@pytest.fixture
+def data():
+    return data_path

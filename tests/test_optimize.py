@@ -1,0 +1,161 @@
+"""Energies (known values, finite gradients), flip-free steps, and the optimizer's guarantees."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import voldist_jax as vj
+from voldist_jax import _energies as E
+from voldist_jax._flips import max_feasible_step
+from voldist_jax._optimize import optimize_map, split_all_boundary_tets, untangle_energy
+
+from test_core import cube6
+
+# energy, matrix, expected value (by hand)
+ENERGY_CASES = [
+    ("K", np.eye(3), 1.0),
+    ("K", np.diag([2.0, 1, 1]), 4.0),
+    ("C", 2 * np.eye(3), 2.0),
+    ("H", np.diag([3.0, 2, 1]), 3.0),
+    ("K+lambda*C", np.diag([2.0, 1, 1]), 4.0 + 2.0),
+    ("symmetric_dirichlet", np.eye(3), 6.0),
+    ("symmetric_dirichlet", np.diag([2.0, 1, 1]), 4 + 0.25 + 4),
+    ("exp_symmetric_dirichlet", np.eye(3), 1.0),
+    ("conformal_amips", 3 * np.eye(3), 1.0),
+    ("conformal_amips", np.diag([2.0, 1, 1]), 6 / (3 * 2 ** (2 / 3))),
+    ("amips", np.eye(3), 2.0),
+    ("arap", np.diag([2.0, 1, 1]), 1.0),
+    ("arap", np.eye(3), 0.0),
+]
+
+
+@pytest.mark.parametrize("name,A,want", ENERGY_CASES)
+def test_energy_values(name, A, want):
+    assert float(E.element_energies(name, jnp.asarray(A)[None])[0]) == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(E.ENERGIES))
+def test_every_energy_inf_on_inverted_with_finite_gradient(name):
+    A = jnp.diag(jnp.array([1.2, 0.9, -0.7]))
+    assert jnp.isinf(E.element_energies(name, A[None])[0])
+    g = jax.grad(lambda a: E.element_energies(name, a[None])[0])(A)
+    assert np.isfinite(np.asarray(g)).all()
+
+
+def test_smooth_max_bounds():
+    a, b = jnp.array(3.0), jnp.array(3.0)
+    assert float(E.smooth_max(a, b, 0.01)) == pytest.approx(3.005)
+    assert float(E.smooth_max(jnp.array(5.0), jnp.array(1.0), 0.01)) == pytest.approx(5.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("name", ["K+lambda*C_smooth", "symmetric_dirichlet", "amips", "C_smooth"])
+@pytest.mark.parametrize("level", ["vertex", "tet"])
+def test_gradient_matches_finite_differences(name, level):
+    m = cube6(2)
+    rng = np.random.default_rng(0)
+    rest = vj.rest_geometry(m)
+    y = jnp.asarray(m.points + 0.05 * rng.normal(size=m.points.shape))
+    f = (lambda y: E.vertex_energy(rest, y, name)) if level == "vertex" else (lambda y: E.tet_energy(rest, y, name))
+    g = jax.grad(f)(y)
+    d = jnp.asarray(rng.normal(size=y.shape))
+    h = 1e-6
+    fd = (f(y + h * d) - f(y - h * d)) / (2 * h)
+    assert float(jnp.sum(g * d)) == pytest.approx(float(fd), rel=1e-5, abs=1e-9)
+
+
+def test_loss_under_jit_grad_vmap():
+    m = cube6(2)
+    rest = vj.rest_geometry(m)
+    ys = jnp.stack([jnp.asarray(m.points) * s for s in (1.0, 1.5)])
+    v = jax.jit(jax.vmap(lambda y: E.vertex_energy(rest, y, "K")))(ys)
+    np.testing.assert_allclose(v, [1.0, 1.0])
+    assert E.vertex_energy(rest, jnp.asarray(m.points), "K+lambda*C", reduction="sum") == pytest.approx(2.0 * m.n_vertices)
+    with pytest.raises(vj.VoldistError, match="unknown energy 'nope'"):
+        E.get_energy("nope")
+
+
+def test_max_feasible_step_matches_brute_force():
+    m = cube6(2)
+    rng = np.random.default_rng(1)
+    y = jnp.asarray(m.points)
+    for _ in range(5):
+        dy = jnp.asarray(rng.normal(size=y.shape))
+        t = float(max_feasible_step(jnp.asarray(m.tets), y, dy))
+        assert (vj.signed_volumes(np.asarray(y + 0.999 * t * dy), m.tets) > 0).all()
+        assert (vj.signed_volumes(np.asarray(y + 1.001 * t * dy), m.tets) <= 0).any()
+
+
+def _perturbed(n=3, amp=0.15, seed=0):
+    m = cube6(n)
+    rng = np.random.default_rng(seed)
+    y = m.points.copy()
+    inner = ~m.is_boundary_vertex
+    y[inner] += amp * rng.normal(size=(inner.sum(), 3))
+    return m, y
+
+
+@pytest.mark.parametrize("solver", ["lbfgs", "nonlinear_cg", "jaxopt_lbfgs"])
+def test_perturbed_identity_returns_to_K_1(solver):
+    m, y0 = _perturbed(n=3, amp=0.12)
+    assert vj.measure(m, y0).summary["K_max"] > 1.5
+    r = optimize_map(m, y0, solver=solver, max_steps=200)
+    s = vj.measure(r.mesh, r.points).summary
+    assert s["K_max"] == pytest.approx(1.0, abs=2e-3) and s["n_inverted"] == 0
+    b = m.is_boundary_vertex
+    assert np.array_equal(r.points[b], y0[b])  # bitwise
+    assert r.energy_after < r.energy_before
+
+
+def test_untangles_an_inverted_start_and_keeps_boundary():
+    m, y0 = _perturbed(n=3, amp=0.0)
+    centre = np.flatnonzero(~m.is_boundary_vertex)
+    y0 = y0.copy()
+    y0[centre[0]] += [0.9, 0.0, 0.0]  # fold the ring of one interior vertex
+    n0 = vj.measure(m, y0).summary["n_inverted"]
+    assert n0 > 0
+    r = optimize_map(m, y0, max_steps=50)
+    assert r.n_inverted_start == n0 and r.untangled and r.n_inverted_after == 0
+    assert (vj.signed_volumes(r.points, r.mesh.tets) > 0).all()
+    b = m.is_boundary_vertex
+    assert np.array_equal(r.points[b], y0[b])
+
+
+def test_cannot_untangle_is_reported_not_raised():
+    m = cube6(1)  # every vertex is on the boundary: nothing can move
+    y0 = m.points.copy()
+    y0[0] = [2.0, 2.0, 2.0]
+    r = optimize_map(m, y0, max_steps=10)
+    assert not r.untangled and r.n_inverted_after > 0 and "could not untangle" in r.message
+    np.testing.assert_array_equal(r.points, y0)
+
+
+def test_split_all_boundary_tets_keeps_the_map():
+    m = cube6(2)
+    assert m.all_boundary_tets.size > 0
+    y0 = m.points @ np.diag([1.5, 1.0, 0.8]).T
+    m2, y2, n = split_all_boundary_tets(m, y0)
+    assert n == m.all_boundary_tets.size and m2.all_boundary_tets.size == 0
+    assert m2.n_tets == m.n_tets + 3 * n
+    s = vj.measure(m2, y2).summary
+    assert s["K_max"] == pytest.approx(vj.measure(m, y0).summary["K_max"])
+
+
+def test_untangle_energy_finite_on_inverted():
+    m, y0 = _perturbed(n=2, amp=0.0)
+    rest = vj.rest_geometry(m)
+    y = jnp.asarray(y0).at[0].set(jnp.array([3.0, 3.0, 3.0]))
+    v = untangle_energy(rest, y, 0.1)
+    g = jax.grad(lambda y: untangle_energy(rest, y, 0.1))(y)
+    assert np.isfinite(float(v)) and np.isfinite(np.asarray(g)).all()
+
+
+def test_sphere_boundary_slides_on_the_sphere():
+    from voldist_jax._maps import cube_ball_map
+
+    m = cube6(3)
+    y0 = cube_ball_map(m.points)
+    r = optimize_map(m, y0, boundary="sphere", max_steps=60)
+    b = m.is_boundary_vertex
+    np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)
+    assert r.n_inverted_after == 0 and r.energy_after <= r.energy_before

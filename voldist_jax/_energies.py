@@ -1,0 +1,187 @@
+"""Distortion energies: each a small function of one element's singular values and det.
+
+An energy is ``fn(sigma, det, params) -> scalar`` for ONE element (σ1 ≥ σ2 ≥ σ3 ≥ 0 and the
+signed det of its Jacobian). :func:`lift` applies it over elements with ``jax.vmap``;
+:func:`vertex_energy` / :func:`tet_energy` evaluate it on a map (per vertex with Eq. 15
+Jacobians, as in the paper's Eq. 28, or per tet, volume-weighted). Every energy is +inf where
+det ≤ 0 and its gradient stays finite there (the unused branch gets safe inputs).
+
+Adding an energy is one function plus one line in :data:`ENERGIES`.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._errors import VoldistError
+from ._jacobian import RestGeometry, Weights, mapped_jacobians, vertex_jacobians
+from ._singular import singular_values
+
+
+class EnergyParams(NamedTuple):
+    """Parameters shared by the energies: λ of Eq. 28, the smoothing δ of smooth max, exp scale s."""
+
+    lam: float = 1.0
+    delta: float = 1e-2
+    exp_scale: float = 1.0
+
+
+def smooth_max(a, b, delta):
+    """½(a + b + √((a − b)² + δ²)): smooth, ≥ max(a, b), and within δ/2 of it."""
+    return 0.5 * (a + b + jnp.sqrt((a - b) ** 2 + delta**2))
+
+
+def _guard(fn):
+    """Wrap an energy: +inf where det ≤ 0 or σ3 = 0, with safe (identity) inputs on that branch."""
+
+    def guarded(sigma, det, params=EnergyParams()):
+        ok = (det > 0) & (sigma[2] > 0)
+        s = jnp.where(ok, sigma, jnp.ones_like(sigma))
+        d = jnp.where(ok, det, jnp.ones_like(det))
+        return jnp.where(ok, fn(s, d, params), jnp.inf)
+
+    guarded.__name__ = fn.__name__
+    guarded.__doc__ = fn.__doc__
+    guarded.raw = fn
+    return guarded
+
+
+@_guard
+def qc(s, d, p):
+    """K (Eq. 8): max{det/σ3³, σ1³/det}. Identity → 1; diag(2,1,1) → 4."""
+    return jnp.maximum(d / s[2] ** 3, s[0] ** 3 / d)
+
+
+@_guard
+def qc_smooth(s, d, p):
+    """K with the max replaced by :func:`smooth_max` (δ = params.delta); ≥ K, within δ/2."""
+    return smooth_max(d / s[2] ** 3, s[0] ** 3 / d, p.delta)
+
+
+@_guard
+def qi(s, d, p):
+    """C (Eq. 9): max{1/σ3, σ1}. Identity → 1; 2·I → 2."""
+    return jnp.maximum(1.0 / s[2], s[0])
+
+
+@_guard
+def qi_smooth(s, d, p):
+    """C with the max replaced by :func:`smooth_max`."""
+    return smooth_max(1.0 / s[2], s[0], p.delta)
+
+
+@_guard
+def condition(s, d, p):
+    """H (Eq. 7): σ1/σ3 (the condition number; Kovalsky et al. 2014 bound it)."""
+    return s[0] / s[2]
+
+
+@_guard
+def qc_plus_qi(s, d, p):
+    """The summand of Eq. 28: K + λ C (exact maxima)."""
+    return qc.raw(s, d, p) + p.lam * qi.raw(s, d, p)
+
+
+@_guard
+def qc_plus_qi_smooth(s, d, p):
+    """The summand of Eq. 28 with smooth maxima: K_δ + λ C_δ (the optimizer's default)."""
+    return qc_smooth.raw(s, d, p) + p.lam * qi_smooth.raw(s, d, p)
+
+
+@_guard
+def symmetric_dirichlet(s, d, p):
+    """Σ σi² + σi⁻² (Smith & Schaefer 2015; libigl SYMMETRIC_DIRICHLET). Identity → 6."""
+    return jnp.sum(s**2 + s**-2)
+
+
+@_guard
+def exp_symmetric_dirichlet(s, d, p):
+    """exp(s·(SD/6 − 1)) with SD the symmetric Dirichlet energy (libigl EXP_SYMMETRIC_DIRICHLET). Identity → 1."""
+    return jnp.exp(p.exp_scale * (jnp.sum(s**2 + s**-2) / 6.0 - 1.0))
+
+
+@_guard
+def conformal_amips(s, d, p):
+    """Σσi² / (3 det^{2/3}) (the conformal MIPS term of Fu, Liu & Guo 2015). ≥ 1, = 1 iff conformal."""
+    return jnp.sum(s**2) / (3.0 * d ** (2.0 / 3.0))
+
+
+@_guard
+def amips(s, d, p):
+    """Conformal AMIPS plus the volume term ½(det + 1/det) (Fu, Liu & Guo 2015, before exp). Identity → 2."""
+    return conformal_amips.raw(s, d, p) + 0.5 * (d + 1.0 / d)
+
+
+@_guard
+def arap(s, d, p):
+    """Σ (σi − 1)² (as-rigid-as-possible; libigl ARAP). Identity → 0; +inf on inverted elements."""
+    return jnp.sum((s - 1.0) ** 2)
+
+
+ENERGIES: dict[str, Callable] = {
+    "K": qc,
+    "K_smooth": qc_smooth,
+    "C": qi,
+    "C_smooth": qi_smooth,
+    "H": condition,
+    "K+lambda*C": qc_plus_qi,
+    "K+lambda*C_smooth": qc_plus_qi_smooth,
+    "symmetric_dirichlet": symmetric_dirichlet,
+    "exp_symmetric_dirichlet": exp_symmetric_dirichlet,
+    "amips": amips,
+    "conformal_amips": conformal_amips,
+    "arap": arap,
+}
+
+
+def get_energy(name: str) -> Callable:
+    """Look an energy up by name (``K+lambda*C`` etc.; see :data:`ENERGIES`)."""
+    try:
+        return ENERGIES[name]
+    except KeyError:
+        raise VoldistError(f"unknown energy {name!r}; choose one of {sorted(ENERGIES)}") from None
+
+
+def lift(fn: Callable) -> Callable:
+    """Apply a per-element energy over a batch: ``(sigma (m,3), det (m,), params) -> (m,)``."""
+    return jax.vmap(fn, in_axes=(0, 0, None))
+
+
+def element_energies(name_or_fn, jac: Float[Array, "n 3 3"], params: EnergyParams = EnergyParams()) -> Array:
+    """Energy of each Jacobian in ``jac`` (σ by SVD, sign from det)."""
+    fn = get_energy(name_or_fn) if isinstance(name_or_fn, str) else name_or_fn
+    return lift(fn)(singular_values(jac), jnp.linalg.det(jac), params)
+
+
+def vertex_energy(
+    rest: RestGeometry, y, energy="K+lambda*C_smooth", params: EnergyParams = EnergyParams(),
+    weights: Weights = "volume", reduction: str = "mean",
+) -> Array:  # fmt: skip
+    """Σ_v E(df_v) with Eq. 15 vertex Jacobians (Eq. 28 for ``energy='K+lambda*C'``).
+
+    ``reduction='sum'`` is the paper's plain sum; ``'mean'`` (default) weights each vertex by its
+    barycentric cell and divides by the total (Eq. 26–27), which is scale-free.
+
+    >>> import numpy as np, voldist_jax as vj
+    >>> m = vj.one_tet(); rest = vj.rest_geometry(m)
+    >>> float(vertex_energy(rest, jnp.asarray(m.points, jnp.float32), "K+lambda*C"))  # identity: 1 + 1
+    2.0
+    """
+    e = element_energies(energy, vertex_jacobians(rest, mapped_jacobians(rest, y), weights), params)
+    if reduction == "sum":
+        return jnp.sum(e)
+    if reduction == "mean":
+        w = rest.cell_volumes.astype(e.dtype)
+        return jnp.sum(w * e) / jnp.sum(w)
+    raise VoldistError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
+
+
+def tet_energy(rest: RestGeometry, y, energy="symmetric_dirichlet", params: EnergyParams = EnergyParams()) -> Array:
+    """Volume-weighted mean over tets Σ_τ vol(τ) E(df_τ) / Σ vol(τ)."""
+    e = element_energies(energy, mapped_jacobians(rest, y), params)
+    w = rest.volumes.astype(e.dtype)
+    return jnp.sum(w * e) / jnp.sum(w)

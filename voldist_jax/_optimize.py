@@ -1,0 +1,438 @@
+"""Minimize a distortion energy (default: Eq. 28, ΣK + λC) over interior vertex positions.
+
+Pipeline: (1) optionally split tets whose four vertices are all on the boundary; (2) untangle an
+inverted start with the regularized barrier energy of Garanzha et al. 2021 ("Foldover-free maps
+in 50 lines of code") and a decreasing ε; (3) minimize the chosen energy with an optimistix
+minimiser whose line search never steps past a flip (:class:`FlipAvoidingBacktracking`).
+Boundary vertices keep the start map's positions bitwise (or slide on the fitted sphere).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from equinox.internal import ω
+
+from ._energies import EnergyParams, get_energy, tet_energy, vertex_energy
+from ._errors import VoldistError
+from ._flips import max_feasible_step
+from ._jacobian import RestGeometry, mapped_jacobians, rest_geometry
+from ._mesh import TetMesh, signed_volumes
+from ._singular import singular_values
+from ._stats import is_inverted
+
+SOLVERS = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
+
+
+# --------------------------------------------------------------------------- line search
+class _SearchState(eqx.Module):
+    step_size: jax.Array
+
+
+class FlipAvoidingBacktracking(optx.AbstractSearch):
+    """Backtracking Armijo search that never accepts a step crossing a tet flip.
+
+    ``max_step(y, y_diff)`` returns the largest t with every tet positive on y + [0, t)·y_diff.
+    A trial is accepted only if t > 1 (the whole segment is flip-free), the energy is finite and
+    the Armijo condition holds. After a rejection the step shrinks by ``decrease_factor``, or to
+    ``safety · t`` of the trial if that is smaller, so the next trial lies before the first flip.
+    """
+
+    max_step: Callable = eqx.field(static=True)
+    decrease_factor: float = 0.5
+    slope: float = 1e-4
+    step_init: float = 1.0
+    safety: float = 0.8
+
+    def init(self, y, f_info_struct):
+        return _SearchState(step_size=jnp.array(self.step_init))
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        y_diff = (y_eval**ω - y**ω).ω
+        t = self.max_step(y, y_diff)
+        feasible = t > 1.0
+        predicted = f_info.compute_grad_dot(y_diff)
+        f_diff = f_eval_info.as_min() - f_info.as_min()
+        ok = jnp.isfinite(f_eval_info.as_min()) & (f_diff <= self.slope * predicted) & (predicted <= 0)
+        accept = first_step | (ok & feasible)
+        shrink = jnp.where(feasible, self.decrease_factor, jnp.minimum(self.decrease_factor, self.safety * t))
+        step_size = jnp.where(accept, self.step_init, shrink * state.step_size)
+        return step_size, accept, optx.RESULTS.successful, _SearchState(step_size=step_size)
+
+
+def make_solver(name: str, max_step: Callable, rtol: float = 1e-7, atol: float = 1e-9):
+    """An optimistix minimiser by name, with the flip-avoiding search swapped in."""
+    search = FlipAvoidingBacktracking(max_step=max_step)
+    if name == "lbfgs":
+        s = optx.LBFGS(rtol=rtol, atol=atol)
+    elif name == "bfgs":
+        s = optx.BFGS(rtol=rtol, atol=atol)
+    elif name == "nonlinear_cg":
+        return optx.NonlinearCG(rtol=rtol, atol=atol, search=search)
+    elif name == "gradient_descent":
+        s = optx.GradientDescent(learning_rate=1.0, rtol=rtol, atol=atol)
+    else:
+        raise VoldistError(f"unknown solver {name!r}; choose one of {list(SOLVERS)}")
+    return eqx.tree_at(lambda m: m.search, s, search)
+
+
+# --------------------------------------------------------------------------- problem setup
+def split_all_boundary_tets(mesh: TetMesh, init: np.ndarray, tet_ids=None):
+    """Split each tet whose four vertices are on the boundary into 4, around a new interior vertex.
+
+    The new vertex sits at the tet's centroid in the source and at the centroid of the four image
+    points in the map, so the map (affine on each tet) is unchanged. Returns (mesh, init, n_split).
+    """
+    ids = mesh.all_boundary_tets if tet_ids is None else np.asarray(tet_ids)
+    if ids.size == 0:
+        return mesh, init, 0
+    n = mesh.n_vertices
+    new = n + np.arange(ids.size)
+    t = mesh.tets[ids]
+    subs = [t.copy() for _ in range(4)]
+    for j in range(4):
+        subs[j][:, j] = new
+    keep = np.ones(mesh.n_tets, bool)
+    keep[ids] = False
+    tets = np.concatenate([mesh.tets[keep]] + subs)
+    pts = np.concatenate([mesh.points, mesh.points[t].mean(1)])
+    y = np.concatenate([init, init[t].mean(1)])
+    return TetMesh(pts, tets, name=mesh.name), y, int(ids.size)
+
+
+def fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²)."""
+    a = np.c_[2 * p, np.ones(len(p))]
+    sol = np.linalg.lstsq(a, np.sum(p * p, 1), rcond=None)[0]
+    c = sol[:3]
+    return c, float(np.sqrt(sol[3] + c @ c))
+
+
+class MapParam(eqx.Module):
+    """Full image points from the optimization variable: interior rows (and boundary rows on a sphere)."""
+
+    y0: jax.Array
+    free: jax.Array  # indices of interior vertices
+    bnd: jax.Array  # indices of boundary vertices
+    centre: jax.Array
+    radius: jax.Array
+    slide: bool = eqx.field(static=True)
+
+    def __call__(self, x):
+        y = self.y0.at[self.free].set(x["interior"])
+        if self.slide:
+            u = x["boundary"]
+            y = y.at[self.bnd].set(self.centre + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
+        return y
+
+    def variables(self):
+        x = {"interior": self.y0[self.free]}
+        if self.slide:
+            x["boundary"] = self.y0[self.bnd] - self.centre
+        return x
+
+
+def _scale(rest: RestGeometry, y) -> jax.Array:
+    """(total image volume / total rest volume)^(1/3), the map's mean linear scale."""
+    yt = y[rest.tets]
+    v = jnp.linalg.det(yt[:, 1:] - yt[:, :1]) / 6.0
+    return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
+
+
+def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level: str, scale):
+    """``fn(x, args) -> (energy, None)``; +inf if any tet is inverted (to working precision)."""
+
+    def fn(x, args):
+        y = param(x) / scale  # energies see the map divided by its mean scale (K is scale-free anyway)
+        jt = mapped_jacobians(rest, y)
+        det = jnp.linalg.det(jt)
+        bad = jnp.any(is_inverted(singular_values(jt), det))
+        if level == "vertex":
+            e = vertex_energy(rest, y, energy, params)
+        elif level == "tet":
+            e = tet_energy(rest, y, energy, params)
+        else:
+            e = vertex_energy(rest, y, energy, params) + tet_energy(rest, y, energy, params)
+        return jnp.where(bad, jnp.inf, e), None
+
+    return fn
+
+
+# --------------------------------------------------------------------------- untangling
+def _chi(d, eps):
+    return 0.5 * (d + jnp.sqrt(eps**2 + d**2))
+
+
+def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
+    """Garanzha et al. 2021: Σ vol·[(1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ)], χ(D,ε) = (D + √(ε² + D²))/2.
+
+    χ > 0 for every D, so the energy is finite on inverted tets; as ε → 0 it becomes a barrier.
+    """
+    jt = mapped_jacobians(rest, y)
+    d = jnp.linalg.det(jt)
+    c = _chi(d, eps)
+    f = (1 - theta) * jnp.sum(jt**2, axis=(1, 2)) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+    w = rest.volumes.astype(f.dtype)
+    return jnp.sum(w * f) / jnp.sum(w)
+
+
+def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None):
+    """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations)."""
+
+    def dets(x):
+        y = param(x) / scale
+        jt = mapped_jacobians(rest, y)
+        return jnp.linalg.det(jt), singular_values(jt)
+
+    dets = jax.jit(dets)
+
+    def n_inv(x):
+        d, s = dets(x)
+        return int(jnp.sum(is_inverted(s, d))), float(jnp.min(d))
+
+    fn = lambda x, eps: untangle_energy(rest, param(x) / scale, eps)  # noqa: E731
+    solver = optx.LBFGS(rtol=1e-8, atol=1e-10)
+    n, dmin = n_inv(x)
+    eps = 1.0
+    it = 0
+    for it in range(1, max_outer + 1):
+        if n == 0:
+            break
+        e_prev = float(fn(x, eps))
+        sol = optx.minimise(fn, solver, x, args=jnp.asarray(eps), max_steps=inner_steps, throw=False)
+        x = sol.value
+        e = float(fn(x, eps))
+        n, dmin = n_inv(x)
+        if log:
+            log(f"untangle {it}: ε={eps:.3g} energy={e:.6g} inverted={n} min det={dmin:.3g}")
+        sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
+        mu = (1.0 - sigma) * float(_chi(dmin, eps))
+        eps = 2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12
+        eps = max(eps, 1e-12)
+    return x, n, it
+
+
+# --------------------------------------------------------------------------- driver
+@dataclasses.dataclass
+class OptimizeResult:
+    """What :func:`optimize_map` returns."""
+
+    mesh: TetMesh  # the source mesh (with split tets, if any were split)
+    points: np.ndarray  # optimized image points
+    init: np.ndarray  # the start map on ``mesh``
+    energy_before: float
+    energy_after: float
+    steps: int
+    accepted_steps: int
+    seconds: float
+    solver: str
+    converged: bool
+    n_inverted_after: int
+    n_inverted_start: int
+    untangled: bool
+    untangle_iterations: int
+    n_split: int
+    all_boundary_tets: int
+    history: list
+    message: str
+
+
+def optimize_map(
+    source: TetMesh,
+    init,
+    energy: str = "K+lambda*C_smooth",
+    lam: float = 1.0,
+    solver: str = "lbfgs",
+    max_steps: int = 500,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    level: str = "vertex",
+    boundary: str = "fixed",
+    split_boundary_tets: bool = False,
+    untangle_steps: int = 40,
+    report_every: int = 10,
+    progress: bool | Callable = False,
+    delta: float = 1e-2,
+) -> OptimizeResult:
+    """Minimize ``energy`` over the interior vertices of the map ``source → init``.
+
+    ``energy``: a name from :data:`voldist_jax.ENERGIES`; default ``K+lambda*C_smooth`` (Eq. 28
+    with smooth maxima, δ = ``delta``: the max in K and C has a kink where its two arguments
+    meet, which stalls quasi-Newton methods, and the smooth max is within δ/2 of it).
+    ``level``: ``vertex`` (Eq. 15 Jacobians, the paper's Eq. 28), ``tet`` or ``both``.
+    ``boundary``: ``fixed`` (bitwise) or ``sphere`` (boundary vertices slide on the sphere fitted
+    to the start's boundary). ``progress``: True for a rich display, or a callable taking each
+    history row. Never raises on failure to untangle: the result says so
+    (``untangled=False``, ``n_inverted_after``) and holds the best map found.
+    """
+    if solver not in SOLVERS:
+        raise VoldistError(f"unknown solver {solver!r}; choose one of {list(SOLVERS)}")
+    if level not in ("vertex", "tet", "both"):
+        raise VoldistError(f"level must be 'vertex', 'tet' or 'both', got {level!r}")
+    if boundary not in ("fixed", "sphere"):
+        raise VoldistError(f"boundary must be 'fixed' or 'sphere', got {boundary!r}")
+    if max_steps < 0:
+        raise VoldistError(f"max_steps must be >= 0, got {max_steps}")
+    get_energy(energy)
+    y0 = source.image(init, name="init").astype(np.float64)
+    t_start = time.perf_counter()
+    n_allb = int(source.all_boundary_tets.size)
+    mesh, n_split = source, 0
+    if split_boundary_tets and n_allb:
+        mesh, y0, n_split = split_all_boundary_tets(source, y0)
+    log = _logger(progress)
+    if n_allb and not n_split:
+        log(f"note: {n_allb} tets have all four vertices on the boundary; with a fixed boundary they cannot change "
+            "(use split_boundary_tets / --split-boundary-tets)")  # fmt: skip
+    rest = rest_geometry(mesh, dtype=jnp.float64)
+    free = np.flatnonzero(~mesh.is_boundary_vertex)
+    bnd = mesh.boundary_vertices
+    c, r = fit_sphere(y0[bnd]) if boundary == "sphere" else (np.zeros(3), 1.0)
+    param = MapParam(jnp.asarray(y0), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), boundary == "sphere")
+    x = param.variables()
+    scale = _scale(rest, jnp.asarray(y0))
+    params = EnergyParams(lam=float(lam), delta=float(delta))
+    fn = objective_fn(rest, param, energy, params, level, scale)
+    fn_j = jax.jit(lambda x: fn(x, None)[0])
+    monitor = _monitor(rest, param)
+    n_inv0 = int(np.sum(signed_volumes(y0, mesh.tets) <= 0))
+    n_inv_start = monitor(x)["n_inverted"]
+    history: list = []
+    untangled, it_unt = True, 0
+    if n_inv_start > 0:
+        log(f"start map inverts {n_inv_start} tets: untangling (Garanzha et al. 2021)")
+        if free.size == 0:
+            untangled = False
+        else:
+            x, n_left, it_unt = untangle(rest, param, x, scale, max_outer=untangle_steps, log=log)
+            untangled = n_left == 0
+            if not untangled:
+                log(f"could not untangle: {n_left} tets still inverted after {it_unt} rounds")
+    e_before = float(fn_j(param.variables()))  # energy of the start map (inf if it inverts tets)
+    steps = accepted = 0
+    converged = False
+    if untangled and free.size:
+        tets = rest.tets
+
+        def max_step(xa, dx):
+            ya = param(xa)
+            yb = param((xa**ω + dx**ω).ω)
+            return max_feasible_step(tets, ya, yb - ya)
+
+        x, steps, accepted, converged, history = _run(
+            solver, fn, fn_j, x, max_step, max_steps, rtol, atol, monitor, report_every, log, history
+        )
+    y = np.array(param(x))
+    if boundary == "fixed":
+        y[bnd] = y0[bnd]  # already equal bitwise; this makes it explicit
+    e_after = float(fn_j(x))
+    n_after = int(np.sum(signed_volumes(y, mesh.tets) <= 0) + 0 * n_inv0)
+    n_after = max(n_after, monitor(x)["n_inverted"])
+    msg = "converged" if converged else ("step budget reached" if untangled else "could not untangle the start map")
+    if n_after:
+        msg += f"; {n_after} tets inverted in the result"
+    return OptimizeResult(
+        mesh=mesh, points=y, init=y0, energy_before=e_before, energy_after=e_after, steps=steps,
+        accepted_steps=accepted, seconds=time.perf_counter() - t_start, solver=solver, converged=bool(converged),
+        n_inverted_after=n_after, n_inverted_start=n_inv_start, untangled=untangled, untangle_iterations=it_unt,
+        n_split=n_split, all_boundary_tets=n_allb, history=history, message=msg,
+    )  # fmt: skip
+
+
+def _logger(progress):
+    if callable(progress):
+        return lambda s: progress({"message": s})
+    if progress:
+        from rich.console import Console
+
+        con = Console(stderr=True)
+        return lambda s: con.print(s)
+    return lambda s: None
+
+
+def _monitor(rest, param):
+    from ._stats import distortion_fields
+
+    @jax.jit
+    def m(x):
+        f = distortion_fields(rest, param(x))
+        ok = ~f["inverted_v"]
+        w = jnp.where(ok, rest.cell_volumes, 0.0)
+        return {
+            "K_mean": jnp.sum(w * jnp.where(ok, f["K_v"], 0.0)) / jnp.sum(w),
+            "K_max": jnp.max(jnp.where(ok, f["K_v"], -jnp.inf)),
+            "C_mean": jnp.sum(w * jnp.where(ok, f["C_v"], 0.0)) / jnp.sum(w),
+            "n_inverted": jnp.sum(f["inverted_t"]),
+        }
+
+    return lambda x: {k: (int(v) if k == "n_inverted" else float(v)) for k, v in m(x).items()}
+
+
+def _run(solver_name, fn, fn_j, x, max_step, max_steps, rtol, atol, monitor, report_every, log, history):
+    t0 = time.perf_counter()
+
+    def record(i, acc, xx, force=False):
+        if force or i % report_every == 0:
+            row = {"step": i, "accepted": acc, "energy": float(fn_j(xx)), **monitor(xx), "seconds": time.perf_counter() - t0}
+            history.append(row)
+            log(f"step {i:5d}  energy {row['energy']:.6g}  K̄ {row['K_mean']:.4f}  max K {row['K_max']:.4g}  "
+                f"inverted {row['n_inverted']}")  # fmt: skip
+
+    record(0, 0, x, force=True)
+    if solver_name == "jaxopt_lbfgs":
+        return _run_jaxopt(fn, fn_j, x, max_step, max_steps, rtol, record, history)
+    solver = make_solver(solver_name, max_step, rtol=rtol, atol=atol)
+    f_struct = jax.ShapeDtypeStruct((), jnp.float64)
+    state = solver.init(fn, x, None, {}, f_struct, None, frozenset())
+    step = eqx.filter_jit(lambda x, s: solver.step(fn, x, None, {}, s, frozenset())[:2])
+    term = eqx.filter_jit(lambda x, s: solver.terminate(fn, x, None, {}, s, frozenset()))
+    converged = False
+    i = 0
+    for i in range(1, max_steps + 1):
+        x, state = step(x, state)
+        done, result = term(x, state)
+        record(i, int(getattr(state, "num_accepted_steps", i)), x)
+        if bool(done):
+            converged = result == optx.RESULTS.successful
+            break
+    if not history or history[-1]["step"] != i:
+        record(i, int(getattr(state, "num_accepted_steps", i)), x, force=True)
+    return x, i, int(getattr(state, "num_accepted_steps", i)), bool(converged), history
+
+
+def _run_jaxopt(fn, fn_j, x, max_step, max_steps, tol, record, history):
+    """jaxopt.LBFGS backend: its own zoom line search on the +inf-guarded energy; any step that
+    crosses a flip is cut back to 0.8× the first flip and the solver restarted from there."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import jaxopt
+
+    solver = jaxopt.LBFGS(fun=lambda x: fn(x, None)[0], maxiter=max_steps, tol=tol)
+    state = solver.init_state(x)
+    update = jax.jit(solver.update)
+    ms = jax.jit(max_step)
+    i, converged = 0, False
+    for i in range(1, max_steps + 1):
+        x_new, state_new = update(x, state)
+        dx = (x_new**ω - x**ω).ω
+        t = float(ms(x, dx))
+        if t <= 1.0 or not np.isfinite(float(fn_j(x_new))):
+            x = (x**ω + (0.8 * min(t, 1.0)) * dx**ω).ω
+            state = solver.init_state(x)
+        else:
+            x, state = x_new, state_new
+        record(i, i, x)
+        if float(state.error) <= tol:
+            converged = True
+            break
+    record(i, i, x, force=True)
+    return x, i, i, converged, history

@@ -26,7 +26,29 @@ from ._jacobian import (
 )
 from ._singular import sampled_singular_values, singular_values, sphere_directions
 from ._dilatation import condition_number, k_bounded_qi_dilatation, k_factor, qc_dilatation, qi_dilatation
-from ._stats import SUMMARY_KEYS, Measurement, bounding_sphere, cell_average, distortion_fields, measure, summarize
+from ._stats import (
+    SUMMARY_KEYS,
+    Measurement,
+    bounding_sphere,
+    cell_average,
+    distortion_fields,
+    is_inverted,
+    measure,
+    summarize,
+)
+from ._energies import ENERGIES, EnergyParams, element_energies, get_energy, lift, smooth_max, tet_energy, vertex_energy
+from ._flips import max_feasible_step
+from ._optimize import SOLVERS, FlipAvoidingBacktracking, OptimizeResult, optimize_map, split_all_boundary_tets, untangle
+from ._domains import cube_mesh, mesh_from_surface_file, tetrahedralize, wave_mesh, wave_radius, wave_surface
+from ._maps import (
+    RadialMapReport,
+    affine_map,
+    ball_map,
+    cube_ball_map,
+    cube_cylinder_map,
+    cylinder_map,
+    mobius_map,
+)
 
 __all__ = [name for name in dir() if not name.startswith("_")]
 __version__ = "0.1.0"

@@ -183,7 +183,7 @@ def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
     return jnp.sum(w * f) / jnp.sum(w)
 
 
-def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None):
+def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None, eps0: float = 1.0):
     """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations)."""
 
     def dets(x):
@@ -200,7 +200,7 @@ def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: 
     fn = lambda x, eps: untangle_energy(rest, param(x) / scale, eps)  # noqa: E731
     solver = optx.LBFGS(rtol=1e-8, atol=1e-10)
     n, dmin = n_inv(x)
-    eps = 1.0
+    eps = eps0
     it = 0
     for it in range(1, max_outer + 1):
         if n == 0:
@@ -268,8 +268,8 @@ def optimize_map(
     meet, which stalls quasi-Newton methods, and the smooth max is within δ/2 of it).
     ``level``: ``vertex`` (Eq. 15 Jacobians, the paper's Eq. 28), ``tet`` or ``both``.
     ``boundary``: ``fixed`` (bitwise) or ``sphere`` (boundary vertices slide on the sphere fitted
-    to the start's boundary). ``progress``: True for a rich display, or a callable taking each
-    history row. Never raises on failure to untangle: the result says so
+    to the start's boundary). ``progress``: True to print progress lines (step, energy, K̄, max K,
+    inverted count) to stderr, or a callable that receives each line. Never raises on failure to untangle: the result says so
     (``untangled=False``, ``n_inverted_after``) and holds the best map found.
     """
     if solver not in SOLVERS:
@@ -348,7 +348,7 @@ def optimize_map(
 
 def _logger(progress):
     if callable(progress):
-        return lambda s: progress({"message": s})
+        return progress
     if progress:
         from rich.console import Console
 

@@ -147,8 +147,18 @@ def bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
         p = p[ConvexHull(p).vertices]
     except (QhullError, ValueError):
         pass  # flat or tiny point sets: use them all
-    c, r2 = miniball.get_bounding_ball(p)
-    return np.asarray(c), float(np.sqrt(r2))
+    # miniball's Welzl recursion solves small linear systems that are singular for some orders of
+    # co-spherical support points (seen on cube→ball images); it randomizes the order, so retry.
+    err = None
+    for seed in range(8):
+        try:
+            c, r2 = miniball.get_bounding_ball(p, rng=np.random.default_rng(seed))
+        except np.linalg.LinAlgError as e:
+            err = e
+            continue
+        c = np.asarray(c)
+        return c, float(np.sqrt(np.max(np.sum((p - c) ** 2, axis=1))))
+    raise VoldistError(f"bounding_sphere: miniball failed on {len(p)} hull points ({err})")
 
 
 @dataclasses.dataclass

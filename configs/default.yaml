@@ -1,0 +1,23 @@
+# The README's main job: a wave domain D_{A,ω} (Eq. 25, built in: no data files), its radial ball
+# map (Eq. 24), and the minimization of ΣK + λC (Eq. 28) over interior vertices, inversion-free.
+name: default
+experiment: optimize
+description: optimization study on an embedded wave domain (A=0.1, ω=10)
+domain:
+  kind: wave
+  amplitude: [0.1]
+  frequency: [10]
+  resolution: 5
+  edge_length: 0.06
+map:
+  kind: ball
+  a: 1.0
+  center: origin
+  radius: 1.0
+optimize:
+  energy: K+lambda*C_smooth
+  lam: 1.0
+  solver: lbfgs
+  max_steps: 300
+  level: vertex
+  split_boundary_tets: true

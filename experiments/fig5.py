@@ -1,0 +1,77 @@
+"""Paper Fig. 5: K̄ and C̄ of the ball map of D_{A,ω} (Eq. 25) against A at fixed ω and against ω
+at fixed A, with fitted trends (linear / quadratic, R²) and the inverted counts."""
+
+import dataclasses
+
+import numpy as np
+
+from voldist_jax._io import write_text
+from voldist_jax._pipeline import make_domain, make_map, measure_cfg, robust_stats
+from voldist_jax._plots import curves
+
+
+@dataclasses.dataclass
+class Params:
+    amplitudes: list = dataclasses.field(default_factory=lambda: [0.025, 0.05, 0.075, 0.1, 0.15, 0.2])
+    fixed_frequency: int = 10
+    frequencies: list = dataclasses.field(default_factory=lambda: [2, 4, 6, 8, 10, 12, 14])
+    fixed_amplitude: float = 0.1
+
+
+def points(cfg):
+    p = cfg.params
+    pairs = [(float(a), int(p.fixed_frequency)) for a in p.amplitudes]
+    pairs += [(float(p.fixed_amplitude), int(w)) for w in p.frequencies]
+    return [{"domain.amplitude": [a], "domain.frequency": [w]} for a, w in dict.fromkeys(pairs)]
+
+
+def run_point(cfg, ctx):
+    mesh = make_domain(cfg.domain)
+    y, rep = make_map(mesh, cfg.map)
+    r = measure_cfg(mesh, y, cfg.measure)
+    s = r.summary
+    return {"A": cfg.domain.amplitude[0], "omega": cfg.domain.frequency[0], "n_tets": mesh.n_tets,
+            "n_vertices": mesh.n_vertices, "n_multi_hit": rep.n_multi_hit, "n_missed": rep.n_missed,
+            **{k: s[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "K_p99", "C_p50", "n_inverted",
+                                 "n_inverted_vertices", "K_tet_mean", "C_tet_mean")}, **robust_stats(r)}  # fmt: skip
+
+
+def fit(x, y, deg):
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    c = np.polyfit(x, y, deg)
+    res = y - np.polyval(c, x)
+    r2 = 1.0 - np.sum(res**2) / max(np.sum((y - y.mean()) ** 2), 1e-300)
+    return c.tolist(), float(r2)
+
+
+def finish(cfg, results, ctx):
+    p = cfg.params
+    ms = [r["metrics"] for r in results]
+    byA = sorted((m for m in ms if m["omega"] == p.fixed_frequency), key=lambda m: m["A"])
+    byW = sorted((m for m in ms if m["A"] == p.fixed_amplitude), key=lambda m: m["omega"])
+    head = {}
+    for label, rows, xkey in (("A", byA, "A"), ("omega", byW, "omega")):
+        x = [m[xkey] for m in rows]
+        if len(x) < 3:
+            continue
+        fits, plotted = {}, {}
+        for q in ("K_mean", "C_mean", "K_median", "C_median"):
+            yv = [m[q] for m in rows]
+            for deg in (1, 2):
+                c, r2 = fit(x, yv, deg)
+                head[f"{q}_vs_{label}_deg{deg}"] = {"coef": c, "R2": r2}
+                if q in ("K_mean", "C_mean"):
+                    xf = np.linspace(min(x), max(x), 50)
+                    plotted[f"{q} deg{deg} fit (R²={r2:.3f})"] = (xf, np.polyval(c, xf))
+            fits[q] = yv
+        curves(ctx.run_dir / f"fig5_vs_{label}.png", x, {"K̄": fits["K_mean"], "C̄": fits["C_mean"],
+               "median K": fits["K_median"], "median C": fits["C_median"]}, xlabel=label,
+               title=("ω = %g" % p.fixed_frequency) if label == "A" else ("A = %g" % p.fixed_amplitude),
+               fits=plotted)  # fmt: skip
+        curves(ctx.run_dir / f"fig5_inverted_vs_{label}.png", x, {"inverted tets": [m["n_inverted"] for m in rows]},
+               xlabel=label, title="inverted tets of the ball map")  # fmt: skip
+    lines = ["A,omega,n_tets,K_mean,C_mean,K_median,C_median,n_inverted"]
+    lines += [f"{m['A']},{m['omega']},{m['n_tets']},{m['K_mean']},{m['C_mean']},{m['K_median']},{m['C_median']},"
+              f"{m['n_inverted']}" for m in ms]  # fmt: skip
+    write_text(ctx.run_dir / "fig5.csv", "\n".join(lines) + "\n")
+    return head

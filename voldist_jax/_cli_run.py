@@ -1,0 +1,32 @@
+"""``voldist run CONFIG.yaml [--set key=value ...] [--out DIR]`` and ``voldist check-config``."""
+
+from __future__ import annotations
+
+
+def _cmd_run(args) -> int:
+    from ._runner import run_experiment
+
+    run_experiment(args.config, args.set or (), out=args.out, progress=not args.quiet)
+    return 0
+
+
+def _cmd_check(args) -> int:
+    from ._runner import load_config
+
+    for c in args.configs:
+        cfg, _ = load_config(c, args.set or ())
+        print(f"{c}: ok ({cfg.experiment}, {len(cfg.sweep) and 'sweep over ' + ', '.join(cfg.sweep) or 'single point'})")
+    return 0
+
+
+def register(sub):
+    p = sub.add_parser("run", help="run an experiment from a config (configs/*.yaml)")
+    p.add_argument("config")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (dotted key)")
+    p.add_argument("--out", default="runs", help="output root (default: runs/)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
+    c = sub.add_parser("check-config", help="validate configs without running them")
+    c.add_argument("configs", nargs="+")
+    c.add_argument("--set", action="append", metavar="KEY=VALUE")
+    c.set_defaults(func=_cmd_check)

@@ -1,0 +1,258 @@
+"""Strict experiment configs: YAML → nested dataclasses; an unknown key is an error naming the valid ones.
+
+A config has the sections ``domain`` (what to mesh), ``map`` (the start map), ``measure``,
+``optimize``, an experiment-specific ``params`` section (schema from the experiment module),
+and ``sweep`` (dotted key → list of values; one run point per combination).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import difflib
+import itertools
+import os
+import typing
+from pathlib import Path
+
+import yaml
+
+from ._errors import ConfigError
+
+
+@dataclasses.dataclass
+class DomainConfig:
+    """kind: ``wave`` (Eq. 25/29, pytetwild), ``cube`` (N³ hexes), ``surface`` (a closed surface file,
+    pytetwild) or ``tets`` (a tet mesh file). Paths may start with ``data:`` (the shared data folder)."""
+
+    kind: str = "wave"
+    amplitude: list = dataclasses.field(default_factory=lambda: [0.1])
+    frequency: list = dataclasses.field(default_factory=lambda: [10.0])
+    resolution: int = 5
+    edge_length: float = 0.05
+    n: int = 8
+    split: int = 6
+    path: typing.Optional[str] = None
+
+
+@dataclasses.dataclass
+class MapConfig:
+    """kind: ``ball`` (Eq. 24), ``cylinder`` (Eq. 23), ``cube-ball``/``cube-cylinder`` (Eq. 22), ``identity``."""
+
+    kind: str = "ball"
+    a: float = 1.0
+    center: typing.Any = "origin"
+    radius: float = 1.0
+    axis: str = "z"
+
+
+@dataclasses.dataclass
+class MeasureConfig:
+    weights: str = "volume"
+    sigma: str = "exact"
+    directions: int = 64
+
+
+@dataclasses.dataclass
+class OptimizeConfig:
+    enabled: bool = True
+    energy: str = "K+lambda*C_smooth"
+    lam: float = 1.0
+    solver: str = "lbfgs"
+    max_steps: int = 300
+    level: str = "vertex"
+    boundary: str = "fixed"
+    split_boundary_tets: bool = True
+    report_every: int = 10
+
+
+@dataclasses.dataclass
+class Config:
+    name: str
+    experiment: str
+    description: str = ""
+    seed: int = 0
+    domain: DomainConfig = dataclasses.field(default_factory=DomainConfig)
+    map: MapConfig = dataclasses.field(default_factory=MapConfig)
+    measure: MeasureConfig = dataclasses.field(default_factory=MeasureConfig)
+    optimize: OptimizeConfig = dataclasses.field(default_factory=OptimizeConfig)
+    params: typing.Any = None
+    sweep: dict = dataclasses.field(default_factory=dict)
+
+
+CHOICES = {
+    "domain.kind": ("wave", "cube", "surface", "tets"),
+    "map.kind": ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity"),
+    "measure.weights": ("volume", "uniform"),
+    "measure.sigma": ("exact", "sampled"),
+    "optimize.level": ("vertex", "tet", "both"),
+    "optimize.boundary": ("fixed", "sphere"),
+    "optimize.solver": ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs"),
+    "map.axis": ("x", "y", "z"),
+    "domain.split": (5, 6),
+}
+
+
+def _unknown(key, valid, where):
+    close = difflib.get_close_matches(key, valid, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigError(f"unknown key {where}{key!r}{hint}; valid keys: {', '.join(valid)}")
+
+
+def _coerce(value, typ, where):
+    origin = typing.get_origin(typ)
+    if typ is typing.Any:
+        return value
+    if origin is typing.Union:  # Optional[X]
+        if value is None:
+            return None
+        (inner,) = [t for t in typing.get_args(typ) if t is not type(None)]
+        return _coerce(value, inner, where)
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if typ is list or origin is list:
+        if not isinstance(value, list):
+            value = [value]
+        return list(value)
+    if typ is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {value!r}")
+        return dict(value)
+    if dataclasses.is_dataclass(typ):
+        return build(typ, value, where + ".")
+    return value
+
+
+def build(cls, data, where: str = ""):
+    """Build dataclass ``cls`` from a mapping, strictly (unknown keys and wrong types are errors)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'config'}: expected a mapping, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    for k in data:
+        if k not in fields:
+            raise _unknown(k, list(fields), where)
+    kwargs = {}
+    for name, f in fields.items():
+        if name in data:
+            kwargs[name] = _coerce(data[name], hints[name], f"{where}{name}")
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"missing required key {where}{name!r}")
+    obj = cls(**kwargs)
+    for key, allowed in CHOICES.items():
+        sect, _, leaf = key.partition(".")
+        if where == f"{sect}." and leaf in fields and getattr(obj, leaf) not in allowed:
+            raise ConfigError(f"{key}: must be one of {list(allowed)}, got {getattr(obj, leaf)!r}")
+    return obj
+
+
+def parse_value(text: str):
+    """A ``--set`` value: YAML scalar/list syntax (``0.5``, ``true``, ``[1, 2]``, ``lbfgs``)."""
+    return yaml.safe_load(text)
+
+
+def apply_override(raw: dict, dotted: str, value):
+    """Set ``raw['a']['b'] = value`` for ``dotted='a.b'`` (creating sections as needed)."""
+    d = raw
+    parts = dotted.split(".")
+    for p in parts[:-1]:
+        if d.get(p) is None:
+            d[p] = {}
+        if not isinstance(d[p], dict):
+            raise ConfigError(f"--set {dotted}: {p!r} is not a section")
+        d = d[p]
+    d[parts[-1]] = value
+
+
+def load_raw(path) -> dict:
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"config not found: {p}")
+    with open(p) as fh:
+        raw = yaml.safe_load(fh) or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: the top level must be a mapping, got {type(raw).__name__}")
+    return raw
+
+
+def resolve(raw: dict, params_cls=None, overrides=()) -> Config:
+    """Apply ``key=value`` overrides to a raw config and validate it (params with ``params_cls``)."""
+    raw = copy.deepcopy(raw)
+    for ov in overrides:
+        if "=" not in ov:
+            raise ConfigError(f"--set expects key=value, got {ov!r}")
+        k, v = ov.split("=", 1)
+        apply_override(raw, k.strip(), parse_value(v))
+    cfg = build(Config, raw)
+    if params_cls is not None:
+        cfg.params = build(params_cls, raw.get("params"), "params.")
+    elif raw.get("params"):
+        raise ConfigError(f"experiment {cfg.experiment!r} takes no params section, got {list(raw['params'])}")
+    for key, values in cfg.sweep.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"sweep.{key}: expected a non-empty list of values, got {values!r}")
+        section, _, leaf = key.partition(".")
+        test = copy.deepcopy(raw)
+        apply_override(test, key, values[0])
+        build(Config, {k: v for k, v in test.items() if k != "params"} | {"params": None})
+        if section == "params" and params_cls is not None:
+            build(params_cls, test.get("params"), "params.")
+    return cfg
+
+
+def sweep_points(cfg: Config) -> list[dict]:
+    """One ``{dotted key: value}`` dict per combination of the sweep values (``[{}]`` without a sweep)."""
+    if not cfg.sweep:
+        return [{}]
+    keys = list(cfg.sweep)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(cfg.sweep[k] for k in keys))]
+
+
+def with_point(cfg: Config, point: dict) -> Config:
+    """A copy of ``cfg`` with a sweep point's values set."""
+    c = copy.deepcopy(cfg)
+    for key, value in point.items():
+        obj = c
+        parts = key.split(".")
+        for p in parts[:-1]:
+            obj = getattr(obj, p)
+        setattr(obj, parts[-1], value)
+    return c
+
+
+def to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def data_dir() -> Path:
+    """The shared data folder: ``$VOLDIST_DATA``, else ``../shared/data`` beside the repository."""
+    env = os.environ.get("VOLDIST_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def resolve_path(path: str) -> Path:
+    """``data:REL`` → the shared data folder / REL (error naming where it looked); else the path itself."""
+    if path.startswith("data:"):
+        p = data_dir() / path[5:]
+        if not p.exists():
+            raise FileNotFoundError(f"{path}: not found under {data_dir()} (set VOLDIST_DATA to the shared data folder)")
+        return p
+    return Path(path)

@@ -1,0 +1,102 @@
+"""Config sections → library calls: build a domain, a start map, measure, optimize, write fields.
+
+Experiments compose these; they hold no logic of their own.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ._config import DomainConfig, MapConfig, MeasureConfig, OptimizeConfig, resolve_path
+from ._errors import ConfigError
+from ._io import fields_for_vtu, read_mesh, write_mesh
+from ._mesh import OrientationNotice, TetMesh
+
+
+def make_domain(d: DomainConfig) -> TetMesh:
+    """The source tet mesh described by a ``domain`` section."""
+    from . import _domains
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OrientationNotice)
+        if d.kind == "cube":
+            return _domains.cube_mesh(d.n, split=d.split)
+        if d.kind == "wave":
+            if len(d.amplitude) != len(d.frequency):
+                raise ConfigError(f"domain: {len(d.amplitude)} amplitudes but {len(d.frequency)} frequencies")
+            return _domains.wave_mesh(list(zip(d.amplitude, d.frequency)), edge_length=d.edge_length,
+                                      resolution=d.resolution)  # fmt: skip
+        if d.path is None:
+            raise ConfigError(f"domain.kind={d.kind!r} needs domain.path")
+        p = resolve_path(d.path)
+        if d.kind == "surface":
+            return _domains.mesh_from_surface_file(p, edge_length=d.edge_length)
+        return read_mesh(p)
+
+
+def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
+    """Translate and scale a mesh so its smallest enclosing sphere is the unit sphere at the origin.
+
+    Then k(D, B³) = 1 (Eq. 21) and the qi dilatations of different shapes are comparable.
+    """
+    from ._stats import bounding_sphere
+
+    c, r = bounding_sphere(mesh.points)
+    return TetMesh((mesh.points - c) / r, mesh.tets, name=mesh.name)
+
+
+def make_map(mesh: TetMesh, m: MapConfig):
+    """The start map of a ``map`` section: (image points, report or None)."""
+    from . import _maps
+
+    center = m.center
+    if isinstance(center, list):
+        center = np.asarray(center, dtype=float)
+    if m.kind == "ball":
+        return _maps.ball_map(mesh, a=m.a, center=center, radius=m.radius, return_report=True)
+    if m.kind == "cylinder":
+        return _maps.cylinder_map(mesh, a=m.a, axis=m.axis, center=center, radius=m.radius, return_report=True)
+    if m.kind == "cube-ball":
+        return _maps.cube_ball_map(mesh.points), None
+    if m.kind == "cube-cylinder":
+        return _maps.cube_cylinder_map(mesh.points), None
+    return mesh.points.copy(), None
+
+
+def measure_cfg(mesh, y, m: MeasureConfig):
+    from ._stats import measure
+
+    return measure(mesh, y, weights=m.weights, sigma=m.sigma, directions=m.directions)
+
+
+def optimize_cfg(mesh, y, o: OptimizeConfig, progress=False):
+    from ._optimize import optimize_map
+
+    return optimize_map(mesh, y, energy=o.energy, lam=o.lam, solver=o.solver, max_steps=o.max_steps, level=o.level,
+                        boundary=o.boundary, split_boundary_tets=o.split_boundary_tets,
+                        report_every=o.report_every, progress=progress)  # fmt: skip
+
+
+def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):
+    """The image mesh with K, C, H, σ, det per vertex and per tet (and the source positions)."""
+    pdata, cdata = fields_for_vtu(measurement.fields)
+    pdata["source_position"] = mesh.points
+    pdata.update(extra_point or {})
+    return write_mesh(path, y, mesh.tets, pdata, cdata)
+
+
+def robust_stats(measurement) -> dict:
+    """Statistics insensitive to a few huge values: medians, trimmed (p99) cell means, log-means."""
+    f = measurement.fields
+    ok = ~f["inverted_v"] & np.isfinite(f["K_v"])
+    out = {}
+    for q in ("K", "C"):
+        v = f[f"{q}_v"][ok]
+        cut = np.percentile(v, 99)
+        keep = v <= cut
+        out[f"{q}_median"] = float(np.median(v))
+        out[f"{q}_trimmed_mean"] = float(np.mean(v[keep]))
+        out[f"{q}_log_mean"] = float(np.exp(np.mean(np.log(v))))
+    return out

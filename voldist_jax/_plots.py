@@ -1,0 +1,149 @@
+"""Pictures: distribution histograms, curves with fits, scatter planes, cross-sections, energy curves.
+
+Every function writes one PNG (atomically) and returns its path. Matplotlib's Agg backend.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._io import atomic_path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path):
+    plt = _plt()
+    atomic_path(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"))
+    plt.close(fig)
+    return path
+
+
+def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", "H")):
+    """One histogram panel per quantity; ``series`` maps a label to {quantity: values}.
+
+    Non-finite values (inverted elements) are left out and counted in the legend.
+    """
+    plt = _plt()
+    qs = list(next(iter(series.values())).keys())
+    fig, axes = plt.subplots(1, len(qs), figsize=(3.2 * len(qs), 3.0))
+    axes = np.atleast_1d(axes)
+    for ax, q in zip(axes, qs):
+        for label, d in series.items():
+            v = np.asarray(d[q], dtype=float)
+            fin = v[np.isfinite(v)]
+            if fin.size == 0:
+                continue
+            logx = q in log_keys and fin.min() > 0 and fin.max() / fin.min() > 20
+            bins = np.geomspace(fin.min(), fin.max(), 50) if logx else 50
+            ax.hist(fin, bins=bins, histtype="step", label=f"{label}" + (f" ({v.size - fin.size} inf)" if fin.size < v.size else ""))
+            if logx:
+                ax.set_xscale("log")
+        ax.set_title(q)
+        ax.set_yscale("log")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def curves(path, x, ys: dict, xlabel: str, ylabel: str = "", title: str = "", fits: dict | None = None):
+    """Lines of ``ys`` (label → values) against ``x``; ``fits`` adds dashed fitted curves (label → (xf, yf))."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.8, 3.4))
+    for label, y in ys.items():
+        ax.plot(x, y, "o-", label=label)
+    for label, (xf, yf) in (fits or {}).items():
+        ax.plot(xf, yf, "--", lw=1, label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", groups: dict | None = None):
+    """Named points in a plane (paper Fig. 6), coloured by group."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.8, 4.0))
+    groups = groups or {k: "" for k in points}
+    colours = {g: f"C{i}" for i, g in enumerate(dict.fromkeys(groups.values()))}
+    for name, (x, y) in points.items():
+        g = groups.get(name, "")
+        ax.scatter([x], [y], color=colours[g], label=g if g else None)
+        ax.annotate(name, (x, y), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    h, lab = ax.get_legend_handles_labels()
+    uniq = dict(zip(lab, h))
+    if uniq:
+        ax.legend(uniq.values(), uniq.keys(), fontsize=7)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def matrix_plot(path, names, mat, title=""):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(0.5 * len(names) + 2, 0.5 * len(names) + 1.5))
+    im = ax.imshow(mat, cmap="viridis")
+    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
+    ax.set_yticks(range(len(names)), names, fontsize=7)
+    fig.colorbar(im, ax=ax)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None = None, title="", label="K", log=True):
+    """Tets cut by the plane x_axis = offset, drawn in the other two coordinates of the source and the image.
+
+    Each cut tet is drawn at its centroid's projection, coloured by ``tet_values`` (paper Fig. 2 c–f).
+    """
+    plt = _plt()
+    from matplotlib.colors import LogNorm
+
+    p = mesh.points[mesh.tets]
+    c0 = float(np.median(mesh.points[:, axis])) if offset is None else offset
+    lo, hi = p[..., axis].min(1), p[..., axis].max(1)
+    cut = (lo <= c0) & (hi >= c0)
+    other = [i for i in range(3) if i != axis]
+    v = np.asarray(tet_values, dtype=float)[cut]
+    fin = np.isfinite(v)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.8))
+    norm = LogNorm(vmin=max(1.0, np.nanmin(v[fin])), vmax=max(1.01, np.nanpercentile(v[fin], 99))) if log and fin.any() else None
+    for ax, pts, name in ((axes[0], mesh.points, "source"), (axes[1], np.asarray(y), "image")):
+        cen = pts[mesh.tets[cut]].mean(1)
+        sc = ax.scatter(cen[fin, other[0]], cen[fin, other[1]], c=v[fin], s=4, cmap="inferno", norm=norm)
+        ax.scatter(cen[~fin, other[0]], cen[~fin, other[1]], c="cyan", s=6, marker="x", label="inverted")
+        ax.set_aspect("equal")
+        ax.set_title(f"{name}: plane {'xyz'[axis]} = {c0:.3g}")
+        ax.set_xlabel("xyz"[other[0]])
+        ax.set_ylabel("xyz"[other[1]])
+    fig.colorbar(sc, ax=axes, label=label)
+    if (~fin).any():
+        axes[1].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def energy_curve(path, history: list, title=""):
+    """Energy and max K against step (log scale) from an optimizer history."""
+    plt = _plt()
+    rows = [h for h in history if "step" in h]
+    fig, ax = plt.subplots(figsize=(4.8, 3.4))
+    s = [h["step"] for h in rows]
+    ax.semilogy(s, [h["energy"] for h in rows], label="energy")
+    ax.semilogy(s, [h["K_max"] for h in rows], label="max K")
+    ax.semilogy(s, [h["K_mean"] for h in rows], label="K̄")
+    ax.set_xlabel("step")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    return _save(fig, path)

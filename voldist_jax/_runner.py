@@ -1,0 +1,144 @@
+"""``voldist run``: load a strict config, run its experiment's points (cached), write a run folder.
+
+An experiment is a file ``experiments/<name>.py`` that defines
+``run_point(cfg, ctx) -> dict`` (metrics of one point; may write files into ``ctx.point_dir``),
+optionally ``Params`` (a dataclass: the schema of the config's ``params`` section) and
+``finish(cfg, results, ctx) -> dict`` (tables and plots over all points; headline metrics) and
+``points(cfg) -> list[dict]`` (run points as dotted-key overrides; default: the config's sweep).
+
+Each run writes ``<out>/<name>/<timestamp>/`` with ``config.yaml`` (resolved), ``metrics.json``,
+``points.csv`` and whatever the experiment writes (CSV, PNG, VTU). Finished points are kept in
+``<out>/<name>/points/<hash>/`` and not recomputed when a run is repeated or resumed after an
+interruption.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import datetime
+import hashlib
+import importlib.util
+import io
+import json
+import os
+import shutil
+from pathlib import Path
+
+import yaml
+
+from ._config import Config, load_raw, resolve, sweep_points, to_dict, with_point
+from ._errors import ConfigError
+from ._io import write_text
+from ._report import _clean, write_json
+
+
+@dataclasses.dataclass
+class Context:
+    run_dir: Path
+    point_dir: Path | None
+    log: object
+    quick: bool = False
+
+
+def experiments_dir(config_path=None) -> Path:
+    env = os.environ.get("VOLDIST_EXPERIMENTS")
+    cands = [Path(env)] if env else []
+    if config_path is not None:
+        cands.append(Path(config_path).resolve().parent.parent / "experiments")
+    cands.append(Path(__file__).resolve().parents[1] / "experiments")
+    for c in cands:
+        if c.is_dir():
+            return c
+    raise ConfigError(f"no experiments folder found (looked in {[str(c) for c in cands]}; set VOLDIST_EXPERIMENTS)")
+
+
+def load_experiment(name: str, config_path=None):
+    d = experiments_dir(config_path)
+    f = d / f"{name}.py"
+    if not f.exists():
+        avail = sorted(p.stem for p in d.glob("*.py") if not p.stem.startswith("_"))
+        raise ConfigError(f"unknown experiment {name!r}; available in {d}: {avail}")
+    spec = importlib.util.spec_from_file_location(f"voldist_experiments.{name}", f)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if not hasattr(mod, "run_point"):
+        raise ConfigError(f"experiment file {f} defines no run_point(cfg, ctx)")
+    return mod
+
+
+def load_config(path, overrides=()) -> tuple[Config, object]:
+    """Validate a config file (with ``--set`` overrides) against the schema and its experiment's params."""
+    raw = load_raw(path)
+    if "experiment" not in raw:
+        raise ConfigError(f"{path}: missing required key 'experiment'")
+    for ov in overrides:
+        if ov.startswith("experiment="):
+            raw["experiment"] = ov.split("=", 1)[1]
+    mod = load_experiment(str(raw["experiment"]), path)
+    return resolve(raw, getattr(mod, "Params", None), overrides), mod
+
+
+def point_key(cfg: Config) -> str:
+    d = to_dict(cfg)
+    d.pop("sweep", None)
+    d.pop("description", None)
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _table_csv(rows: list[dict]) -> str:
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k) for k in keys})
+    return buf.getvalue()
+
+
+def run_experiment(config_path, overrides=(), out=None, progress: bool = True, quick: bool = False) -> Path:
+    """Run a config; return the run folder."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    cfg, mod = load_config(config_path, overrides)
+    con = Console(stderr=True, quiet=not progress)
+    root = Path(out or "runs") / cfg.name
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    run_dir = root / stamp
+    run_dir.mkdir(parents=True, exist_ok=False)
+    write_text(run_dir / "config.yaml", yaml.safe_dump(_clean(to_dict(cfg)), sort_keys=False))
+    points = mod.points(cfg) if hasattr(mod, "points") else sweep_points(cfg)
+    results = []
+    con.print(f"[bold]{cfg.name}[/bold] ({cfg.experiment}): {len(points)} point(s) → {run_dir}")
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=con, disable=not progress) as bar:  # fmt: skip
+        task = bar.add_task(cfg.name, total=len(points))
+        for point in points:
+            pcfg = with_point(cfg, point)
+            key = point_key(pcfg)
+            pdir = root / "points" / key
+            done = pdir / "metrics.json"
+            label = ", ".join(f"{k}={v}" for k, v in point.items()) or "single point"
+            if done.exists():
+                metrics = json.loads(done.read_text())
+                con.print(f"  {label}: cached ({pdir})")
+            else:
+                pdir.mkdir(parents=True, exist_ok=True)
+                bar.update(task, description=f"{cfg.name}: {label}")
+                metrics = mod.run_point(pcfg, Context(run_dir, pdir, con.print, quick))
+                metrics = {"point": point, **metrics}
+                write_json(done, metrics)
+            results.append({"point": point, "key": key, "dir": str(pdir), "metrics": metrics})
+            for f in pdir.iterdir():
+                if f.name != "metrics.json" and f.is_file():
+                    dest = run_dir / (f"{key}-{f.name}" if len(points) > 1 else f.name)
+                    shutil.copy2(f, dest)
+            bar.advance(task)
+    rows = [{**r["point"], **{k: v for k, v in r["metrics"].items() if not isinstance(v, (dict, list))}} for r in results]
+    write_text(run_dir / "points.csv", _table_csv(rows))
+    headline = mod.finish(cfg, results, Context(run_dir, None, con.print, quick)) if hasattr(mod, "finish") else {}
+    write_json(run_dir / "metrics.json", {"name": cfg.name, "experiment": cfg.experiment, "headline": headline,
+                                          "points": [r["metrics"] for r in results]})  # fmt: skip
+    con.print(f"wrote {run_dir}")
+    return run_dir

@@ -7,8 +7,8 @@ domain:
   kind: wave
   amplitude: [0.1]
   frequency: [10]
-  resolution: 5
-  edge_length: 0.06
+  resolution: 4
+  edge_length: 0.08
 map:
   kind: ball
   a: 1.0
@@ -21,3 +21,4 @@ optimize:
   max_steps: 300
   level: vertex
   split_boundary_tets: true
+  boundary: sphere      # boundary vertices slide on the sphere (fixed: bitwise as the ball map put them)

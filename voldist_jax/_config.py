@@ -96,7 +96,7 @@ CHOICES = {
 def _unknown(key, valid, where):
     close = difflib.get_close_matches(key, valid, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return ConfigError(f"unknown key {where}{key!r}{hint}; valid keys: {', '.join(valid)}")
+    return ConfigError(f"unknown key {where + str(key)!r}{hint}; valid keys: {', '.join(valid)}")
 
 
 def _coerce(value, typ, where):

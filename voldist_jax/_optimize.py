@@ -219,6 +219,92 @@ def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: 
     return x, n, it
 
 
+def _ring_lp(y, tets_ring, v, box):
+    """Best position of vertex ``v`` with its ring's other vertices fixed: maximize the smallest
+    normalized det over the ring (a 4-variable LP: det is affine in v's position)."""
+    from scipy.optimize import linprog
+
+    a_rows, b_rows = [], []
+    def det_at(q, j, pos):
+        q = q.copy()
+        q[j] = pos
+        return np.linalg.det(np.stack([q[1] - q[0], q[2] - q[0], q[3] - q[0]]))
+
+    for t in tets_ring:
+        j = int(np.flatnonzero(t == v)[0])
+        q = y[t]
+        h = det_at(q, j, np.zeros(3))  # det is affine in the vertex position: g·p + h, exactly
+        g = np.array([det_at(q, j, e) - h for e in np.eye(3)])
+        scale = np.linalg.norm(g) + 1e-300
+        a_rows.append(np.r_[-g / scale, 1.0])  # t <= (g·p + h)/|g|: signed distance to the face plane
+        b_rows.append(h / scale)
+    lo, hi = box
+    res = linprog(c=[0, 0, 0, -1.0], A_ub=np.array(a_rows), b_ub=np.array(b_rows),
+                  bounds=[(lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]), (None, None)], method="highs")  # fmt: skip
+    return (res.x[:3], res.x[3]) if res.status == 0 else (None, -np.inf)
+
+
+def _slide_on_sphere(y, ring, v, sphere, rng, n_cand=400):
+    """Best of random positions of boundary vertex ``v`` on the sphere near its own (ring min det)."""
+    c, r = sphere
+    u = (y[v] - c) / np.linalg.norm(y[v] - c)
+    spread = np.linalg.norm(y[np.unique(ring)] - y[v], axis=1).max() / r
+    cand = u + spread * rng.uniform(-1, 1, size=(n_cand, 3)) * rng.uniform(0, 1, size=(n_cand, 1))
+    cand = c + r * cand / np.linalg.norm(cand, axis=1, keepdims=True)
+    best, best_val = y[v].copy(), signed_volumes(y, ring).min()
+    for p in cand:
+        y[v] = p
+        val = signed_volumes(y, ring).min()
+        if val > best_val:
+            best, best_val = p.copy(), val
+    y[v] = best
+    return best_val
+
+
+def local_untangle(mesh: TetMesh, y: np.ndarray, movable: np.ndarray, passes: int = 5, log=None, sphere=None):
+    """Reposition single vertices of inverted tets, one at a time, a few passes.
+
+    Free (interior) vertices: a small LP maximizes the smallest det of the vertex's ring with the
+    other vertices fixed. With ``sphere=(centre, radius)``, boundary vertices of inverted tets
+    may also move on that sphere (best of random nearby positions). Returns (points, n_inverted).
+    """
+    rng = np.random.default_rng(0)
+    y = np.array(y, dtype=np.float64)
+    t2v = [[] for _ in range(mesh.n_vertices)]
+    for i, t in enumerate(mesh.tets):
+        for v in t:
+            t2v[v].append(i)
+    for p in range(passes):
+        inv = np.flatnonzero(signed_volumes(y, mesh.tets) <= 0)
+        if inv.size == 0:
+            break
+        verts = [v for v in np.unique(mesh.tets[inv]) if movable[v] or sphere is not None]
+        moved = 0
+        for v in verts:
+            ring = mesh.tets[t2v[v]]
+            before = signed_volumes(y, ring).min()
+            if not movable[v]:
+                moved += int(_slide_on_sphere(y, ring, v, sphere, rng) > before)
+                continue
+            pts = y[np.unique(ring)]
+            pad = 0.5 * np.ptp(pts, axis=0).max()
+            pos, t = _ring_lp(y, ring, v, (pts.min(0) - pad, pts.max(0) + pad))
+            if pos is None:
+                continue
+            old = y[v].copy()
+            y[v] = pos
+            if signed_volumes(y, ring).min() <= before:
+                y[v] = old
+            else:
+                moved += 1
+        n = int((signed_volumes(y, mesh.tets) <= 0).sum())
+        if log:
+            log(f"local untangle pass {p + 1}: moved {moved} vertices, inverted {n}")
+        if moved == 0:
+            break
+    return y, int((signed_volumes(y, mesh.tets) <= 0).sum())
+
+
 # --------------------------------------------------------------------------- driver
 @dataclasses.dataclass
 class OptimizeResult:
@@ -256,7 +342,8 @@ def optimize_map(
     level: str = "vertex",
     boundary: str = "fixed",
     split_boundary_tets: bool = False,
-    untangle_steps: int = 40,
+    untangle_steps: int = 20,
+    untangle_eps0: float = 0.01,
     report_every: int = 10,
     progress: bool | Callable = False,
     delta: float = 1e-2,
@@ -291,6 +378,11 @@ def optimize_map(
     if n_allb and not n_split:
         log(f"note: {n_allb} tets have all four vertices on the boundary; with a fixed boundary they cannot change "
             "(use split_boundary_tets / --split-boundary-tets)")  # fmt: skip
+    inv_allb = int(np.sum(signed_volumes(y0, source.tets[source.all_boundary_tets]) <= 0)) if n_allb else 0
+    if inv_allb:
+        log(f"{inv_allb} of the {n_allb} all-boundary tets are inverted in the start map: no interior move can fix "
+            "them" + (" (boundary vertices will slide on the sphere)" if boundary == "sphere" else
+                      "; boundary='sphere' lets their vertices slide"))  # fmt: skip
     rest = rest_geometry(mesh, dtype=jnp.float64)
     free = np.flatnonzero(~mesh.is_boundary_vertex)
     bnd = mesh.boundary_vertices
@@ -307,11 +399,44 @@ def optimize_map(
     history: list = []
     untangled, it_unt = True, 0
     if n_inv_start > 0:
-        log(f"start map inverts {n_inv_start} tets: untangling (Garanzha et al. 2021)")
+        log(f"start map inverts {n_inv_start} tets: untangling (Garanzha et al. 2021, then local LP repair)")
         if free.size == 0:
             untangled = False
         else:
-            x, n_left, it_unt = untangle(rest, param, x, scale, max_outer=untangle_steps, log=log)
+            # untangle with the boundary fixed (also in sphere mode: sliding while tangled folds the boundary)
+            pfix = MapParam(param.y0, param.free, param.bnd, param.centre, param.radius, False)
+            xi = {"interior": x["interior"]}
+            sph = (c, r) if boundary == "sphere" else None
+
+            def repair(xi, xb):
+                """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
+                yl = np.array(pfix(xi))
+                if xb is not None:
+                    yl[bnd] = np.asarray(c + r * xb / np.linalg.norm(xb, axis=1, keepdims=True))
+                yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
+                if n and sph is not None:
+                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log, sphere=sph, passes=10)
+                xb = jnp.asarray(yl[bnd]) - param.centre if sph is not None else None
+                return {"interior": jnp.asarray(yl[free])}, xb, n
+
+            xb = x.get("boundary")
+            xi, xb, n_left = repair(xi, xb)
+            for rnd in range(3 if n_left else 0):
+                if xb is not None:  # untangle globally with the (slid) boundary held fixed
+                    yb = np.array(param.y0)
+                    yb[bnd] = np.asarray(c + r * xb / np.linalg.norm(xb, axis=1, keepdims=True))
+                    pfix = MapParam(jnp.asarray(yb), param.free, param.bnd, param.centre, param.radius, False)
+                xi, n_left, k = untangle(rest, pfix, xi, scale, max_outer=untangle_steps if rnd == 0 else 10,
+                                         log=log, eps0=untangle_eps0)  # fmt: skip
+                it_unt += k
+                if n_left == 0:
+                    break
+                xi, xb, n_left = repair(xi, xb)
+                if n_left == 0:
+                    break
+            if xb is not None:
+                x["boundary"] = xb
+            x = {**x, "interior": xi["interior"]}
             untangled = n_left == 0
             if not untangled:
                 log(f"could not untangle: {n_left} tets still inverted after {it_unt} rounds")

@@ -42,7 +42,12 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
             if fin.size == 0:
                 continue
             logx = q in log_keys and fin.min() > 0 and fin.max() / fin.min() > 20
-            bins = np.geomspace(fin.min(), fin.max(), 50) if logx else 50
+            lo, hi = fin.min(), fin.max()
+            if hi - lo <= 1e-9 * max(abs(hi), 1.0):  # constant data: one bin around the value
+                bins = np.array([lo - 0.5e-3 * max(abs(lo), 1.0), hi + 0.5e-3 * max(abs(hi), 1.0)])
+                logx = False
+            else:
+                bins = np.geomspace(lo, hi, 50) if logx else np.linspace(lo, hi, 51)
             ax.hist(fin, bins=bins, histtype="step", label=f"{label}" + (f" ({v.size - fin.size} inf)" if fin.size < v.size else ""))
             if logx:
                 ax.set_xscale("log")

@@ -1,0 +1,19 @@
+# Optimization study with a λ sweep: wave domain → ball map → ΣK + λC (Eq. 28), boundary fixed.
+name: optimize
+experiment: optimize
+domain:
+  kind: wave
+  amplitude: [0.1]
+  frequency: [10]
+  resolution: 4
+  edge_length: 0.08
+map:
+  kind: ball
+optimize:
+  energy: K+lambda*C_smooth
+  solver: lbfgs
+  max_steps: 300
+  boundary: fixed
+  split_boundary_tets: true
+sweep:
+  optimize.lam: [0.25, 1.0, 4.0]

@@ -1,0 +1,100 @@
+"""Paper Fig. 6: Sumner cat and lion poses as volumes, mapped to the ball, placed in the (K̄, C̄)
+plane with distance matrices — for the paper's means, robust statistics, and the optimized map
+(an upper estimate of the qc coefficient K(D, B³), Eq. 18). Measures which descriptor separates
+the two animals (intra- vs inter-animal distances, leave-one-out nearest neighbour)."""
+
+import dataclasses
+
+import numpy as np
+
+from voldist_jax._config import DomainConfig
+from voldist_jax._io import write_text
+from voldist_jax._pipeline import (
+    make_domain,
+    make_map,
+    measure_cfg,
+    normalize_to_unit_sphere,
+    optimize_cfg,
+    robust_stats,
+    write_fields_vtu,
+)
+from voldist_jax._plots import matrix_plot, scatter_plane
+
+
+@dataclasses.dataclass
+class Params:
+    shapes: dict = dataclasses.field(default_factory=lambda: {
+        f"{a}-{p}": f"data:surfaces/sumner-{a}/{a}-{p}.obj" for a in ("cat", "lion")
+        for p in ("reference", "01", "02", "03")})  # fmt: skip
+    edge_length: float = 0.04
+    optimize: bool = True
+
+
+def points(cfg):
+    return [{"params.shapes": {name: path}} for name, path in cfg.params.shapes.items()]
+
+
+def run_point(cfg, ctx):
+    ((name, path),) = cfg.params.shapes.items()
+    mesh = normalize_to_unit_sphere(make_domain(DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length)))
+    y, rep = make_map(mesh, cfg.map)
+    ctx.log(f"{name}: {mesh.n_vertices} vertices, {mesh.n_tets} tets; " + rep.lines()[-1].strip())
+    r = measure_cfg(mesh, y, cfg.measure)
+    s = r.summary
+    out = {"shape": name, "animal": name.split("-")[0], "n_tets": mesh.n_tets, "n_multi_hit": rep.n_multi_hit,
+           "ball": {k: s[k] for k in ("K_mean", "C_mean", "K_p50", "C_p50", "n_inverted")} | robust_stats(r)}  # fmt: skip
+    write_fields_vtu(ctx.point_dir / f"{name}_ball.vtu", mesh, y, r)
+    if cfg.params.optimize:
+        res = optimize_cfg(mesh, y, cfg.optimize, progress=ctx.log)
+        ro = measure_cfg(res.mesh, res.points, cfg.measure)
+        so = ro.summary
+        out["optimized"] = {k: so[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "C_p50", "n_inverted")} | \
+            robust_stats(ro) | {"untangled": res.untangled, "steps": res.steps}  # fmt: skip
+        write_fields_vtu(ctx.point_dir / f"{name}_optimized.vtu", res.mesh, res.points, ro)
+    return out
+
+
+DESCRIPTORS = {
+    "paper means (ball map)": ("ball", "K_mean", "C_mean"),
+    "medians (ball map)": ("ball", "K_median", "C_median"),
+    "log-means (ball map)": ("ball", "K_log_mean", "C_log_mean"),
+    "means (optimized map)": ("optimized", "K_mean", "C_mean"),
+    "medians (optimized map)": ("optimized", "K_median", "C_median"),
+}
+
+
+def separation(names, animals, X):
+    """Distances in the plane (log coordinates: dilatations are ratios); intra/inter means and 1-NN accuracy."""
+    L = np.log(np.asarray(X, float))
+    D = np.linalg.norm(L[:, None] - L[None], axis=-1)
+    same = np.equal.outer(animals, animals)
+    off = ~np.eye(len(names), dtype=bool)
+    intra, inter = D[same & off].mean(), D[~same].mean()
+    nn = np.where(off, D, np.inf).argmin(1)
+    acc = float(np.mean(np.asarray(animals)[nn] == np.asarray(animals)))
+    return D, {"intra_mean": float(intra), "inter_mean": float(inter), "ratio_inter_intra": float(inter / intra),
+               "nn_accuracy": acc}  # fmt: skip
+
+
+def finish(cfg, results, ctx):
+    ms = [r["metrics"] for r in results]
+    names = [m["shape"] for m in ms]
+    animals = [m["animal"] for m in ms]
+    head = {}
+    for label, (sect, kx, ky) in DESCRIPTORS.items():
+        if not all(sect in m for m in ms):
+            continue
+        X = [(m[sect][kx], m[sect][ky]) for m in ms]
+        D, sep = separation(names, animals, X)
+        head[label] = sep | {"points": dict(zip(names, X))}
+        tag = label.replace(" ", "_").replace("(", "").replace(")", "")
+        scatter_plane(ctx.run_dir / f"plane_{tag}.png", dict(zip(names, X)), xlabel=kx, ylabel=ky,
+                      title=f"{label}: inter/intra = {sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}",
+                      groups=dict(zip(names, animals)))  # fmt: skip
+        matrix_plot(ctx.run_dir / f"distances_{tag}.png", names, D, title=f"distances: {label}")
+        write_text(ctx.run_dir / f"distances_{tag}.csv", ",".join(["shape"] + names) + "\n" + "".join(
+            ",".join([n] + [f"{v:.6g}" for v in row]) + "\n" for n, row in zip(names, D)))  # fmt: skip
+    if head:
+        best = max(head, key=lambda k: (head[k]["nn_accuracy"], head[k]["ratio_inter_intra"]))
+        head["best_descriptor"] = best
+    return head

@@ -1,0 +1,117 @@
+"""Configs are strict; every shipped config validates; a tiny variant of each experiment runs end to end."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from voldist_jax import ConfigError
+from voldist_jax._runner import load_config, run_experiment
+from voldist_jax.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.stem for p in CONFIGS])
+def test_every_shipped_config_validates(path):
+    cfg, mod = load_config(path)
+    assert cfg.name and hasattr(mod, "run_point")
+
+
+@pytest.mark.parametrize("override,msg", [
+    ("optimize.lamda=2", "unknown key 'optimize.lamda' (did you mean 'lam'?)"),
+    ("domain.kind=torus", "domain.kind: must be one of"),
+    ("optimize.max_steps=ten", "expected an integer"),
+    ("bogus=1", "unknown key 'bogus'"),
+    ("params.nn=[1]", "unknown key 'params.nn' (did you mean 'n'?)"),
+])  # fmt: skip
+def test_strict_errors_name_valid_keys(override, msg):
+    with pytest.raises(ConfigError, match=re.escape(msg)):
+        load_config(REPO / "configs" / "fig1.yaml", [override])
+
+
+def test_unknown_key_in_file(tmp_path):
+    (tmp_path / "c.yaml").write_text("name: x\nexperiment: fig1\nmesure: {}\n")
+    with pytest.raises(ConfigError, match="did you mean 'measure'"):
+        load_config(tmp_path / "c.yaml")
+    (tmp_path / "d.yaml").write_text("name: x\nexperiment: nope\n")
+    with pytest.raises(ConfigError, match="unknown experiment 'nope'"):
+        load_config(tmp_path / "d.yaml")
+
+
+def _metrics(run_dir):
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+def test_tiny_optimize_sweep_and_resume(tmp_path):
+    sets = ["domain.kind=cube", "domain.n=3", "map.kind=cube-ball", "optimize.max_steps=5", "optimize.report_every=1",
+            "sweep={optimize.lam: [0.5, 2.0]}"]  # fmt: skip
+    run = run_experiment(REPO / "configs" / "optimize.yaml", sets, out=tmp_path, progress=False)
+    m = _metrics(run)
+    assert len(m["points"]) == 2 and all(p["after"]["n_inverted"] == 0 for p in m["points"])
+    for f in ("config.yaml", "points.csv", "sweep.png"):
+        assert (run / f).exists(), f
+    assert list(run.glob("*-after.vtu")) and list(run.glob("*-energy.png"))
+    # a second (or resumed) run reuses finished points: their metrics files are not rewritten
+    done = sorted((tmp_path / "optimize" / "points").glob("*/metrics.json"))
+    stamps = [p.stat().st_mtime_ns for p in done]
+    done[1].unlink()  # as if the run had been interrupted before the second point finished
+    run2 = run_experiment(REPO / "configs" / "optimize.yaml", sets, out=tmp_path, progress=False)
+    assert done[0].stat().st_mtime_ns == stamps[0] and done[1].exists()
+    assert run2 != run and len(_metrics(run2)["points"]) == 2
+
+
+def test_tiny_default_wave_via_cli(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    rc = main(["run", str(REPO / "configs" / "default.yaml"), "--out", str(tmp_path), "--quiet",
+               "--set", "domain.resolution=2", "--set", "domain.edge_length=0.3", "--set", "optimize.max_steps=5"])  # fmt: skip
+    assert rc == 0
+    (run,) = (tmp_path / "default").glob("2*")
+    p = _metrics(run)["points"][0]
+    assert p["after"]["n_inverted"] == 0 and p["n_tets"] > 0
+
+
+def test_tiny_fig1(tmp_path):
+    run = run_experiment(REPO / "configs" / "fig1.yaml", ["params.n=[2, 3]"], out=tmp_path, progress=False)
+    h = _metrics(run)["headline"]
+    assert h["cube-ball_N3"]["n_inverted"] == 0 and h["cube-ball_N3"]["K_mean"] > 1
+    assert (run / "refinement.png").exists() and (run / "distributions_N3.png").exists()
+
+
+def test_tiny_fig2(tmp_path, data):
+    data("tets/qc_tool/bunny_attributes.t")
+    run = run_experiment(REPO / "configs" / "fig2.yaml", ["params.a=[1.0, 2.0]"], out=tmp_path, progress=False)
+    h = _metrics(run)["headline"]
+    assert h["a=1"]["n_inverted"] > 0  # the bunny is not star-shaped about its bbox centre
+    assert (run / "section_a2.png").exists()
+
+
+def test_tiny_fig5(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    run = run_experiment(REPO / "configs" / "fig5.yaml", [
+        "domain.resolution=2", "domain.edge_length=0.3", "params.amplitudes=[0.05, 0.1, 0.15]",
+        "params.frequencies=[2, 3]", "params.fixed_frequency=2", "params.fixed_amplitude=0.1"],
+        out=tmp_path, progress=False)  # fmt: skip
+    h = _metrics(run)["headline"]
+    assert "C_mean_vs_A_deg1" in h and (run / "fig5_vs_A.png").exists() and (run / "fig5.csv").exists()
+
+
+def test_tiny_fig6(tmp_path, data, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    data("surfaces/sumner-cat/cat-reference.obj")
+    shapes = ("params.shapes={cat-reference: data:surfaces/sumner-cat/cat-reference.obj, "
+              "cat-01: data:surfaces/sumner-cat/cat-01.obj, lion-reference: data:surfaces/sumner-lion/lion-reference.obj}")
+    run = run_experiment(REPO / "configs" / "fig6.yaml", [shapes, "params.edge_length=0.15", "optimize.max_steps=3"],
+                         out=tmp_path, progress=False)  # fmt: skip
+    h = _metrics(run)["headline"]
+    assert "best_descriptor" in h and (run / "plane_paper_means_ball_map.png").exists()
+
+
+def test_notebook_executes():
+    import nbclient
+    import nbformat
+
+    nb = nbformat.read(REPO / "experiments" / "differentiable_loss.ipynb", as_version=4)
+    nbclient.NotebookClient(nb, timeout=600, kernel_name="python3").execute()

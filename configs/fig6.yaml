@@ -5,9 +5,9 @@ map:
   kind: ball
   center: centroid
 optimize:
-  max_steps: 150
+  max_steps: 100
   boundary: sphere
   split_boundary_tets: true
 params:
-  edge_length: 0.04
+  edge_length: 0.08
   optimize: true

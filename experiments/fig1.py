@@ -45,4 +45,5 @@ def finish(cfg, results, ctx):
         ys[f"C̄ {kind}"] = [m[f"{kind}_N{n}"]["C_mean"] for n in ns]
         ys[f"median K {kind}"] = [m[f"{kind}_N{n}"]["K_median"] for n in ns]
     curves(ctx.run_dir / "refinement.png", ns, ys, xlabel="N (hexes per side)", title="cube maps under refinement")
-    return {k: {q: v[q] for q in ("K_mean", "C_mean", "K_median", "K_max", "n_inverted")} for k, v in m.items()}
+    return {k: {q: v[q] for q in ("K_mean", "C_mean", "K_median", "K_max", "n_inverted")} for k, v in m.items()
+            if k.endswith(tuple(f"_N{n}" for n in ns))}  # fmt: skip

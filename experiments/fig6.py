@@ -69,10 +69,11 @@ def separation(names, animals, X):
     D = np.linalg.norm(L[:, None] - L[None], axis=-1)
     same = np.equal.outer(animals, animals)
     off = ~np.eye(len(names), dtype=bool)
-    intra, inter = D[same & off].mean(), D[~same].mean()
+    intra = float(D[same & off].mean()) if (same & off).any() else float("nan")
+    inter = float(D[~same].mean()) if (~same).any() else float("nan")
     nn = np.where(off, D, np.inf).argmin(1)
     acc = float(np.mean(np.asarray(animals)[nn] == np.asarray(animals)))
-    return D, {"intra_mean": float(intra), "inter_mean": float(inter), "ratio_inter_intra": float(inter / intra),
+    return D, {"intra_mean": intra, "inter_mean": inter, "ratio_inter_intra": inter / intra if intra > 0 else float("nan"),
                "nn_accuracy": acc}  # fmt: skip
 
 
@@ -95,6 +96,6 @@ def finish(cfg, results, ctx):
         write_text(ctx.run_dir / f"distances_{tag}.csv", ",".join(["shape"] + names) + "\n" + "".join(
             ",".join([n] + [f"{v:.6g}" for v in row]) + "\n" for n, row in zip(names, D)))  # fmt: skip
     if head:
-        best = max(head, key=lambda k: (head[k]["nn_accuracy"], head[k]["ratio_inter_intra"]))
+        best = max(head, key=lambda k: (head[k]["nn_accuracy"], np.nan_to_num(head[k]["ratio_inter_intra"], nan=0.0)))
         head["best_descriptor"] = best
     return head

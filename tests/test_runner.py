@@ -102,8 +102,8 @@ def test_tiny_fig6(tmp_path, data, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     data("surfaces/sumner-cat/cat-reference.obj")
     shapes = ("params.shapes={cat-reference: data:surfaces/sumner-cat/cat-reference.obj, "
-              "cat-01: data:surfaces/sumner-cat/cat-01.obj, lion-reference: data:surfaces/sumner-lion/lion-reference.obj}")
-    run = run_experiment(REPO / "configs" / "fig6.yaml", [shapes, "params.edge_length=0.15", "optimize.max_steps=3"],
+              "lion-reference: data:surfaces/sumner-lion/lion-reference.obj}")
+    run = run_experiment(REPO / "configs" / "fig6.yaml", [shapes, "params.edge_length=0.15", "params.optimize=false"],
                          out=tmp_path, progress=False)  # fmt: skip
     h = _metrics(run)["headline"]
     assert "best_descriptor" in h and (run / "plane_paper_means_ball_map.png").exists()

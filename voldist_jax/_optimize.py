@@ -261,12 +261,15 @@ def _slide_on_sphere(y, ring, v, sphere, rng, n_cand=400):
     return best_val
 
 
-def local_untangle(mesh: TetMesh, y: np.ndarray, movable: np.ndarray, passes: int = 5, log=None, sphere=None):
+def local_untangle(mesh: TetMesh, y: np.ndarray, movable: np.ndarray, passes: int = 5, log=None, sphere=None,
+                   slidable=None, n_orig=None):  # fmt: skip
     """Reposition single vertices of inverted tets, one at a time, a few passes.
 
     Free (interior) vertices: a small LP maximizes the smallest det of the vertex's ring with the
-    other vertices fixed. With ``sphere=(centre, radius)``, boundary vertices of inverted tets
-    may also move on that sphere (best of random nearby positions). Returns (points, n_inverted).
+    other vertices fixed. With ``sphere=(centre, radius)``, instead, the ``slidable`` boundary
+    vertices of inverted tets that no interior move can fix (no movable vertex other than split
+    centroids, index >= ``n_orig``) move on that sphere (best of random nearby positions).
+    Returns (points, n_inverted).
     """
     rng = np.random.default_rng(0)
     y = np.array(y, dtype=np.float64)
@@ -278,12 +281,19 @@ def local_untangle(mesh: TetMesh, y: np.ndarray, movable: np.ndarray, passes: in
         inv = np.flatnonzero(signed_volumes(y, mesh.tets) <= 0)
         if inv.size == 0:
             break
-        verts = [v for v in np.unique(mesh.tets[inv]) if movable[v] or sphere is not None]
+        if sphere is None:
+            verts = [v for v in np.unique(mesh.tets[inv]) if movable[v]]
+        else:  # slide boundary vertices of inverted tets that no interior move can fix
+            # stuck: no movable vertex, or only the centroids of split all-boundary tets (index >= n_orig)
+            t = mesh.tets[inv]
+            stuck = inv[~(movable[t] & (t < (n_orig or mesh.n_vertices))).any(axis=1)]
+            sl = slidable if slidable is not None else ~movable
+            verts = [v for v in np.unique(mesh.tets[stuck]) if sl[v]]
         moved = 0
         for v in verts:
             ring = mesh.tets[t2v[v]]
             before = signed_volumes(y, ring).min()
-            if not movable[v]:
+            if sphere is not None:
                 moved += int(_slide_on_sphere(y, ring, v, sphere, rng) > before)
                 continue
             pts = y[np.unique(ring)]
@@ -386,7 +396,16 @@ def optimize_map(
     rest = rest_geometry(mesh, dtype=jnp.float64)
     free = np.flatnonzero(~mesh.is_boundary_vertex)
     bnd = mesh.boundary_vertices
-    c, r = fit_sphere(y0[bnd]) if boundary == "sphere" else (np.zeros(3), 1.0)
+    c, r = (np.zeros(3), 1.0)
+    if boundary == "sphere":
+        # only boundary vertices that the start map put on its sphere slide; the others (a radial map
+        # of a non-star-shaped domain leaves some inside the ball) stay fixed like a fixed boundary
+        c, r = fit_sphere(y0[bnd])
+        on = np.abs(np.linalg.norm(y0[bnd] - c, axis=1) - r) <= 1e-7 * r
+        c, r = fit_sphere(y0[bnd[on]])
+        bnd = bnd[on]
+        log(f"boundary slides on the sphere |y - c| = {r:.6g}: {bnd.size} of {mesh.boundary_vertices.size} "
+            "boundary vertices lie on it (the rest stay fixed)")  # fmt: skip
     param = MapParam(jnp.asarray(y0), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), boundary == "sphere")
     x = param.variables()
     scale = _scale(rest, jnp.asarray(y0))
@@ -407,6 +426,8 @@ def optimize_map(
             pfix = MapParam(param.y0, param.free, param.bnd, param.centre, param.radius, False)
             xi = {"interior": x["interior"]}
             sph = (c, r) if boundary == "sphere" else None
+            slidable = np.zeros(mesh.n_vertices, bool)
+            slidable[bnd] = sph is not None
 
             def repair(xi, xb):
                 """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
@@ -415,7 +436,9 @@ def optimize_map(
                     yl[bnd] = np.asarray(c + r * xb / np.linalg.norm(xb, axis=1, keepdims=True))
                 yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
                 if n and sph is not None:
-                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log, sphere=sph, passes=10)
+                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log, sphere=sph, passes=10,
+                                           slidable=slidable, n_orig=source.n_vertices)  # fmt: skip
+                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
                 xb = jnp.asarray(yl[bnd]) - param.centre if sph is not None else None
                 return {"interior": jnp.asarray(yl[free])}, xb, n
 

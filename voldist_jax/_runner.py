@@ -83,6 +83,9 @@ def point_key(cfg: Config) -> str:
     d = to_dict(cfg)
     d.pop("sweep", None)
     d.pop("description", None)
+    from . import __version__
+
+    d["voldist_jax"] = __version__  # a new release recomputes cached points
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

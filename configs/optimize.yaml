@@ -1,4 +1,6 @@
-# Optimization study with a λ sweep: wave domain → ball map → ΣK + λC (Eq. 28), boundary fixed.
+# Optimization study with a λ sweep: wave domain → ball map → ΣK + λC (Eq. 28).
+# The boundary slides on the sphere: with it fixed, the one all-boundary tet that the ball map of
+# this mesh inverts cannot be fixed (set optimize.boundary=fixed to see the honest failure report).
 name: optimize
 experiment: optimize
 domain:
@@ -13,7 +15,7 @@ optimize:
   energy: K+lambda*C_smooth
   solver: lbfgs
   max_steps: 300
-  boundary: fixed
+  boundary: sphere
   split_boundary_tets: true
 sweep:
   optimize.lam: [0.25, 1.0, 4.0]

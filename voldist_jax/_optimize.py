@@ -413,7 +413,6 @@ def optimize_map(
     fn = objective_fn(rest, param, energy, params, level, scale)
     fn_j = jax.jit(lambda x: fn(x, None)[0])
     monitor = _monitor(rest, param)
-    n_inv0 = int(np.sum(signed_volumes(y0, mesh.tets) <= 0))
     n_inv_start = monitor(x)["n_inverted"]
     history: list = []
     untangled, it_unt = True, 0
@@ -481,8 +480,8 @@ def optimize_map(
     if boundary == "fixed":
         y[bnd] = y0[bnd]  # already equal bitwise; this makes it explicit
     e_after = float(fn_j(x))
-    n_after = int(np.sum(signed_volumes(y, mesh.tets) <= 0) + 0 * n_inv0)
-    n_after = max(n_after, monitor(x)["n_inverted"])
+    # inverted by sign, or flat to working precision (the measure's definition): count both
+    n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), monitor(x)["n_inverted"])
     msg = "converged" if converged else ("step budget reached" if untangled else "could not untangle the start map")
     if n_after:
         msg += f"; {n_after} tets inverted in the result"

@@ -159,3 +159,22 @@ def test_sphere_boundary_slides_on_the_sphere():
     b = m.is_boundary_vertex
     np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)
     assert r.n_inverted_after == 0 and r.energy_after <= r.energy_before
+
+
+def test_unfixable_inverted_tets_are_left_out_and_the_rest_optimized():
+    m, y0 = _perturbed(n=3, amp=0.1, seed=3)
+    allb = m.all_boundary_tets
+    # invert one all-boundary tet by moving one of its corner vertices through the opposite face
+    t = m.tets[allb[0]]
+    y0 = y0.copy()
+    face = y0[t[1:]].mean(0)
+    y0[t[0]] = face + 1.5 * (face - y0[t[0]])
+    n0 = vj.measure(m, y0).summary["n_inverted"]
+    assert n0 > 0
+    r = optimize_map(m, y0, max_steps=60, split_boundary_tets=False, untangle_steps=3)
+    assert not r.untangled and "could not untangle" in r.message
+    assert 0 < r.n_inverted_after <= n0 and r.steps > 0
+    hist = [h["energy"] for h in r.history]
+    assert hist[-1] < hist[0]  # the part of the map that can move was optimized
+    b = m.is_boundary_vertex
+    assert np.array_equal(r.points[b], y0[b])

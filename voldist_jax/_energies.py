@@ -159,12 +159,13 @@ def element_energies(name_or_fn, jac: Float[Array, "n 3 3"], params: EnergyParam
 
 def vertex_energy(
     rest: RestGeometry, y, energy="K+lambda*C_smooth", params: EnergyParams = EnergyParams(),
-    weights: Weights = "volume", reduction: str = "mean",
+    weights: Weights = "volume", reduction: str = "mean", mask=None,
 ) -> Array:  # fmt: skip
     """Σ_v E(df_v) with Eq. 15 vertex Jacobians (Eq. 28 for ``energy='K+lambda*C'``).
 
     ``reduction='sum'`` is the paper's plain sum; ``'mean'`` (default) weights each vertex by its
-    barycentric cell and divides by the total (Eq. 26–27), which is scale-free.
+    barycentric cell and divides by the total (Eq. 26–27), which is scale-free. ``mask`` (bool per
+    vertex) keeps only the vertices where it is True.
 
     >>> import numpy as np, voldist_jax as vj
     >>> m = vj.one_tet(); rest = vj.rest_geometry(m)
@@ -172,16 +173,23 @@ def vertex_energy(
     2.0
     """
     e = element_energies(energy, vertex_jacobians(rest, mapped_jacobians(rest, y), weights), params)
+    w = rest.cell_volumes.astype(e.dtype)
+    if mask is not None:  # vertices left out (e.g. inverted ones that cannot be repaired)
+        e = jnp.where(mask, e, 0.0)
+        w = jnp.where(mask, w, 0.0)
     if reduction == "sum":
         return jnp.sum(e)
     if reduction == "mean":
-        w = rest.cell_volumes.astype(e.dtype)
         return jnp.sum(w * e) / jnp.sum(w)
     raise VoldistError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
 
 
-def tet_energy(rest: RestGeometry, y, energy="symmetric_dirichlet", params: EnergyParams = EnergyParams()) -> Array:
-    """Volume-weighted mean over tets Σ_τ vol(τ) E(df_τ) / Σ vol(τ)."""
+def tet_energy(rest: RestGeometry, y, energy="symmetric_dirichlet", params: EnergyParams = EnergyParams(),
+               mask=None) -> Array:  # fmt: skip
+    """Volume-weighted mean over tets Σ_τ vol(τ) E(df_τ) / Σ vol(τ) (over the tets where ``mask`` is True)."""
     e = element_energies(energy, mapped_jacobians(rest, y), params)
     w = rest.volumes.astype(e.dtype)
+    if mask is not None:
+        e = jnp.where(mask, e, 0.0)
+        w = jnp.where(mask, w, 0.0)
     return jnp.sum(w * e) / jnp.sum(w)

@@ -49,10 +49,10 @@ def smallest_positive_root(coef: Float[Array, "tets 4"]) -> Float[Array, " tets"
     return jnp.where(a0 > 0, t, 0.0)
 
 
-def max_feasible_step(tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Float[Array, "n 3"]) -> Array:
+def max_feasible_step(tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Float[Array, "n 3"], ignore=None) -> Array:
     """Largest t such that every tet keeps det > 0 on the segment y + [0, t)·dy (+inf if unbounded).
 
-    Tets already inverted at ``y`` give 0.
+    Tets already inverted at ``y`` give 0, unless ``ignore`` (bool per tet) leaves them out.
 
     >>> import jax.numpy as jnp
     >>> y = jnp.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
@@ -63,4 +63,7 @@ def max_feasible_step(tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Fl
     yt, dt = y[tets], dy[tets]
     e = jnp.swapaxes(yt[:, 1:] - yt[:, :1], -1, -2)
     de = jnp.swapaxes(dt[:, 1:] - dt[:, :1], -1, -2)
-    return jnp.min(smallest_positive_root(det_cubic(e, de)))
+    t = smallest_positive_root(det_cubic(e, de))
+    if ignore is not None:
+        t = jnp.where(ignore, jnp.inf, t)
+    return jnp.min(t)

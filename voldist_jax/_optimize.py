@@ -146,20 +146,28 @@ def _scale(rest: RestGeometry, y) -> jax.Array:
     return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
 
 
-def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level: str, scale):
-    """``fn(x, args) -> (energy, None)``; +inf if any tet is inverted (to working precision)."""
+def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level: str, scale,
+                 frozen_t=None, frozen_v=None):  # fmt: skip
+    """``fn(x, args) -> (energy, None)``; +inf if any tet is inverted (to working precision).
+
+    ``frozen_t`` / ``frozen_v``: tets / vertices inverted beyond repair; they are left out of the
+    energy and of the +inf guard (so the rest of the map can still be optimized).
+    """
+    keep_t = None if frozen_t is None else ~frozen_t
+    keep_v = None if frozen_v is None else ~frozen_v
 
     def fn(x, args):
         y = param(x) / scale  # energies see the map divided by its mean scale (K is scale-free anyway)
         jt = mapped_jacobians(rest, y)
         det = jnp.linalg.det(jt)
-        bad = jnp.any(is_inverted(singular_values(jt), det))
+        inv = is_inverted(singular_values(jt), det)
+        bad = jnp.any(inv if keep_t is None else inv & keep_t)
         if level == "vertex":
-            e = vertex_energy(rest, y, energy, params)
+            e = vertex_energy(rest, y, energy, params, mask=keep_v)
         elif level == "tet":
-            e = tet_energy(rest, y, energy, params)
+            e = tet_energy(rest, y, energy, params, mask=keep_t)
         else:
-            e = vertex_energy(rest, y, energy, params) + tet_energy(rest, y, energy, params)
+            e = vertex_energy(rest, y, energy, params, mask=keep_v) + tet_energy(rest, y, energy, params, mask=keep_t)
         return jnp.where(bad, jnp.inf, e), None
 
     return fn
@@ -465,13 +473,24 @@ def optimize_map(
     e_before = float(fn_j(param.variables()))  # energy of the start map (inf if it inverts tets)
     steps = accepted = 0
     converged = False
-    if untangled and free.size:
+    frozen_t = None
+    if not untangled and free.size:
+        # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
+        from ._stats import distortion_fields
+
+        f = distortion_fields(rest, param(x))
+        frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
+        log(f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
+            "vertices are left out of the energy")  # fmt: skip
+        fn = objective_fn(rest, param, energy, params, level, scale, frozen_t, frozen_v)
+        fn_j = jax.jit(lambda x: fn(x, None)[0])
+    if free.size:
         tets = rest.tets
 
         def max_step(xa, dx):
             ya = param(xa)
             yb = param((xa**ω + dx**ω).ω)
-            return max_feasible_step(tets, ya, yb - ya)
+            return max_feasible_step(tets, ya, yb - ya, ignore=frozen_t)
 
         x, steps, accepted, converged, history = _run(
             solver, fn, fn_j, x, max_step, max_steps, rtol, atol, monitor, report_every, log, history
@@ -482,7 +501,9 @@ def optimize_map(
     e_after = float(fn_j(x))
     # inverted by sign, or flat to working precision (the measure's definition): count both
     n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), monitor(x)["n_inverted"])
-    msg = "converged" if converged else ("step budget reached" if untangled else "could not untangle the start map")
+    msg = "converged" if converged else "step budget reached"
+    if not untangled:
+        msg = "could not untangle the start map (the inverted tets were left out; the rest was optimized: " + msg + ")"
     if n_after:
         msg += f"; {n_after} tets inverted in the result"
     return OptimizeResult(

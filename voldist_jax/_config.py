@@ -64,6 +64,7 @@ class OptimizeConfig:
     boundary: str = "fixed"
     split_boundary_tets: bool = True
     report_every: int = 10
+    untangle_steps: int = 20
 
 
 @dataclasses.dataclass

@@ -76,7 +76,7 @@ def optimize_cfg(mesh, y, o: OptimizeConfig, progress=False):
 
     return optimize_map(mesh, y, energy=o.energy, lam=o.lam, solver=o.solver, max_steps=o.max_steps, level=o.level,
                         boundary=o.boundary, split_boundary_tets=o.split_boundary_tets,
-                        report_every=o.report_every, progress=progress)  # fmt: skip
+                        report_every=o.report_every, untangle_steps=o.untangle_steps, progress=progress)  # fmt: skip
 
 
 def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):

@@ -20,5 +20,5 @@ optimize:
   solver: lbfgs
   max_steps: 300
   level: vertex
-  split_boundary_tets: true
+  split_boundary_tets: false   # true adds a centroid vertex per all-boundary sliver; its Eq. 15 ring is that flat sliver, so its K is huge and cannot drop
   boundary: sphere      # boundary vertices slide on the sphere (fixed: bitwise as the ball map put them)

@@ -16,6 +16,6 @@ optimize:
   solver: lbfgs
   max_steps: 300
   boundary: sphere
-  split_boundary_tets: true
+  split_boundary_tets: false   # true adds a centroid vertex per all-boundary sliver; its Eq. 15 ring is that flat sliver, so its K is huge and cannot drop
 sweep:
   optimize.lam: [0.25, 1.0, 4.0]

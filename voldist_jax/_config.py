@@ -62,7 +62,7 @@ class OptimizeConfig:
     max_steps: int = 300
     level: str = "vertex"
     boundary: str = "fixed"
-    split_boundary_tets: bool = True
+    split_boundary_tets: bool = False
     report_every: int = 10
     untangle_steps: int = 20
 

@@ -68,8 +68,8 @@ def test_inverted_is_infinite_with_finite_gradient():
         assert np.isfinite(np.asarray(g)).all()
 
 
-def rand_matrix(draw_floats, rng_seed):
-    rng = np.random.default_rng(rng_seed)
+def rand_matrix(seed):
+    rng = np.random.default_rng(seed)
     A = rng.normal(size=(3, 3))
     if np.linalg.det(A) < 0:
         A[:, 0] *= -1
@@ -80,7 +80,7 @@ def rand_matrix(draw_floats, rng_seed):
 @given(st.integers(0, 2**32 - 1))
 def test_inequality_10(seed):
     """Eq. 10 (n = 3): K ≤ H² ≤ C⁴ for random orientation-preserving maps."""
-    A = rand_matrix(None, seed)
+    A = rand_matrix(seed)
     s, d = vj.singular_values(jnp.asarray(A)), jnp.asarray(np.linalg.det(A))
     K, H, C = (float(f(s, d)) for f in (vj.qc_dilatation, vj.condition_number, vj.qi_dilatation))
     assert K <= H**2 * (1 + 1e-10)

@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import warnings
 from pathlib import Path
 
 
 def history_csv(history: list) -> str:
+    """The optimizer history (rows with a ``step``) as CSV."""
+    from ._report import rows_csv
+
     rows = [h for h in history if "step" in h]
-    if not rows:
-        return ""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    return buf.getvalue()
+    return rows_csv(rows) if rows else ""
 
 
 def result_report(res, before: dict, after: dict, extra: dict | None = None) -> dict:

@@ -58,6 +58,20 @@ def print_summary(summary: dict, title: str = "distortion", console=None):
         console.print(line)
 
 
+def rows_csv(rows: list[dict]) -> str:
+    """CSV text of a list of dicts (columns: the union of their keys, in first-seen order)."""
+    import csv
+    import io
+
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k) for k in keys})
+    return buf.getvalue()
+
+
 def _clean(o):
     if isinstance(o, dict):
         return {k: _clean(v) for k, v in o.items()}

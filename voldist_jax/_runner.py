@@ -14,12 +14,10 @@ interruption.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
 import hashlib
 import importlib.util
-import io
 import json
 import os
 import shutil
@@ -30,7 +28,7 @@ import yaml
 from ._config import Config, load_raw, resolve, sweep_points, to_dict, with_point
 from ._errors import ConfigError
 from ._io import write_text
-from ._report import _clean, write_json
+from ._report import _clean, rows_csv, write_json
 
 
 @dataclasses.dataclass
@@ -89,16 +87,6 @@ def point_key(cfg: Config) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _table_csv(rows: list[dict]) -> str:
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys)
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: r.get(k) for k in keys})
-    return buf.getvalue()
-
-
 def run_experiment(config_path, overrides=(), out=None, progress: bool = True, quick: bool = False) -> Path:
     """Run a config; return the run folder."""
     from rich.console import Console
@@ -139,7 +127,7 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
                     shutil.copy2(f, dest)
             bar.advance(task)
     rows = [{**r["point"], **{k: v for k, v in r["metrics"].items() if not isinstance(v, (dict, list))}} for r in results]
-    write_text(run_dir / "points.csv", _table_csv(rows))
+    write_text(run_dir / "points.csv", rows_csv(rows))
     headline = mod.finish(cfg, results, Context(run_dir, None, con.print, quick)) if hasattr(mod, "finish") else {}
     write_json(run_dir / "metrics.json", {"name": cfg.name, "experiment": cfg.experiment, "headline": headline,
                                           "points": [r["metrics"] for r in results]})  # fmt: skip

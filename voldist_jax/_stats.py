@@ -169,14 +169,6 @@ class Measurement:
     fields: dict
     options: dict
 
-    def table_rows(self):
-        s = self.summary
-        rows = []
-        for q, name in (("K", "qc dilatation K (Eq. 8)"), ("C", "qi dilatation C (Eq. 9)"), ("H", "condition number H (Eq. 7)")):
-            rows.append((name, s[f"{q}_mean"], s[f"{q}_max"], s.get(f"{q}_p50"), s.get(f"{q}_p99"),
-                         s[f"{q}_tet_mean"], s[f"{q}_tet_max"]))  # fmt: skip
-        return rows
-
 
 def _py(v):
     a = np.asarray(v)

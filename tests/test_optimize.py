@@ -178,3 +178,84 @@ def test_unfixable_inverted_tets_are_left_out_and_the_rest_optimized():
     assert hist[-1] < hist[0]  # the part of the map that can move was optimized
     b = m.is_boundary_vertex
     assert np.array_equal(r.points[b], y0[b])
+
+
+def _folded_ball_map():
+    """cube6(3) → ball with one boundary vertex pulled inside the ball and one moved across a neighbour."""
+    from voldist_jax._maps import cube_ball_map
+
+    m = cube6(3)
+    y = cube_ball_map(m.points)
+    b = m.boundary_vertices
+    f = m.boundary_faces
+    v = int(f[0, 0])
+    w = int(f[0, 1])
+    y[v] = 2 * y[w] - y[v]
+    y[v] /= np.linalg.norm(y[v])  # still on the sphere, but across its neighbour: folds triangles
+    u = int(next(x for x in b if x not in (v, w)))
+    y[u] *= 0.8  # off the sphere, inside the ball (as a radial map of a non-star-shaped domain does)
+    return m, y, u
+
+
+def test_sphere_repair_unfolds_the_boundary_image():
+    from voldist_jax._sphere import cone_volumes, untangle_boundary_on_sphere
+
+    m, y, u = _folded_ball_map()
+    b = m.boundary_vertices
+    rep = untangle_boundary_on_sphere(m, y, np.zeros(3), 1.0)
+    assert rep.n_off_sphere == 1 and rep.n_folded_before > 0 and rep.ok
+    np.testing.assert_allclose(np.linalg.norm(rep.points[b], axis=1), 1.0, atol=1e-12)
+    assert (cone_volumes(rep.points, m.boundary_faces) > 0).all()
+    interior = ~m.is_boundary_vertex
+    assert np.array_equal(rep.points[interior], y[interior])  # only the boundary moved
+
+
+def test_sphere_mode_optimizes_a_folded_start_to_an_injective_map():
+    m, y, u = _folded_ball_map()
+    assert vj.measure(m, y).summary["n_inverted"] > 0
+    r = optimize_map(m, y, boundary="sphere", max_steps=40)
+    assert r.sphere_repair.ok and r.untangled and r.n_inverted_after == 0
+    assert (vj.signed_volumes(r.points, r.mesh.tets) > 0).all()
+    b = m.is_boundary_vertex
+    np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)
+
+
+def test_fixed_boundary_is_bitwise_even_without_x64():
+    m, y0 = _perturbed(n=3, amp=0.1)
+    with jax.enable_x64(False):
+        r = optimize_map(m, y0, max_steps=5)
+    b = m.is_boundary_vertex
+    assert r.points.dtype == np.float64 and np.array_equal(r.points[b], y0[b])
+
+
+def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
+    from voldist_jax._optimize import pinned_vertices, refine_all_boundary_tets
+
+    m = cube6(3)
+    y0 = m.points @ np.diag([1.5, 1.0, 0.8]).T
+    movable = ~m.is_boundary_vertex
+    assert pinned_vertices(m, movable).any()  # cube corners: their rings have only boundary vertices
+    m2, y2, n = refine_all_boundary_tets(m, y0)
+    assert n > 0 and m2.all_boundary_tets.size == 0
+    assert not pinned_vertices(m2, ~m2.is_boundary_vertex).any()
+    assert (vj.signed_volumes(y2, m2.tets) > 0).all()
+    np.testing.assert_allclose(m2.volumes.sum(), m.volumes.sum(), rtol=1e-12)  # same domain, refined
+    # the map is unchanged: still the same linear map on every tet
+    s = vj.measure(m2, y2).summary
+    assert s["K_max"] == pytest.approx(vj.measure(m, y0).summary["K_max"], rel=1e-9)
+
+
+def test_pinned_vertex_k_cannot_change_and_is_reported():
+    m, y0 = _perturbed(n=3, amp=0.1)
+    r = optimize_map(m, y0, max_steps=30)
+    pinned = vj.pinned_vertices(m, ~m.is_boundary_vertex)
+    assert r.n_pinned_vertices == int(pinned.sum()) > 0
+    kb, ka = vj.measure(m, y0).fields["K_v"], vj.measure(m, r.points).fields["K_v"]
+    np.testing.assert_allclose(ka[pinned], kb[pinned], rtol=1e-12)  # Eq. 15 is a boundary integral
+    assert r.K_max_pinned == pytest.approx(kb[pinned].max())
+
+
+def test_package_import_sets_the_xla_scheduler_flag():
+    import os
+
+    assert "xla_cpu_enable_concurrency_optimized_scheduler" in os.environ.get("XLA_FLAGS", "")

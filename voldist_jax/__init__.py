@@ -7,7 +7,19 @@ Eq. 14–15) → σ (:mod:`_singular`, Eq. 16) → dilatations (:mod:`_dilatatio
 
 Library functions compute in the dtype of their inputs. For float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays (the CLI does).
+
+Importing the package adds ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` to
+``XLA_FLAGS`` unless that flag is already set. With XLA's concurrency-optimized CPU scheduler,
+jitted energies that run LAPACK SVDs on two branches (the +inf guard and the energy) hung here
+on their second call (jax 0.10.2: a computation that never returns); with the flag they do not.
+It only takes effect if JAX's CPU backend has not started yet (set it yourself otherwise).
 """
+
+import os as _os
+
+_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
+    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
 
 from ._errors import ConfigError, MapError, MeshError, MeshFormatError, SurfaceError, VoldistError
 from ._mesh import OrientationNotice, TetMesh, one_tet, signed_volumes
@@ -38,7 +50,17 @@ from ._stats import (
 )
 from ._energies import ENERGIES, EnergyParams, element_energies, get_energy, lift, smooth_max, tet_energy, vertex_energy
 from ._flips import max_feasible_step
-from ._optimize import SOLVERS, FlipAvoidingBacktracking, OptimizeResult, optimize_map, split_all_boundary_tets, untangle
+from ._optimize import (
+    SOLVERS,
+    FlipAvoidingBacktracking,
+    OptimizeResult,
+    optimize_map,
+    pinned_vertices,
+    refine_all_boundary_tets,
+    split_all_boundary_tets,
+    untangle,
+)
+from ._sphere import SphereRepair, untangle_boundary_on_sphere
 from ._domains import cube_mesh, mesh_from_surface_file, tetrahedralize, wave_mesh, wave_radius, wave_surface
 from ._maps import (
     RadialMapReport,

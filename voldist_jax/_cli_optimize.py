@@ -112,8 +112,8 @@ def register(sub):
     p.add_argument("--max-steps", type=int, default=500)
     p.add_argument("--rtol", type=float, default=1e-7)
     p.add_argument("--atol", type=float, default=1e-9)
-    p.add_argument("--level", choices=("vertex", "tet", "both"), default="vertex",
-                   help="vertex: Eq. 15 Jacobians (paper); tet: per-tet, volume-weighted")  # fmt: skip
+    p.add_argument("--level", choices=("vertex", "tet", "both"), default="both",
+                   help="vertex: Eq. 15 Jacobians (the paper's Eq. 28); tet: per tet, volume-weighted; both (default): their sum, the tet term a barrier that keeps single tets from flattening")  # fmt: skip
     p.add_argument("--boundary", choices=("fixed", "sphere"), default="fixed")
     p.add_argument("--split-boundary-tets", action="store_true",
                    help="split tets whose 4 vertices are on the boundary (else they cannot change)")  # fmt: skip

@@ -60,7 +60,7 @@ class OptimizeConfig:
     lam: float = 1.0
     solver: str = "lbfgs"
     max_steps: int = 300
-    level: str = "vertex"
+    level: str = "both"
     boundary: str = "fixed"
     split_boundary_tets: bool = False
     report_every: int = 10

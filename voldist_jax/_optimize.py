@@ -10,6 +10,7 @@ Boundary vertices keep the start map's positions bitwise (or slide on the fitted
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Callable
 
@@ -26,6 +27,7 @@ from ._flips import max_feasible_step
 from ._jacobian import RestGeometry, mapped_jacobians, rest_geometry
 from ._mesh import TetMesh, signed_volumes
 from ._singular import singular_values
+from ._sphere import untangle_boundary_on_sphere
 from ._stats import is_inverted
 
 SOLVERS = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
@@ -107,12 +109,86 @@ def split_all_boundary_tets(mesh: TetMesh, init: np.ndarray, tet_ids=None):
     return TetMesh(pts, tets, name=mesh.name), y, int(ids.size)
 
 
+def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
+    """Give every tet whose four vertices are on the boundary an interior vertex: split its interior edges.
+
+    An edge between two boundary vertices that is not a boundary-surface edge runs through the
+    interior; a new vertex at its midpoint splits each tet around it in two. Splitting these
+    edges (one after another) removes every all-boundary tet that has one; a tet whose six edges
+    are all on the surface is split at its centroid (:func:`split_all_boundary_tets`). Midpoints
+    sit at the edge midpoints in the source and in the map, so the map is unchanged.
+
+    Unlike a centroid alone (whose Eq. 15 ring is the four pieces of one tet, so its vertex
+    Jacobian is fixed by the boundary: the ring-averaged gradient is a boundary integral), an
+    edge midpoint's ring is the star of its edge, which contains other free vertices.
+    Returns (mesh, init, number of new vertices).
+    """
+    ids = mesh.all_boundary_tets
+    if ids.size == 0:
+        return mesh, init, 0
+    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    f = mesh.boundary_faces
+    surf = {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
+    cand = np.unique(np.sort(mesh.tets[ids][:, pairs].reshape(-1, 2), axis=1), axis=0)
+    edges = [e for e in cand.tolist() if tuple(e) not in surf]
+    tets, pts, y = mesh.tets.copy(), [mesh.points], [np.asarray(init, dtype=np.float64)]
+    n = mesh.n_vertices
+    for a, b in edges:
+        around = (tets == a).any(1) & (tets == b).any(1)
+        t = tets[around]
+        t1, t2 = t.copy(), t.copy()
+        t1[t1 == a] = n  # the half next to b, and the half next to a: orientation is kept
+        t2[t2 == b] = n
+        tets = np.concatenate([tets[~around], t1, t2])
+        pts.append(0.5 * (mesh.points[a] + mesh.points[b])[None])
+        y.append(0.5 * (y[0][a] + y[0][b])[None])
+        n += 1
+    out = TetMesh(np.concatenate(pts), tets, name=mesh.name)
+    yy = np.concatenate(y)
+    out, yy, k = split_all_boundary_tets(out, yy)  # tets with no interior edge
+    return out, yy, len(edges) + k
+
+
+def pinned_vertices(mesh: TetMesh, movable: np.ndarray) -> np.ndarray:
+    """Vertices whose Eq. 15 Jacobian (volume weights) no move of the ``movable`` vertices can change.
+
+    The ring-averaged gradient of a vertex v is ∫_{star v} ∇f / |star v| = ∮_{∂ star v} f ⊗ n / |star v|,
+    so it depends only on the vertices of its star other than v itself, and also on v when v is
+    on the boundary. With the boundary fixed, a vertex whose ring has only boundary vertices is
+    pinned: its K and C are whatever the start map gave it.
+    """
+    t = mesh.tets
+    mv = movable[t]
+    others_free = (mv.sum(1, keepdims=True) - mv) > 0  # (tets, 4): some other corner can move
+    free_ring = np.zeros(mesh.n_vertices, bool)
+    np.logical_or.at(free_ring, t.ravel(), others_free.ravel())
+    self_matters = movable & mesh.is_boundary_vertex
+    return ~free_ring & ~self_matters
+
+
 def fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²)."""
     a = np.c_[2 * p, np.ones(len(p))]
     sol = np.linalg.lstsq(a, np.sum(p * p, 1), rcond=None)[0]
     c = sol[:3]
     return c, float(np.sqrt(sol[3] + c @ c))
+
+
+def boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask).
+
+    A least-squares fit, refitted to the points within a shrinking tolerance of it (a radial map
+    of a domain that is not star-shaped leaves some boundary vertices inside the ball).
+    """
+    on = np.ones(len(yb), bool)
+    c, r = fit_sphere(yb)
+    for tol in (1e-1, 1e-2, 1e-3, 1e-5, 1e-7):
+        near = np.abs(np.linalg.norm(yb - c, axis=1) - r) <= tol * r
+        if near.sum() < max(4, len(yb) // 2):
+            break
+        on = near
+        c, r = fit_sphere(yb[on])
+    return c, r, on
 
 
 class MapParam(eqx.Module):
@@ -146,9 +222,8 @@ def _scale(rest: RestGeometry, y) -> jax.Array:
     return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
 
 
-def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level: str, scale,
-                 frozen_t=None, frozen_v=None):  # fmt: skip
-    """``fn(x, args) -> (energy, None)``; +inf if any tet is inverted (to working precision).
+def points_objective(rest, energy: str, params: EnergyParams, level: str, scale, frozen_t=None, frozen_v=None):
+    """``f(y) -> energy`` of the image points ``y``; +inf if any tet is inverted (to working precision).
 
     ``frozen_t`` / ``frozen_v``: tets / vertices inverted beyond repair; they are left out of the
     energy and of the +inf guard (so the rest of the map can still be optimized).
@@ -156,8 +231,8 @@ def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level
     keep_t = None if frozen_t is None else ~frozen_t
     keep_v = None if frozen_v is None else ~frozen_v
 
-    def fn(x, args):
-        y = param(x) / scale  # energies see the map divided by its mean scale (K is scale-free anyway)
+    def f(y):
+        y = y / scale  # energies see the map divided by its mean scale (K is scale-free anyway)
         jt = mapped_jacobians(rest, y)
         det = jnp.linalg.det(jt)
         inv = is_inverted(singular_values(jt), det)
@@ -168,9 +243,16 @@ def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level
             e = tet_energy(rest, y, energy, params, mask=keep_t)
         else:
             e = vertex_energy(rest, y, energy, params, mask=keep_v) + tet_energy(rest, y, energy, params, mask=keep_t)
-        return jnp.where(bad, jnp.inf, e), None
+        return jnp.where(bad, jnp.inf, e)
 
-    return fn
+    return f
+
+
+def objective_fn(rest, param: MapParam, energy: str, params: EnergyParams, level: str, scale,
+                 frozen_t=None, frozen_v=None):  # fmt: skip
+    """``fn(x, args) -> (energy, None)`` over the optimization variables (see :func:`points_objective`)."""
+    f = points_objective(rest, energy, params, level, scale, frozen_t, frozen_v)
+    return lambda x, args: (f(param(x)), None)
 
 
 # --------------------------------------------------------------------------- untangling
@@ -191,8 +273,13 @@ def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
     return jnp.sum(w * f) / jnp.sum(w)
 
 
-def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None, eps0: float = 1.0):
-    """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations)."""
+def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None,
+             eps0: float | None = None):  # fmt: skip
+    """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations).
+
+    ``eps0``: the first ε; by default Garanzha et al.'s rule ε₀ = √(10⁻¹² + 0.04 min(det, 0)²),
+    which is small when the start is nearly untangled, so the first round cannot undo it.
+    """
 
     def dets(x):
         y = param(x) / scale
@@ -208,7 +295,7 @@ def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: 
     fn = lambda x, eps: untangle_energy(rest, param(x) / scale, eps)  # noqa: E731
     solver = optx.LBFGS(rtol=1e-8, atol=1e-10)
     n, dmin = n_inv(x)
-    eps = eps0
+    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2)) if eps0 is None else eps0
     it = 0
     for it in range(1, max_outer + 1):
         if n == 0:
@@ -219,7 +306,8 @@ def untangle(rest, param: MapParam, x, scale, max_outer: int = 40, inner_steps: 
         e = float(fn(x, eps))
         n, dmin = n_inv(x)
         if log:
-            log(f"untangle {it}: ε={eps:.3g} energy={e:.6g} inverted={n} min det={dmin:.3g}")
+            log(f"untangle {it}: ε={eps:.3g} energy={e:.6g} inverted={n} min det={dmin:.3g} "
+                f"({int(sol.stats['num_steps'])} steps{'' if sol.result == optx.RESULTS.successful else ', not converged'})")
         sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
         mu = (1.0 - sigma) * float(_chi(dmin, eps))
         eps = 2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12
@@ -243,9 +331,13 @@ def _ring_lp(y, tets_ring, v, box):
         q = y[t]
         h = det_at(q, j, np.zeros(3))  # det is affine in the vertex position: g·p + h, exactly
         g = np.array([det_at(q, j, e) - h for e in np.eye(3)])
-        scale = np.linalg.norm(g) + 1e-300
+        scale = np.linalg.norm(g)
+        if not (np.isfinite(scale) and scale > 0 and np.isfinite(h)):
+            continue  # a degenerate ring tet gives no usable constraint
         a_rows.append(np.r_[-g / scale, 1.0])  # t <= (g·p + h)/|g|: signed distance to the face plane
         b_rows.append(h / scale)
+    if not a_rows:
+        return None, -np.inf
     lo, hi = box
     res = linprog(c=[0, 0, 0, -1.0], A_ub=np.array(a_rows), b_ub=np.array(b_rows),
                   bounds=[(lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]), (None, None)], method="highs")  # fmt: skip
@@ -344,11 +436,14 @@ class OptimizeResult:
     untangle_iterations: int
     n_split: int
     all_boundary_tets: int
+    sphere_repair: object  # a SphereRepair (boundary='sphere'), else None
+    n_pinned_vertices: int  # vertices whose Eq. 15 Jacobian no allowed move changes (see pinned_vertices)
+    K_max_pinned: float  # their largest K (a floor for max K; nan if there are none)
     history: list
     message: str
 
 
-def optimize_map(
+def _optimize_map(
     source: TetMesh,
     init,
     energy: str = "K+lambda*C_smooth",
@@ -357,7 +452,7 @@ def optimize_map(
     max_steps: int = 500,
     rtol: float = 1e-7,
     atol: float = 1e-9,
-    level: str = "vertex",
+    level: str = "both",
     boundary: str = "fixed",
     split_boundary_tets: bool = False,
     untangle_steps: int = 20,
@@ -371,10 +466,15 @@ def optimize_map(
     ``energy``: a name from :data:`voldist_jax.ENERGIES`; default ``K+lambda*C_smooth`` (Eq. 28
     with smooth maxima, δ = ``delta``: the max in K and C has a kink where its two arguments
     meet, which stalls quasi-Newton methods, and the smooth max is within δ/2 of it).
-    ``level``: ``vertex`` (Eq. 15 Jacobians, the paper's Eq. 28), ``tet`` or ``both``.
+    ``level``: ``vertex`` (Eq. 15 Jacobians, the paper's Eq. 28), ``tet`` (per tet, volume-weighted)
+    or ``both`` (default: their sum). A vertex-averaged Jacobian does not see one tet of its ring
+    flattening, so with ``vertex`` alone the descent drives single tets towards det = 0, where the
+    flip-free line search can only take tiny steps and the solver stalls; the per-tet term is
+    +inf at det = 0 and keeps them open.
     ``boundary``: ``fixed`` (bitwise) or ``sphere`` (boundary vertices slide on the sphere fitted
     to the start's boundary). ``progress``: True to print progress lines (step, energy, K̄, max K,
-    inverted count) to stderr, or a callable that receives each line. Never raises on failure to untangle: the result says so
+    inverted count) to stderr, or a callable that receives each line. Runs in float64 whatever
+    the global JAX setting. Never raises on failure to untangle: the result says so
     (``untangled=False``, ``n_inverted_after``) and holds the best map found.
     """
     if solver not in SOLVERS:
@@ -391,7 +491,7 @@ def optimize_map(
     n_allb = int(source.all_boundary_tets.size)
     mesh, n_split = source, 0
     if split_boundary_tets and n_allb:
-        mesh, y0, n_split = split_all_boundary_tets(source, y0)
+        mesh, y0, n_split = refine_all_boundary_tets(source, y0)
     log = _logger(progress)
     if n_allb and not n_split:
         log(f"note: {n_allb} tets have all four vertices on the boundary; with a fixed boundary they cannot change "
@@ -405,27 +505,35 @@ def optimize_map(
     free = np.flatnonzero(~mesh.is_boundary_vertex)
     bnd = mesh.boundary_vertices
     c, r = (np.zeros(3), 1.0)
+    ybase, sphere_repair = y0, None
     if boundary == "sphere":
-        # only boundary vertices that the start map put on its sphere slide; the others (a radial map
-        # of a non-star-shaped domain leaves some inside the ball) stay fixed like a fixed boundary
-        c, r = fit_sphere(y0[bnd])
-        on = np.abs(np.linalg.norm(y0[bnd] - c, axis=1) - r) <= 1e-7 * r
-        c, r = fit_sphere(y0[bnd[on]])
-        bnd = bnd[on]
-        log(f"boundary slides on the sphere |y - c| = {r:.6g}: {bnd.size} of {mesh.boundary_vertices.size} "
-            "boundary vertices lie on it (the rest stay fixed)")  # fmt: skip
-    param = MapParam(jnp.asarray(y0), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), boundary == "sphere")
+        # the sphere: fitted to the boundary vertices that the start map put on one; a radial map of
+        # a domain that is not star-shaped leaves others inside the ball and folds the boundary image,
+        # so every boundary vertex is projected onto the sphere and the boundary unfolded there first
+        c, r, on = boundary_sphere(y0[bnd])
+        log(f"sphere of the start map: centre {np.round(c, 6).tolist()}, radius {r:.6g} "
+            f"({int(on.sum())} of {bnd.size} boundary vertices on it to {1e-7 * r:.1g})")  # fmt: skip
+        sphere_repair = untangle_boundary_on_sphere(mesh, y0, c, r, log=log)
+        ybase = sphere_repair.points
+        log(f"all {bnd.size} boundary vertices slide on that sphere")
+    param = MapParam(jnp.asarray(ybase), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), boundary == "sphere")
     x = param.variables()
+    movable = np.zeros(mesh.n_vertices, bool)
+    movable[free] = True
+    movable[bnd] = boundary == "sphere"
+    pinned = pinned_vertices(mesh, movable)
+    k_pinned = _pinned_report(rest, ybase, pinned, log)
     scale = _scale(rest, jnp.asarray(y0))
     params = EnergyParams(lam=float(lam), delta=float(delta))
     fn = objective_fn(rest, param, energy, params, level, scale)
     fn_j = jax.jit(lambda x: fn(x, None)[0])
     monitor = _monitor(rest, param)
-    n_inv_start = monitor(x)["n_inverted"]
+    n_inv_start = _n_inverted(rest, y0)
+    n_inv_now = monitor(x)["n_inverted"]
     history: list = []
     untangled, it_unt = True, 0
-    if n_inv_start > 0:
-        log(f"start map inverts {n_inv_start} tets: untangling (Garanzha et al. 2021, then local LP repair)")
+    if n_inv_now > 0:
+        log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
         if free.size == 0:
             untangled = False
         else:
@@ -470,7 +578,8 @@ def optimize_map(
             untangled = n_left == 0
             if not untangled:
                 log(f"could not untangle: {n_left} tets still inverted after {it_unt} rounds")
-    e_before = float(fn_j(param.variables()))  # energy of the start map (inf if it inverts tets)
+    # energy of the start map itself (inf if it inverts tets)
+    e_before = float(jax.jit(points_objective(rest, energy, params, level, scale))(jnp.asarray(y0)))
     steps = accepted = 0
     converged = False
     frozen_t = None
@@ -495,7 +604,7 @@ def optimize_map(
         x, steps, accepted, converged, history = _run(
             solver, fn, fn_j, x, max_step, max_steps, rtol, atol, monitor, report_every, log, history
         )
-    y = np.array(param(x))
+    y = np.array(param(x), dtype=np.float64)
     if boundary == "fixed":
         y[bnd] = y0[bnd]  # already equal bitwise; this makes it explicit
     e_after = float(fn_j(x))
@@ -510,8 +619,39 @@ def optimize_map(
         mesh=mesh, points=y, init=y0, energy_before=e_before, energy_after=e_after, steps=steps,
         accepted_steps=accepted, seconds=time.perf_counter() - t_start, solver=solver, converged=bool(converged),
         n_inverted_after=n_after, n_inverted_start=n_inv_start, untangled=untangled, untangle_iterations=it_unt,
-        n_split=n_split, all_boundary_tets=n_allb, history=history, message=msg,
+        n_split=n_split, all_boundary_tets=n_allb, sphere_repair=sphere_repair,
+        n_pinned_vertices=int(pinned.sum()), K_max_pinned=k_pinned, history=history, message=msg,
     )  # fmt: skip
+
+
+@functools.wraps(_optimize_map)
+def optimize_map(*args, **kwargs) -> OptimizeResult:
+    # float64 whatever the global JAX setting: the flip test, the +inf guard and bitwise boundary need it
+    with jax.enable_x64(True):
+        return _optimize_map(*args, **kwargs)
+
+
+def _pinned_report(rest, y, pinned, log) -> float:
+    """Log the vertices whose K no allowed move can change; return their largest K (nan if none)."""
+    if not pinned.any():
+        return float("nan")
+    from ._stats import distortion_fields
+
+    f = distortion_fields(rest, jnp.asarray(y))
+    k = np.asarray(f["K_v"])
+    w = np.asarray(rest.cell_volumes)
+    ok = np.isfinite(k)
+    kp = float(np.max(k[pinned & ok])) if (pinned & ok).any() else float("inf")
+    share = float(np.sum((w * np.where(ok, k, 0))[pinned]) / np.sum(w[ok]))
+    log(f"{int(pinned.sum())} vertices are pinned: all their neighbours are fixed, so their Eq. 15 Jacobian "
+        f"cannot change; their largest K is {kp:.4g} and they contribute {share:.4g} to K̄ "
+        "(split_boundary_tets gives them interior neighbours)")  # fmt: skip
+    return kp
+
+
+def _n_inverted(rest, y) -> int:
+    jt = mapped_jacobians(rest, jnp.asarray(y))
+    return int(jnp.sum(is_inverted(singular_values(jt), jnp.linalg.det(jt))))
 
 
 def _logger(progress):

@@ -1,0 +1,143 @@
+"""Untangle the boundary of a ball map on its sphere, before the volume.
+
+A radial map (Eq. 24) of a domain that is not star-shaped folds its boundary image: some rays
+cross the surface more than once, so boundary triangles land on the sphere flipped, and
+boundary vertices whose ray crosses the surface again further out land inside the ball. No
+interior move can unfold a folded boundary, so with ``boundary='sphere'`` the optimizer first
+repairs it here.
+
+Every boundary vertex is projected onto the sphere and the boundary triangulation is untangled
+there. A boundary triangle (a, b, c) with outward orientation is unfolded on the sphere exactly
+when its *cone tet* (centre, a, b, c) has positive volume, and a tet whose four vertices are
+all on the boundary is positive only if the boundary places them so. Both kinds of element go
+into the regularized barrier energy of Garanzha et al. 2021 (:func:`untangle_energy`), with the
+boundary vertices as the variables, normalized onto the sphere.
+
+The reference shape of each cone tet is its source triangle, scaled so that the surface has
+the sphere's area, with its apex at the sphere's radius along the inward normal. The energy
+therefore prefers spherical triangles shaped like the source triangles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._jacobian import RestGeometry, barycentric_gradients
+from ._mesh import TetMesh, signed_volumes
+
+
+@dataclasses.dataclass
+class SphereRepair:
+    """What :func:`untangle_boundary_on_sphere` did."""
+
+    points: np.ndarray  # the map with every boundary vertex on the sphere
+    n_off_sphere: int  # boundary vertices the start map left off the sphere (projected onto it)
+    n_folded_before: int  # boundary triangles flipped on the sphere, after the projection
+    n_folded_after: int
+    n_boundary_tets_inverted_before: int  # inverted tets with all four vertices on the boundary
+    n_boundary_tets_inverted_after: int
+    iterations: int
+
+    @property
+    def ok(self) -> bool:
+        return self.n_folded_after == 0 and self.n_boundary_tets_inverted_after == 0
+
+    def __str__(self) -> str:
+        return (f"boundary on the sphere: {self.n_off_sphere} vertices projected onto it; folded triangles "
+                f"{self.n_folded_before} → {self.n_folded_after}; inverted all-boundary tets "
+                f"{self.n_boundary_tets_inverted_before} → {self.n_boundary_tets_inverted_after} "
+                f"({self.iterations} rounds)")  # fmt: skip
+
+
+def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """6 × signed volume of the cone tets (0, a, b, c) over outward triangles of points ``u`` around 0.
+
+    Positive where the triangle faces away from the centre (unfolded on a sphere around 0).
+
+    >>> u = np.eye(3); float(cone_volumes(u, np.array([[0, 1, 2]]))[0])   # e1·(e2 × e3)
+    1.0
+    """
+    a, b, c = (u[faces[:, i]] for i in range(3))
+    return np.einsum("ij,ij->i", a, np.cross(b, c))
+
+
+def _cone_rest(mesh: TetMesh, faces: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Reference cone tets: the source triangle scaled to the sphere's total area, apex at depth ``radius``."""
+    p = mesh.points[faces]  # (f, 3, 3)
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    area = 0.5 * np.linalg.norm(n, axis=1)
+    s = np.sqrt(4.0 * np.pi * radius**2 / area.sum())
+    base = s * (p - p.mean(1, keepdims=True))
+    apex = -radius * n / (2.0 * area[:, None])  # inward normal, from the base centroid at 0
+    xt = np.concatenate([apex[:, None], base], axis=1)  # corners (apex, a, b, c)
+    vol = np.abs(signed_volumes(xt.reshape(-1, 3), np.arange(4 * len(faces)).reshape(-1, 4)))
+    return xt, vol
+
+
+def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80,
+                                inner_steps: int = 300, log=None) -> SphereRepair:  # fmt: skip
+    """Project every boundary vertex of the map ``y`` onto the sphere and unfold the boundary there.
+
+    Returns a :class:`SphereRepair` whose ``points`` equal ``y`` on interior vertices. If the
+    boundary was already unfolded (no projection needed, no flipped triangle, no inverted
+    all-boundary tet), ``points`` is ``y`` unchanged.
+
+    >>> import voldist_jax as vj
+    >>> m = vj.cube_mesh(2); y = vj.cube_ball_map(m.points)
+    >>> rep = untangle_boundary_on_sphere(m, y, np.zeros(3), 1.0)
+    >>> rep.ok, rep.n_folded_before, bool(np.all(rep.points == y))
+    (True, 0, True)
+    """
+    from ._optimize import untangle  # the ε-continuation loop, shared with the volume stage
+
+    log = log or (lambda s: None)
+    centre = np.asarray(centre, dtype=np.float64)
+    y = np.array(y, dtype=np.float64)
+    bnd = mesh.boundary_vertices
+    local = np.full(mesh.n_vertices, -1)
+    local[bnd] = np.arange(bnd.size) + 1  # 0 is the centre
+    faces = local[mesh.boundary_faces]
+    allb = mesh.all_boundary_tets
+    d = y[bnd] - centre
+    rad = np.linalg.norm(d, axis=1)
+    off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
+    u = np.vstack([np.zeros(3), d / rad[:, None]])  # unit sphere around 0
+    inv_allb = lambda u: int(np.sum(signed_volumes(u, local[mesh.tets[allb]]) <= 0)) if allb.size else 0  # noqa: E731
+    fold0, inv0 = int(np.sum(cone_volumes(u, faces - 0) <= 0)), inv_allb(u)
+    if off == 0 and fold0 == 0 and inv0 == 0:
+        return SphereRepair(y, 0, 0, 0, 0, 0, 0)
+    log(f"boundary image: {off} of {bnd.size} vertices off the sphere, {fold0} of {len(faces)} triangles folded, "
+        f"{inv0} of {allb.size} all-boundary tets inverted: untangling it on the sphere")  # fmt: skip
+    # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
+    # scaled to the ball's size); reference volumes as weights
+    xt_cone, vol_cone = _cone_rest(mesh, mesh.boundary_faces, 1.0)
+    s = (4.0 * np.pi / 3.0 / mesh.volumes.sum()) ** (1.0 / 3.0)
+    xt_b = s * mesh.points[mesh.tets[allb]]
+    tets = np.concatenate([np.c_[np.zeros(len(faces), int), faces], local[mesh.tets[allb]]]).astype(np.int32)
+    xt = np.concatenate([xt_cone, xt_b.reshape(-1, 4, 3)])
+    vol = np.concatenate([vol_cone, np.abs(signed_volumes(xt_b.reshape(-1, 3), np.arange(4 * allb.size).reshape(-1, 4)))])
+    nv = bnd.size + 1
+    rest = RestGeometry(
+        tets=jnp.asarray(tets), grads=barycentric_gradients(jnp.asarray(xt)), volumes=jnp.asarray(vol),
+        w_volume=jnp.zeros(tets.shape), w_uniform=jnp.zeros(tets.shape), cell_volumes=jnp.zeros(nv),
+        is_boundary=jnp.zeros(nv, bool), n_vertices=nv,
+    )  # fmt: skip
+
+    def param(x):
+        v = x["boundary"]
+        return jnp.concatenate([jnp.zeros((1, 3), v.dtype), v / jnp.linalg.norm(v, axis=1, keepdims=True)])
+
+    x, n_left, it = untangle(rest, param, {"boundary": jnp.asarray(u[1:])}, 1.0, max_outer=max_outer,
+                             inner_steps=inner_steps, log=lambda m: log("sphere " + m))  # fmt: skip
+    u = np.asarray(param(x))
+    out = y.copy()
+    out[bnd] = centre + radius * u[1:]
+    rep = SphereRepair(out, off, fold0, int(np.sum(cone_volumes(u, faces) <= 0)), inv0, inv_allb(u), it)
+    log(str(rep))
+    return rep
+
+
+__all__ = ["SphereRepair", "cone_volumes", "untangle_boundary_on_sphere"]

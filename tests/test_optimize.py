@@ -255,7 +255,7 @@ def test_pinned_vertex_k_cannot_change_and_is_reported():
     assert r.K_max_pinned == pytest.approx(kb[pinned].max())
 
 
-def test_package_import_sets_the_xla_scheduler_flag():
+def test_package_import_sizes_the_xla_cpu_pool():
     import os
 
-    assert "xla_cpu_enable_concurrency_optimized_scheduler" in os.environ.get("XLA_FLAGS", "")
+    assert int(os.environ["PJRT_NPROC"]) >= 8  # jaxlib 0.10.2 LAPACK calls deadlock a 2-thread pool

@@ -8,18 +8,17 @@ Eq. 14–15) → σ (:mod:`_singular`, Eq. 16) → dilatations (:mod:`_dilatatio
 Library functions compute in the dtype of their inputs. For float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays (the CLI does).
 
-Importing the package adds ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` to
-``XLA_FLAGS`` unless that flag is already set. With XLA's concurrency-optimized CPU scheduler,
-jitted energies that run LAPACK SVDs on two branches (the +inf guard and the energy) hung here
-on their second call (jax 0.10.2: a computation that never returns); with the flag they do not.
-It only takes effect if JAX's CPU backend has not started yet (set it yourself otherwise).
+Importing the package sets ``PJRT_NPROC`` (XLA's CPU thread-pool size) to at least 8 unless it
+is already set. jaxlib 0.10.2 runs each batched LAPACK call (SVD, LU, eigenvalues) on that pool
+and blocks a pool thread until its batch chunks finish on the same pool; on a 2-core machine two
+such calls running at once (the +inf guard's and the energy's SVD, say) take both threads and
+wait for each other forever. A larger pool leaves threads for the chunks. It only takes effect
+if JAX's CPU backend has not started yet.
 """
 
 import os as _os
 
-_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
-    _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
+_os.environ.setdefault("PJRT_NPROC", str(max(8, _os.cpu_count() or 1)))
 
 from ._errors import ConfigError, MapError, MeshError, MeshFormatError, SurfaceError, VoldistError
 from ._mesh import OrientationNotice, TetMesh, one_tet, signed_volumes

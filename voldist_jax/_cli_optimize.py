@@ -32,6 +32,13 @@ def result_report(res, before: dict, after: dict, extra: dict | None = None) -> 
         "untangle_iterations": res.untangle_iterations,
         "all_boundary_tets": res.all_boundary_tets,
         "n_split": res.n_split,
+        "n_pinned_vertices": res.n_pinned_vertices,
+        "K_max_pinned": res.K_max_pinned,
+        "sphere_repair": None if res.sphere_repair is None else {
+            k: getattr(res.sphere_repair, k) for k in (
+                "n_off_sphere", "n_folded_before", "n_folded_after", "n_boundary_tets_inverted_before",
+                "n_boundary_tets_inverted_after", "iterations")
+        },
         "message": res.message,
         **(extra or {}),
     }
@@ -85,7 +92,8 @@ def _cmd_optimize(args) -> int:
         src_out = out.with_name(out.stem + ".source" + out.suffix)
         write_mesh(src_out, res.mesh.points, res.mesh.tets)
         write_mesh(out, res.points, res.mesh.tets)
-        con.print(f"split {res.n_split} all-boundary tets: wrote the refined source mesh to {src_out}")
+        con.print(f"added {res.n_split} interior vertices to the {res.all_boundary_tets} all-boundary tets: "
+                  f"wrote the refined source mesh to {src_out}")  # fmt: skip
     else:
         write_mesh(out, res.points, raw.tets)  # the tets exactly as in SOURCE
     con.print(f"wrote {out}")
@@ -113,10 +121,14 @@ def register(sub):
     p.add_argument("--rtol", type=float, default=1e-7)
     p.add_argument("--atol", type=float, default=1e-9)
     p.add_argument("--level", choices=("vertex", "tet", "both"), default="both",
-                   help="vertex: Eq. 15 Jacobians (the paper's Eq. 28); tet: per tet, volume-weighted; both (default): their sum, the tet term a barrier that keeps single tets from flattening")  # fmt: skip
-    p.add_argument("--boundary", choices=("fixed", "sphere"), default="fixed")
+                   help="vertex: Eq. 15 Jacobians (the paper's Eq. 28); tet: per tet, volume-weighted; "
+                        "both (default): their sum, the tet term a barrier that keeps single tets from flattening")
+    p.add_argument("--boundary", choices=("fixed", "sphere"), default="fixed",
+                   help="fixed (default): boundary vertices stay bitwise where the start put them; sphere: they "
+                        "are projected onto the start's sphere, unfolded there, and slide on it")  # fmt: skip
     p.add_argument("--split-boundary-tets", action="store_true",
-                   help="split tets whose 4 vertices are on the boundary (else they cannot change)")  # fmt: skip
+                   help="give tets whose 4 vertices are on the boundary an interior vertex (split their interior "
+                        "edges) so that they, and the vertices pinned by them, can change")  # fmt: skip
     p.add_argument("--json", metavar="PATH", help="report with before/after measures")
     p.add_argument("--csv", metavar="PATH", help="history CSV (default: OUT's stem + .history.csv)")
     p.add_argument("--quiet", action="store_true", help="no progress display")

@@ -434,7 +434,7 @@ class OptimizeResult:
     n_inverted_start: int
     untangled: bool
     untangle_iterations: int
-    n_split: int
+    n_split: int  # interior vertices added by split_boundary_tets (refine_all_boundary_tets)
     all_boundary_tets: int
     sphere_repair: object  # a SphereRepair (boundary='sphere'), else None
     n_pinned_vertices: int  # vertices whose Eq. 15 Jacobian no allowed move changes (see pinned_vertices)
@@ -493,19 +493,25 @@ def _optimize_map(
     if split_boundary_tets and n_allb:
         mesh, y0, n_split = refine_all_boundary_tets(source, y0)
     log = _logger(progress)
-    if n_allb and not n_split:
+    if n_split:
+        log(f"split_boundary_tets: added {n_split} interior vertices (interior-edge midpoints, centroids) to the "
+            f"{n_allb} tets with all four vertices on the boundary: {source.n_tets} → {mesh.n_tets} tets")  # fmt: skip
+    elif n_allb:
         log(f"note: {n_allb} tets have all four vertices on the boundary; with a fixed boundary they cannot change "
             "(use split_boundary_tets / --split-boundary-tets)")  # fmt: skip
     inv_allb = int(np.sum(signed_volumes(y0, source.tets[source.all_boundary_tets]) <= 0)) if n_allb else 0
     if inv_allb:
-        log(f"{inv_allb} of the {n_allb} all-boundary tets are inverted in the start map: no interior move can fix "
-            "them" + (" (boundary vertices will slide on the sphere)" if boundary == "sphere" else
-                      "; boundary='sphere' lets their vertices slide"))  # fmt: skip
+        log(f"{inv_allb} of the {n_allb} all-boundary tets are inverted in the start map: " + (
+            "they were split, so their pieces can untangle if the boundary image is not folded" if n_split else
+            "no interior move can fix them" + (" (boundary vertices will slide on the sphere)" if boundary == "sphere"
+                                               else "; boundary='sphere' lets their vertices slide")))  # fmt: skip
     rest = rest_geometry(mesh, dtype=jnp.float64)
     free = np.flatnonzero(~mesh.is_boundary_vertex)
     bnd = mesh.boundary_vertices
     c, r = (np.zeros(3), 1.0)
     ybase, sphere_repair = y0, None
+    if boundary == "fixed":
+        _warn_folded_sphere_boundary(mesh, y0, log)
     if boundary == "sphere":
         # the sphere: fitted to the boundary vertices that the start map put on one; a radial map of
         # a domain that is not star-shaped leaves others inside the ball and folds the boundary image,
@@ -629,6 +635,23 @@ def optimize_map(*args, **kwargs) -> OptimizeResult:
     # float64 whatever the global JAX setting: the flip test, the +inf guard and bitwise boundary need it
     with jax.enable_x64(True):
         return _optimize_map(*args, **kwargs)
+
+
+def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
+    """If the start put its boundary on a sphere and folded it there, say that a fixed boundary cannot work."""
+    from ._sphere import cone_volumes
+
+    bnd = mesh.boundary_vertices
+    c, r, on = boundary_sphere(y[bnd])
+    if on.mean() < 0.5:
+        return 0
+    u = np.zeros_like(y)
+    u[bnd] = y[bnd] - c
+    n = int(np.sum(cone_volumes(u, mesh.boundary_faces) <= 0))
+    if n:
+        log(f"the start map folds its boundary image: {n} of {len(mesh.boundary_faces)} boundary triangles face "
+            "into its sphere, so no inversion-free map has this boundary (boundary='sphere' unfolds it)")  # fmt: skip
+    return n
 
 
 def _pinned_report(rest, y, pinned, log) -> float:

@@ -20,5 +20,5 @@ optimize:
   solver: lbfgs
   max_steps: 300
   level: both          # Eq. 28 on Eq. 15 vertex Jacobians + the same energy per tet (a barrier against flat tets)
-  split_boundary_tets: false   # true adds a centroid vertex per all-boundary sliver; its Eq. 15 ring is that flat sliver, so its K is huge and cannot drop
-  boundary: sphere      # boundary vertices slide on the sphere (fixed: bitwise as the ball map put them)
+  split_boundary_tets: true    # interior-edge midpoints in the all-boundary tets: else they, and the vertices they pin, cannot change
+  boundary: fixed       # bitwise as the ball map put it (sphere: unfold and slide on the sphere)

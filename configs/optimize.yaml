@@ -1,6 +1,6 @@
 # Optimization study with a λ sweep: wave domain → ball map → ΣK + λC (Eq. 28).
-# The boundary slides on the sphere: with it fixed, the one all-boundary tet that the ball map of
-# this mesh inverts cannot be fixed (set optimize.boundary=fixed to see the honest failure report).
+# The boundary stays bitwise where the ball map put it; the all-boundary tets get interior vertices
+# (split_boundary_tets), without which they and the vertices they pin could not change.
 name: optimize
 experiment: optimize
 domain:
@@ -15,7 +15,7 @@ optimize:
   energy: K+lambda*C_smooth
   solver: lbfgs
   max_steps: 300
-  boundary: sphere
-  split_boundary_tets: false   # true adds a centroid vertex per all-boundary sliver; its Eq. 15 ring is that flat sliver, so its K is huge and cannot drop
+  boundary: fixed
+  split_boundary_tets: true
 sweep:
   optimize.lam: [0.25, 1.0, 4.0]

@@ -20,6 +20,7 @@ def run_point(cfg, ctx):
     if rep is not None:
         ctx.log(str(rep))
     res = optimize_cfg(mesh, y0, cfg.optimize, progress=ctx.log)
+    ball = measure_cfg(mesh, y0, cfg.measure)  # the start map on the source mesh (before any split)
     before = measure_cfg(res.mesh, res.init, cfg.measure)
     after = measure_cfg(res.mesh, res.points, cfg.measure)
     for line in summary_lines(after.summary):
@@ -40,6 +41,7 @@ def run_point(cfg, ctx):
         "n_vertices": res.mesh.n_vertices,
         "n_tets": res.mesh.n_tets,
         "map_report": rep.as_dict() if rep is not None else None,
+        "start_map_on_source": {k: ball.summary[k] for k in KEYS} | robust_stats(ball),
         "before": {k: before.summary[k] for k in KEYS} | robust_stats(before),
         "after": {k: after.summary[k] for k in KEYS} | robust_stats(after),
         "energy_before": res.energy_before,
@@ -51,6 +53,9 @@ def run_point(cfg, ctx):
         "n_inverted_start": res.n_inverted_start,
         "n_inverted_after": res.n_inverted_after,
         "n_split": res.n_split,
+        "n_pinned_vertices": res.n_pinned_vertices,
+        "K_max_pinned": res.K_max_pinned,
+        "sphere_repair": None if res.sphere_repair is None else str(res.sphere_repair),
         "boundary_max_move": float(np.abs(res.points[bnd] - res.init[bnd]).max()),
         "message": res.message,
     }

@@ -259,3 +259,36 @@ def test_package_import_sizes_the_xla_cpu_pool():
     import os
 
     assert int(os.environ["PJRT_NPROC"]) >= 8  # jaxlib 0.10.2 LAPACK calls deadlock a 2-thread pool
+
+
+def test_fixed_boundary_with_split_lowers_mean_and_max_K_of_a_ball_map():
+    """cube → ball: the corner slivers pin vertices; refined, the optimizer lowers K̄ and max K."""
+    from voldist_jax._maps import cube_ball_map
+
+    m = cube6(4)
+    y0 = cube_ball_map(m.points)
+    start = vj.measure(m, y0).summary
+    r = optimize_map(m, y0, boundary="fixed", split_boundary_tets=True, max_steps=80)
+    after = vj.measure(r.mesh, r.points).summary
+    assert r.n_split > 0 and r.n_pinned_vertices == 0 and r.n_inverted_after == 0
+    assert after["K_mean"] < start["K_mean"] and after["K_max"] < start["K_max"]
+    old = np.arange(m.n_vertices)[m.is_boundary_vertex]
+    assert np.array_equal(r.points[old], y0[old])  # the original boundary, bitwise
+
+
+@pytest.mark.slow
+def test_bunny_ball_map_optimizes_to_an_injective_map_on_the_sphere(data):
+    """The qc_tool bunny (not star-shaped): its ball map folds the boundary; sphere mode unfolds it."""
+    from voldist_jax._maps import ball_map
+
+    m = vj.read_mesh(data("tets/qc_tool/bunny_attributes.t"))
+    y0 = ball_map(m)
+    start = vj.measure(m, y0).summary
+    assert start["n_inverted"] > 100
+    r = optimize_map(m, y0, boundary="sphere", max_steps=60)
+    after = vj.measure(r.mesh, r.points).summary
+    assert r.sphere_repair.n_folded_before > 0 and r.sphere_repair.ok
+    assert r.n_inverted_after == 0 and after["n_inverted"] == 0
+    assert after["K_mean"] < start["K_mean"] and after["K_max"] < start["K_max"]
+    b = m.is_boundary_vertex
+    np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -91,8 +92,6 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     >>> rep.ok, rep.n_folded_before, bool(np.all(rep.points == y))
     (True, 0, True)
     """
-    from ._optimize import untangle  # the ε-continuation loop, shared with the volume stage
-
     log = log or (lambda s: None)
     centre = np.asarray(centre, dtype=np.float64)
     y = np.array(y, dtype=np.float64)
@@ -106,13 +105,23 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
     u = np.vstack([np.zeros(3), d / rad[:, None]])  # unit sphere around 0
     inv_allb = lambda u: int(np.sum(signed_volumes(u, local[mesh.tets[allb]]) <= 0)) if allb.size else 0  # noqa: E731
-    fold0, inv0 = int(np.sum(cone_volumes(u, faces - 0) <= 0)), inv_allb(u)
+    fold0, inv0 = int(np.sum(cone_volumes(u, faces) <= 0)), inv_allb(u)
     if off == 0 and fold0 == 0 and inv0 == 0:
         return SphereRepair(y, 0, 0, 0, 0, 0, 0)
     log(f"boundary image: {off} of {bnd.size} vertices off the sphere, {fold0} of {len(faces)} triangles folded, "
         f"{inv0} of {allb.size} all-boundary tets inverted: untangling it on the sphere")  # fmt: skip
     # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
     # scaled to the ball's size); reference volumes as weights
+    with jax.enable_x64(True):  # float64 whatever the global setting: the boundary must land on the sphere
+        return _untangle_on_unit_sphere(mesh, y, centre, radius, u, faces, local, allb, off, fold0, inv0,
+                                        max_outer, inner_steps, log, inv_allb)  # fmt: skip
+
+
+def _untangle_on_unit_sphere(mesh, y, centre, radius, u, faces, local, allb, off, fold0, inv0, max_outer,
+                             inner_steps, log, inv_allb) -> SphereRepair:  # fmt: skip
+    from ._optimize import untangle  # the ε-continuation loop, shared with the volume stage
+
+    bnd = mesh.boundary_vertices
     xt_cone, vol_cone = _cone_rest(mesh, mesh.boundary_faces, 1.0)
     s = (4.0 * np.pi / 3.0 / mesh.volumes.sum()) ** (1.0 / 3.0)
     xt_b = s * mesh.points[mesh.tets[allb]]

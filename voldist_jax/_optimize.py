@@ -120,7 +120,8 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
 
     Unlike a centroid alone (whose Eq. 15 ring is the four pieces of one tet, so its vertex
     Jacobian is fixed by the boundary: the ring-averaged gradient is a boundary integral), an
-    edge midpoint's ring is the star of its edge, which contains other free vertices.
+    edge midpoint's ring is the star of its edge, which usually contains other free vertices;
+    :func:`pinned_vertices` tells which vertices stay pinned.
     Returns (mesh, init, number of new vertices).
     """
     ids = mesh.all_boundary_tets
@@ -638,7 +639,10 @@ def optimize_map(*args, **kwargs) -> OptimizeResult:
 
 
 def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
-    """If the start put its boundary on a sphere and folded it there, say that a fixed boundary cannot work."""
+    """If the start put its boundary on a sphere and folded it there, say that no injective map keeps it.
+
+    A folded spherical image of the boundary surface covers part of the sphere more than once.
+    """
     from ._sphere import cone_volumes
 
     bnd = mesh.boundary_vertices
@@ -650,7 +654,7 @@ def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
     n = int(np.sum(cone_volumes(u, mesh.boundary_faces) <= 0))
     if n:
         log(f"the start map folds its boundary image: {n} of {len(mesh.boundary_faces)} boundary triangles face "
-            "into its sphere, so no inversion-free map has this boundary (boundary='sphere' unfolds it)")  # fmt: skip
+            "into its sphere, so no injective map has this boundary (boundary='sphere' unfolds it)")  # fmt: skip
     return n
 
 

@@ -220,19 +220,23 @@ def test_sphere_mode_optimizes_a_folded_start_to_an_injective_map():
     np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)
 
 
-def test_fixed_boundary_is_bitwise_even_without_x64():
+def test_optimize_map_runs_in_float64_even_without_x64():
     m, y0 = _perturbed(n=3, amp=0.1)
     with jax.enable_x64(False):
         r = optimize_map(m, y0, max_steps=5)
+    r64 = optimize_map(m, y0, max_steps=5)
     b = m.is_boundary_vertex
     assert r.points.dtype == np.float64 and np.array_equal(r.points[b], y0[b])
+    np.testing.assert_allclose(r.points, r64.points, rtol=0, atol=1e-12)  # float32 would differ by ~1e-7
+    assert r.energy_after == pytest.approx(r64.energy_after, rel=1e-12)
 
 
 def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
     from voldist_jax._optimize import pinned_vertices, refine_all_boundary_tets
 
+    a = np.diag([1.5, 1.0, 0.8])
     m = cube6(3)
-    y0 = m.points @ np.diag([1.5, 1.0, 0.8]).T
+    y0 = m.points @ a.T
     movable = ~m.is_boundary_vertex
     assert pinned_vertices(m, movable).any()  # cube corners: their rings have only boundary vertices
     m2, y2, n = refine_all_boundary_tets(m, y0)
@@ -240,9 +244,25 @@ def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
     assert not pinned_vertices(m2, ~m2.is_boundary_vertex).any()
     assert (vj.signed_volumes(y2, m2.tets) > 0).all()
     np.testing.assert_allclose(m2.volumes.sum(), m.volumes.sum(), rtol=1e-12)  # same domain, refined
-    # the map is unchanged: still the same linear map on every tet
-    s = vj.measure(m2, y2).summary
-    assert s["K_max"] == pytest.approx(vj.measure(m, y0).summary["K_max"], rel=1e-9)
+    np.testing.assert_allclose(y2, m2.points @ a.T, atol=1e-14)  # the map is unchanged (still linear)
+
+
+def test_refine_falls_back_to_centroids_for_tets_without_interior_edges():
+    from voldist_jax._optimize import refine_all_boundary_tets
+
+    m = vj.cube_mesh(3, split=5)  # its corner tets have all six edges on the surface
+    a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
+    m2, y2, n = refine_all_boundary_tets(m, m.points @ a.T)
+    assert m2.all_boundary_tets.size == 0 and n > 0
+    assert m2.n_vertices == m.n_vertices + n
+    pairs = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]
+    e = np.unique(np.sort(m.tets[:, pairs].reshape(-1, 2), axis=1), axis=0)
+    mid = 0.5 * (m.points[e[:, 0]] + m.points[e[:, 1]])
+    new = m2.points[m.n_vertices:]
+    d = np.linalg.norm(new[:, None] - mid[None], axis=2).min(1)
+    assert (d > 1e-9).any() and (d < 1e-12).any()  # both edge midpoints and centroids were added
+    assert (vj.signed_volumes(y2, m2.tets) > 0).all()
+    np.testing.assert_allclose(y2, m2.points @ a.T, atol=1e-14)
 
 
 def test_pinned_vertex_k_cannot_change_and_is_reported():

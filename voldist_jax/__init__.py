@@ -9,7 +9,7 @@ Library functions compute in the dtype of their inputs. For float64 call
 ``jax.config.update("jax_enable_x64", True)`` before creating arrays (the CLI does).
 
 Importing the package sets ``PJRT_NPROC`` (XLA's CPU thread-pool size) to at least 8 unless it
-is already set. jaxlib 0.10.2 runs each batched LAPACK call (SVD, LU, eigenvalues) on that pool
+or ``NPROC`` is already set. jaxlib 0.10.2 runs each batched LAPACK call (SVD, LU, eigenvalues) on that pool
 and blocks a pool thread until its batch chunks finish on the same pool; on a 2-core machine two
 such calls running at once (the +inf guard's and the energy's SVD, say) take both threads and
 wait for each other forever. A larger pool leaves threads for the chunks. It only takes effect
@@ -18,7 +18,8 @@ if JAX's CPU backend has not started yet.
 
 import os as _os
 
-_os.environ.setdefault("PJRT_NPROC", str(max(8, _os.cpu_count() or 1)))
+if "PJRT_NPROC" not in _os.environ and "NPROC" not in _os.environ:  # a user's own setting wins
+    _os.environ["PJRT_NPROC"] = str(max(8, _os.cpu_count() or 1))
 
 from ._errors import ConfigError, MapError, MeshError, MeshFormatError, SurfaceError, VoldistError
 from ._mesh import OrientationNotice, TetMesh, one_tet, signed_volumes

@@ -175,21 +175,23 @@ def fit_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
     return c, float(np.sqrt(sol[3] + c @ c))
 
 
-def boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask).
+def boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask, tolerance).
 
-    A least-squares fit, refitted to the points within a shrinking tolerance of it (a radial map
-    of a domain that is not star-shaped leaves some boundary vertices inside the ball).
+    A least-squares fit, refitted to the points within a shrinking relative tolerance of it (a
+    radial map of a domain that is not star-shaped leaves some boundary vertices inside the
+    ball). ``tolerance`` is the last one that kept at least half of the points (inf if none did).
     """
     on = np.ones(len(yb), bool)
     c, r = fit_sphere(yb)
+    reached = np.inf
     for tol in (1e-1, 1e-2, 1e-3, 1e-5, 1e-7):
         near = np.abs(np.linalg.norm(yb - c, axis=1) - r) <= tol * r
         if near.sum() < max(4, len(yb) // 2):
             break
-        on = near
+        on, reached = near, tol
         c, r = fit_sphere(yb[on])
-    return c, r, on
+    return c, r, on, reached
 
 
 class MapParam(eqx.Module):
@@ -368,8 +370,8 @@ def local_untangle(mesh: TetMesh, y: np.ndarray, movable: np.ndarray, passes: in
 
     Free (interior) vertices: a small LP maximizes the smallest det of the vertex's ring with the
     other vertices fixed. With ``sphere=(centre, radius)``, instead, the ``slidable`` boundary
-    vertices of inverted tets that no interior move can fix (no movable vertex other than split
-    centroids, index >= ``n_orig``) move on that sphere (best of random nearby positions).
+    vertices of inverted tets that no interior move can fix (no movable vertex, or only vertices
+    with index >= ``n_orig`` if that is given) move on that sphere (best of random nearby positions).
     Returns (points, n_inverted).
     """
     rng = np.random.default_rng(0)
@@ -517,9 +519,13 @@ def _optimize_map(
         # the sphere: fitted to the boundary vertices that the start map put on one; a radial map of
         # a domain that is not star-shaped leaves others inside the ball and folds the boundary image,
         # so every boundary vertex is projected onto the sphere and the boundary unfolded there first
-        c, r, on = boundary_sphere(y0[bnd])
-        log(f"sphere of the start map: centre {np.round(c, 6).tolist()}, radius {r:.6g} "
-            f"({int(on.sum())} of {bnd.size} boundary vertices on it to {1e-7 * r:.1g})")  # fmt: skip
+        c, r, on, tol = boundary_sphere(y0[bnd])
+        if not np.isfinite(tol):
+            log(f"the start map puts no half of its {bnd.size} boundary vertices within 10% of one sphere; "
+                f"using the least-squares sphere, centre {np.round(c, 6).tolist()}, radius {r:.6g}")  # fmt: skip
+        else:
+            log(f"sphere of the start map: centre {np.round(c, 6).tolist()}, radius {r:.6g} "
+                f"({int(on.sum())} of {bnd.size} boundary vertices on it to {tol:g}·r)")  # fmt: skip
         sphere_repair = untangle_boundary_on_sphere(mesh, y0, c, r, log=log)
         ybase = sphere_repair.points
         log(f"all {bnd.size} boundary vertices slide on that sphere")
@@ -559,7 +565,7 @@ def _optimize_map(
                 yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
                 if n and sph is not None:
                     yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log, sphere=sph, passes=10,
-                                           slidable=slidable, n_orig=source.n_vertices)  # fmt: skip
+                                           slidable=slidable)  # fmt: skip
                     yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
                 xb = jnp.asarray(yl[bnd]) - param.centre if sph is not None else None
                 return {"interior": jnp.asarray(yl[free])}, xb, n
@@ -638,23 +644,34 @@ def optimize_map(*args, **kwargs) -> OptimizeResult:
         return _optimize_map(*args, **kwargs)
 
 
-def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
-    """If the start put its boundary on a sphere and folded it there, say that no injective map keeps it.
+optimize_map.__name__ = optimize_map.__qualname__ = "optimize_map"
 
-    A folded spherical image of the boundary surface covers part of the sphere more than once.
+
+def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
+    """Say when a start that looks like a ball map has boundary triangles facing its sphere's centre.
+
+    If every boundary vertex is on the sphere, such a triangle is folded: the boundary image then
+    covers part of the sphere more than once, and no injective map has this boundary. If some
+    boundary vertices are inside the ball, it only shows that the boundary image is not a star
+    about the centre (as a radial map of a domain that is not star-shaped leaves it).
     """
     from ._sphere import cone_volumes
 
     bnd = mesh.boundary_vertices
-    c, r, on = boundary_sphere(y[bnd])
-    if on.mean() < 0.5:
-        return 0
+    c, r, on, tol = boundary_sphere(y[bnd])
+    if not tol <= 1e-3:
+        return 0  # not a ball map's boundary
     u = np.zeros_like(y)
     u[bnd] = y[bnd] - c
     n = int(np.sum(cone_volumes(u, mesh.boundary_faces) <= 0))
-    if n:
-        log(f"the start map folds its boundary image: {n} of {len(mesh.boundary_faces)} boundary triangles face "
-            "into its sphere, so no injective map has this boundary (boundary='sphere' unfolds it)")  # fmt: skip
+    off = int(np.sum(np.abs(np.linalg.norm(y[bnd] - c, axis=1) - r) > 1e-5 * r))
+    if n and off == 0:
+        log(f"the start map folds its boundary on its sphere: {n} of {len(mesh.boundary_faces)} boundary triangles "
+            "face its centre, so no injective map has this boundary (boundary='sphere' unfolds it)")  # fmt: skip
+    elif n:
+        log(f"the start map's boundary image is not a star about its sphere's centre: {off} boundary vertices lie "
+            f"inside the ball and {n} boundary triangles face the centre (boundary='sphere' projects and unfolds "
+            "them)")  # fmt: skip
     return n
 
 

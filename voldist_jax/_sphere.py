@@ -102,6 +102,11 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     allb = mesh.all_boundary_tets
     d = y[bnd] - centre
     rad = np.linalg.norm(d, axis=1)
+    if np.any(rad == 0):
+        from ._errors import MapError
+
+        raise MapError(f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's centre (first: "
+                       f"{bnd[rad == 0][:5].tolist()}): they have no direction to project along")  # fmt: skip
     off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
     u = np.vstack([np.zeros(3), d / rad[:, None]])  # unit sphere around 0
     inv_allb = lambda u: int(np.sum(signed_volumes(u, local[mesh.tets[allb]]) <= 0)) if allb.size else 0  # noqa: E731

@@ -34,11 +34,7 @@ def result_report(res, before: dict, after: dict, extra: dict | None = None) -> 
         "n_split": res.n_split,
         "n_pinned_vertices": res.n_pinned_vertices,
         "K_max_pinned": res.K_max_pinned,
-        "sphere_repair": None if res.sphere_repair is None else {
-            k: getattr(res.sphere_repair, k) for k in (
-                "n_off_sphere", "n_folded_before", "n_folded_after", "n_boundary_tets_inverted_before",
-                "n_boundary_tets_inverted_after", "iterations")
-        },
+        "sphere_repair": None if res.sphere_repair is None else res.sphere_repair.as_dict(),
         "message": res.message,
         **(extra or {}),
     }

@@ -10,7 +10,6 @@ Boundary vertices keep the start map's positions bitwise (or slide on the fitted
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from typing import Callable
 
@@ -27,6 +26,7 @@ from ._flips import max_feasible_step
 from ._jacobian import RestGeometry, mapped_jacobians, rest_geometry
 from ._mesh import TetMesh, signed_volumes
 from ._singular import singular_values
+from ._precision import in_float64
 from ._sphere import untangle_boundary_on_sphere
 from ._stats import is_inverted
 
@@ -446,7 +446,56 @@ class OptimizeResult:
     message: str
 
 
-def _optimize_map(
+def _untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log):
+    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha rounds.
+
+    The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
+    the boundary); there the boundary only moves by local slides. Returns (x, untangled, rounds).
+    """
+    if param.free.size == 0:
+        return x, False, 0
+    free, bnd = np.asarray(param.free), np.asarray(param.bnd)
+    slide = boundary == "sphere"
+    interior = ~mesh.is_boundary_vertex
+    slidable = np.zeros(mesh.n_vertices, bool)
+    slidable[bnd] = slide
+    sphere = (np.asarray(param.centre), float(param.radius))
+
+    def fixed_at(xx):  # the map with x's boundary held fixed
+        return MapParam(param(xx), param.free, param.bnd, param.centre, param.radius, False)
+
+    def repair(xx):
+        """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
+        yl = np.array(param(xx))
+        yl, n = local_untangle(mesh, yl, interior, log=log)
+        if n and slide:
+            yl, n = local_untangle(mesh, yl, interior, log=log, sphere=sphere, passes=10, slidable=slidable)
+            yl, n = local_untangle(mesh, yl, interior, log=log)
+        out = {"interior": jnp.asarray(yl[free])}
+        if slide:
+            out["boundary"] = jnp.asarray(yl[bnd]) - param.centre
+        return out, n
+
+    x, n_left = repair(x)
+    it = 0
+    for rnd in range(3 if n_left else 0):
+        pfix = fixed_at(x)
+        xi, n_left, k = untangle(rest, pfix, {"interior": x["interior"]}, scale,
+                                 max_outer=untangle_steps if rnd == 0 else 10, log=log, eps0=untangle_eps0)  # fmt: skip
+        it += k
+        x = {**x, "interior": xi["interior"]}
+        if n_left == 0:
+            break
+        x, n_left = repair(x)
+        if n_left == 0:
+            break
+    if n_left:
+        log(f"could not untangle: {n_left} tets still inverted after {it} rounds")
+    return x, n_left == 0, it
+
+
+@in_float64  # the flip test, the +inf guard and the bitwise boundary need it
+def optimize_map(
     source: TetMesh,
     init,
     energy: str = "K+lambda*C_smooth",
@@ -547,50 +596,7 @@ def _optimize_map(
     untangled, it_unt = True, 0
     if n_inv_now > 0:
         log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
-        if free.size == 0:
-            untangled = False
-        else:
-            # untangle with the boundary fixed (also in sphere mode: sliding while tangled folds the boundary)
-            pfix = MapParam(param.y0, param.free, param.bnd, param.centre, param.radius, False)
-            xi = {"interior": x["interior"]}
-            sph = (c, r) if boundary == "sphere" else None
-            slidable = np.zeros(mesh.n_vertices, bool)
-            slidable[bnd] = sph is not None
-
-            def repair(xi, xb):
-                """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
-                yl = np.array(pfix(xi))
-                if xb is not None:
-                    yl[bnd] = np.asarray(c + r * xb / np.linalg.norm(xb, axis=1, keepdims=True))
-                yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
-                if n and sph is not None:
-                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log, sphere=sph, passes=10,
-                                           slidable=slidable)  # fmt: skip
-                    yl, n = local_untangle(mesh, yl, ~mesh.is_boundary_vertex, log=log)
-                xb = jnp.asarray(yl[bnd]) - param.centre if sph is not None else None
-                return {"interior": jnp.asarray(yl[free])}, xb, n
-
-            xb = x.get("boundary")
-            xi, xb, n_left = repair(xi, xb)
-            for rnd in range(3 if n_left else 0):
-                if xb is not None:  # untangle globally with the (slid) boundary held fixed
-                    yb = np.array(param.y0)
-                    yb[bnd] = np.asarray(c + r * xb / np.linalg.norm(xb, axis=1, keepdims=True))
-                    pfix = MapParam(jnp.asarray(yb), param.free, param.bnd, param.centre, param.radius, False)
-                xi, n_left, k = untangle(rest, pfix, xi, scale, max_outer=untangle_steps if rnd == 0 else 10,
-                                         log=log, eps0=untangle_eps0)  # fmt: skip
-                it_unt += k
-                if n_left == 0:
-                    break
-                xi, xb, n_left = repair(xi, xb)
-                if n_left == 0:
-                    break
-            if xb is not None:
-                x["boundary"] = xb
-            x = {**x, "interior": xi["interior"]}
-            untangled = n_left == 0
-            if not untangled:
-                log(f"could not untangle: {n_left} tets still inverted after {it_unt} rounds")
+        x, untangled, it_unt = _untangle_start(mesh, rest, param, x, scale, boundary, untangle_steps, untangle_eps0, log)
     # energy of the start map itself (inf if it inverts tets)
     e_before = float(jax.jit(points_objective(rest, energy, params, level, scale))(jnp.asarray(y0)))
     steps = accepted = 0
@@ -637,16 +643,6 @@ def _optimize_map(
     )  # fmt: skip
 
 
-@functools.wraps(_optimize_map)
-def optimize_map(*args, **kwargs) -> OptimizeResult:
-    # float64 whatever the global JAX setting: the flip test, the +inf guard and bitwise boundary need it
-    with jax.enable_x64(True):
-        return _optimize_map(*args, **kwargs)
-
-
-optimize_map.__name__ = optimize_map.__qualname__ = "optimize_map"
-
-
 def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
     """Say when a start that looks like a ball map has boundary triangles facing its sphere's centre.
 
@@ -661,9 +657,7 @@ def _warn_folded_sphere_boundary(mesh: TetMesh, y, log) -> int:
     c, r, on, tol = boundary_sphere(y[bnd])
     if not tol <= 1e-3:
         return 0  # not a ball map's boundary
-    u = np.zeros_like(y)
-    u[bnd] = y[bnd] - c
-    n = int(np.sum(cone_volumes(u, mesh.boundary_faces) <= 0))
+    n = int(np.sum(cone_volumes(y - c, mesh.boundary_faces) <= 0))
     off = int(np.sum(np.abs(np.linalg.norm(y[bnd] - c, axis=1) - r) > 1e-5 * r))
     if n and off == 0:
         log(f"the start map folds its boundary on its sphere: {n} of {len(mesh.boundary_faces)} boundary triangles "

@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._jacobian import RestGeometry, barycentric_gradients
 from ._mesh import TetMesh, signed_volumes
+from ._precision import in_float64
 
 
 @dataclasses.dataclass
@@ -41,6 +41,10 @@ class SphereRepair:
     n_boundary_tets_inverted_before: int  # inverted tets with all four vertices on the boundary
     n_boundary_tets_inverted_after: int
     iterations: int
+
+    def as_dict(self) -> dict:
+        """The counts (everything but ``points``), for JSON reports."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "points"}
 
     @property
     def ok(self) -> bool:
@@ -78,6 +82,7 @@ def _cone_rest(mesh: TetMesh, faces: np.ndarray, radius: float) -> tuple[np.ndar
     return xt, vol
 
 
+@in_float64  # the boundary must land on the sphere to round-off
 def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80,
                                 inner_steps: int = 300, log=None) -> SphereRepair:  # fmt: skip
     """Project every boundary vertex of the map ``y`` onto the sphere and unfold the boundary there.
@@ -115,24 +120,16 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
         return SphereRepair(y, 0, 0, 0, 0, 0, 0)
     log(f"boundary image: {off} of {bnd.size} vertices off the sphere, {fold0} of {len(faces)} triangles folded, "
         f"{inv0} of {allb.size} all-boundary tets inverted: untangling it on the sphere")  # fmt: skip
-    # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
-    # scaled to the ball's size); reference volumes as weights
-    with jax.enable_x64(True):  # float64 whatever the global setting: the boundary must land on the sphere
-        return _untangle_on_unit_sphere(mesh, y, centre, radius, u, faces, local, allb, off, fold0, inv0,
-                                        max_outer, inner_steps, log, inv_allb)  # fmt: skip
-
-
-def _untangle_on_unit_sphere(mesh, y, centre, radius, u, faces, local, allb, off, fold0, inv0, max_outer,
-                             inner_steps, log, inv_allb) -> SphereRepair:  # fmt: skip
     from ._optimize import untangle  # the ε-continuation loop, shared with the volume stage
 
-    bnd = mesh.boundary_vertices
+    # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
+    # scaled to the ball's size); reference volumes as weights
     xt_cone, vol_cone = _cone_rest(mesh, mesh.boundary_faces, 1.0)
     s = (4.0 * np.pi / 3.0 / mesh.volumes.sum()) ** (1.0 / 3.0)
     xt_b = s * mesh.points[mesh.tets[allb]]
     tets = np.concatenate([np.c_[np.zeros(len(faces), int), faces], local[mesh.tets[allb]]]).astype(np.int32)
     xt = np.concatenate([xt_cone, xt_b.reshape(-1, 4, 3)])
-    vol = np.concatenate([vol_cone, np.abs(signed_volumes(xt_b.reshape(-1, 3), np.arange(4 * allb.size).reshape(-1, 4)))])
+    vol = np.concatenate([vol_cone, s**3 * mesh.volumes[allb]])
     nv = bnd.size + 1
     rest = RestGeometry(
         tets=jnp.asarray(tets), grads=barycentric_gradients(jnp.asarray(xt)), volumes=jnp.asarray(vol),

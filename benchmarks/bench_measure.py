@@ -36,7 +36,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from voldist_jax._domains import cube_mesh  # noqa: E402
+from voldist_jax import cube_mesh  # noqa: E402
 from voldist_jax._energies import vertex_energy  # noqa: E402
 from voldist_jax._jacobian import rest_geometry  # noqa: E402
 from voldist_jax._stats import distortion_fields, summarize  # noqa: E402
@@ -114,8 +114,12 @@ def _np_stats(prefix, f, sfx, weight):
 
 
 def numpy_summary(r: NumpyRest, f: dict) -> dict:
-    out = {"n_vertices": r.n, "n_tets": len(r.tets), "n_inverted": int(f["inverted_t"].sum()),
-           "n_inverted_vertices": int(f["inverted_v"].sum())}  # fmt: skip
+    out = {
+        "n_vertices": r.n,
+        "n_tets": len(r.tets),
+        "n_inverted": int(f["inverted_t"].sum()),
+        "n_inverted_vertices": int(f["inverted_v"].sum()),
+    }
     out.update(_np_stats("", f, "v", r.cell))
     out.update(_np_stats("_tet", f, "t", r.vol))
     return out
@@ -151,11 +155,15 @@ def machine_info():
     except (ValueError, OSError):
         mem = float("nan")
     return {
-        "cpu": cpu, "cpu_count": os.cpu_count(),
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
         "affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-        "mem_gib": round(mem, 1), "jax": jax.__version__, "numpy": np.__version__,
-        "jax_devices": [str(d) for d in jax.devices()], "python": platform.python_version(),
-    }  # fmt: skip
+        "mem_gib": round(mem, 1),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "jax_devices": [str(d) for d in jax.devices()],
+        "python": platform.python_version(),
+    }
 
 
 def peak_rss_gib():
@@ -208,12 +216,14 @@ def run_size(label, n, repeats, log):
         t = best_time(lambda: jax.block_until_ready(meas_c(rest, y)), repeats)
         row["jax_measure_s"] = t
         row["jax_measure_tets_per_s"] = mesh.n_tets / t
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         if not _too_big(e):
             raise
         row["jax_measure_error"] = f"did not fit in memory: {type(e).__name__}: {str(e)[:200]}"
         fj = sj = None
-    log(f"[{label}] JAX measure: {row.get('jax_measure_s', float('nan')):.4f}s  (compile {row.get('jax_measure_compile_s', float('nan')):.1f}s)")
+    log(
+        f"[{label}] JAX measure: {row.get('jax_measure_s', float('nan')):.4f}s  (compile {row.get('jax_measure_compile_s', float('nan')):.1f}s)"
+    )
 
     # --- 2. NumPy measure
     try:
@@ -230,7 +240,9 @@ def run_size(label, n, repeats, log):
         row["max_rel_diff"], row["max_rel_diff_key"] = d, key
         row["n_inverted"] = int(sn["n_inverted"])
         row["K_mean"], row["C_mean"] = float(sn["K_mean"]), float(sn["C_mean"])
-        log(f"[{label}] JAX vs NumPy: max rel diff {d:.2e} (at {key}); K_mean {row['K_mean']:.6f}, n_inverted {row['n_inverted']}")
+        log(
+            f"[{label}] JAX vs NumPy: max rel diff {d:.2e} (at {key}); K_mean {row['K_mean']:.6f}, n_inverted {row['n_inverted']}"
+        )
         if label == "10k":
             assert d <= 1e-9, f"JAX and NumPy disagree at {key}: rel diff {d:.3e}"
         if "jax_measure_s" in row and "numpy_measure_s" in row:
@@ -250,8 +262,10 @@ def run_size(label, n, repeats, log):
         del jt_np, jt_j
     except MemoryError:
         pass
-    log(f"[{label}] SVD of {mesh.n_tets + mesh.n_vertices} 3x3 matrices alone: JAX {row.get('jax_svd_s', float('nan')):.4f}s, "
-        f"NumPy {row.get('numpy_svd_s', float('nan')):.4f}s")
+    log(
+        f"[{label}] SVD of {mesh.n_tets + mesh.n_vertices} 3x3 matrices alone: JAX {row.get('jax_svd_s', float('nan')):.4f}s, "
+        f"NumPy {row.get('numpy_svd_s', float('nan')):.4f}s"
+    )
 
     # --- 3. JAX value + grad of Eq. 28 (sum over vertices of K + λC, λ = 1)
     vg = jax.jit(jax.value_and_grad(lambda y, rest: vertex_energy(rest, y, "K+lambda*C", reduction="sum")))
@@ -266,11 +280,13 @@ def run_size(label, n, repeats, log):
         row["jax_vg_s"] = t
         row["jax_vg_tets_per_s"] = mesh.n_tets / t
         del g
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         if not _too_big(e):
             raise
         row["jax_vg_error"] = f"did not fit in memory: {type(e).__name__}: {str(e)[:200]}"
-    log(f"[{label}] JAX value+grad: {row.get('jax_vg_s', float('nan')):.4f}s  (compile {row.get('jax_vg_compile_s', float('nan')):.1f}s)")
+    log(
+        f"[{label}] JAX value+grad: {row.get('jax_vg_s', float('nan')):.4f}s  (compile {row.get('jax_vg_compile_s', float('nan')):.1f}s)"
+    )
     row["peak_rss_gib"] = peak_rss_gib()
     jax.clear_caches()
     gc.collect()
@@ -283,12 +299,16 @@ def _fmt(v, spec):
 
 def print_table(rows, info):
     print()
-    print(f"machine: {info['cpu']}, {info['cpu_count']} CPUs ({info['affinity']} usable), {info['mem_gib']} GiB RAM; "
-          f"jax {info['jax']} on {', '.join(info['jax_devices'])}, numpy {info['numpy']}; float64")  # fmt: skip
+    print(
+        f"machine: {info['cpu']}, {info['cpu_count']} CPUs ({info['affinity']} usable), {info['mem_gib']} GiB RAM; "
+        f"jax {info['jax']} on {', '.join(info['jax_devices'])}, numpy {info['numpy']}; float64"
+    )
     print("map: y_i = x_i + 0.1 sin(pi x_{i+1}) on cube_mesh(n, split=6); times after warm-up, best of repeats")
-    hdr = (f"{'size':>5} {'tets':>8} | {'JAX meas tets/s':>15} {'NumPy meas tets/s':>17} {'JAX/NumPy':>9} | "
-           f"{'JAX val+grad tets/s':>19} {'NumPy grad':>10} | {'compile s (meas, v+g)':>21} | {'max rel diff':>12} | "
-           f"{'SVD share JAX, NumPy':>20}")  # fmt: skip
+    hdr = (
+        f"{'size':>5} {'tets':>8} | {'JAX meas tets/s':>15} {'NumPy meas tets/s':>17} {'JAX/NumPy':>9} | "
+        f"{'JAX val+grad tets/s':>19} {'NumPy grad':>10} | {'compile s (meas, v+g)':>21} | {'max rel diff':>12} | "
+        f"{'SVD share JAX, NumPy':>20}"
+    )
     print(hdr)
     print("-" * len(hdr))
     for r in rows:
@@ -296,15 +316,21 @@ def print_table(rows, info):
         if r.get("jax_svd_s") and r.get("jax_measure_s") and r.get("numpy_measure_s"):
             svd = f"{r['jax_svd_s'] / r['jax_measure_s']:.0%}, {r['numpy_svd_s'] / r['numpy_measure_s']:.0%}"
         comp = f"{_fmt(r.get('jax_measure_compile_s'), '.1f')}, {_fmt(r.get('jax_vg_compile_s'), '.1f')}"
-        print(f"{r['size']:>5} {r['n_tets']:>8} | {_fmt(r.get('jax_measure_tets_per_s'), '15.3e')} "
-              f"{_fmt(r.get('numpy_measure_tets_per_s'), '17.3e')} {_fmt(r.get('ratio_jax_over_numpy'), '9.2f')} | "
-              f"{_fmt(r.get('jax_vg_tets_per_s'), '19.3e')} {'n/a':>10} | {comp:>21} | {_fmt(r.get('max_rel_diff'), '12.1e')} | {svd:>20}")  # fmt: skip
+        print(
+            f"{r['size']:>5} {r['n_tets']:>8} | {_fmt(r.get('jax_measure_tets_per_s'), '15.3e')} "
+            f"{_fmt(r.get('numpy_measure_tets_per_s'), '17.3e')} {_fmt(r.get('ratio_jax_over_numpy'), '9.2f')} | "
+            f"{_fmt(r.get('jax_vg_tets_per_s'), '19.3e')} {'n/a':>10} | {comp:>21} | {_fmt(r.get('max_rel_diff'), '12.1e')} | {svd:>20}"
+        )
         for k in ("jax_measure_error", "numpy_measure_error", "jax_vg_error", "error"):
             if k in r:
                 print(f"      {r['size']}: {k}: {r[k]}")
-    print("NumPy grad: n/a (no autodiff; a central finite-difference gradient would cost 2·3·n_vertices "
-          "energy evaluations, i.e. ~6·n_vertices× the NumPy measure time)")  # fmt: skip
-    print("SVD share: time of the batched SVD of (tets + vertices) random 3x3 matrices alone / measure time (LAPACK per matrix in both)")
+    print(
+        "NumPy grad: n/a (no autodiff; a central finite-difference gradient would cost 2·3·n_vertices "
+        "energy evaluations, i.e. ~6·n_vertices× the NumPy measure time)"
+    )
+    print(
+        "SVD share: time of the batched SVD of (tets + vertices) random 3x3 matrices alone / measure time (LAPACK per matrix in both)"
+    )
     print(f"peak RSS of this process: {max(r.get('peak_rss_gib', 0) for r in rows):.2f} GiB")
 
 
@@ -312,13 +338,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="10k and 100k tets only, 2 repeats (< 1 min)")
     ap.add_argument("--sizes", nargs="+", choices=list(SIZES), help="subset of sizes")
-    ap.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 3; 2 with --quick)")
+    ap.add_argument(
+        "--repeats", type=int, default=None, help="timed repeats per measurement (default 3; 2 with --quick)"
+    )
     ap.add_argument("--json", help="also write the table as JSON here")
     a = ap.parse_args(argv)
     sizes = a.sizes or (["10k", "100k"] if a.quick else list(SIZES))
     repeats = a.repeats or (2 if a.quick else 3)
     info = machine_info()
-    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    log = lambda s: print(s, file=sys.stderr, flush=True)
     rows = []
     for label in sizes:
         try:
@@ -328,8 +356,12 @@ def main(argv=None):
     print_table(rows, info)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"machine": info, "map": "y_i = x_i + 0.1 sin(pi x_{i+1})", "repeats": repeats, "rows": rows},
-                      fh, indent=2, default=float)  # fmt: skip
+            json.dump(
+                {"machine": info, "map": "y_i = x_i + 0.1 sin(pi x_{i+1})", "repeats": repeats, "rows": rows},
+                fh,
+                indent=2,
+                default=float,
+            )
         print(f"wrote {a.json}")
 
 

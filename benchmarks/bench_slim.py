@@ -39,7 +39,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
-from voldist_jax._domains import cube_mesh  # noqa: E402
+from voldist_jax import cube_mesh  # noqa: E402
 from voldist_jax._maps import cube_ball_map  # noqa: E402
 from voldist_jax._mesh import signed_volumes  # noqa: E402
 from voldist_jax._optimize import optimize_map  # noqa: E402
@@ -87,8 +87,9 @@ def make_start(mesh, kind, seed=0):
 # ============================================================================ runs
 def run_ours(mesh, y0, steps, energy_fn, bnd, log):
     rows = []
-    res = optimize_map(mesh, y0, energy="symmetric_dirichlet", level="tet", solver="lbfgs", max_steps=steps,
-                       report_every=1)  # fmt: skip
+    res = optimize_map(
+        mesh, y0, energy="symmetric_dirichlet", level="tet", solver="lbfgs", max_steps=steps, report_every=1
+    )
     # optimize_map's history has no iterates, so re-derive E at the end only; per-row energy is its own
     # objective, which equals E (same formula, scale from the same start) -- checked below on the result.
     for h in res.history:
@@ -96,16 +97,22 @@ def run_ours(mesh, y0, steps, energy_fn, bnd, log):
     e_common = energy_fn(res.points)
     log(f"ours: {res.steps} steps, {res.message}; objective {res.energy_after:.10g}, common E {e_common:.10g}")
     info = {
-        "steps": res.steps, "accepted_steps": res.accepted_steps, "converged": res.converged, "message": res.message,
-        "total_seconds": res.seconds, "energy_after_own": res.energy_after, "energy_after_common": e_common,
+        "steps": res.steps,
+        "accepted_steps": res.accepted_steps,
+        "converged": res.converged,
+        "message": res.message,
+        "total_seconds": res.seconds,
+        "energy_after_own": res.energy_after,
+        "energy_after_common": e_common,
         "n_inverted": int(np.sum(signed_volumes(res.points, mesh.tets) <= 0)),
         "boundary_max_disp": float(np.max(np.abs(res.points[bnd] - y0[bnd]))) if bnd.size else 0.0,
         "own_vs_common_rel_diff": abs(res.energy_after - e_common) / e_common,
-    }  # fmt: skip
+    }
     # the same run without per-step reporting: the optimizer's own wall time for `steps` steps
     t0 = time.perf_counter()
-    res2 = optimize_map(mesh, y0, energy="symmetric_dirichlet", level="tet", solver="lbfgs", max_steps=steps,
-                        report_every=10**9)  # fmt: skip
+    res2 = optimize_map(
+        mesh, y0, energy="symmetric_dirichlet", level="tet", solver="lbfgs", max_steps=steps, report_every=10**9
+    )
     info["total_seconds_no_reporting"] = time.perf_counter() - t0
     info["steps_no_reporting"] = res2.steps
     info["energy_no_reporting"] = energy_fn(res2.points)
@@ -125,12 +132,21 @@ def run_slim(mesh, y0, iters, energy_fn, bnd, scale, soft_p, log):
     t0 = time.perf_counter()
     try:
         data = igl.slim_precompute(V, T, V0, et, b, bc, soft_p)
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         return None, {"error": f"{tried} failed: {type(e).__name__}: {e}"}, None
     t_pre = time.perf_counter() - t0
     n0 = int(np.sum(signed_volumes(y0, mesh.tets) <= 0))
-    rows = [{"iter": 0, "seconds": t_pre, "energy": energy_fn(y0), "energy_snapped": energy_fn(y0), "n_inverted": n0,
-             "n_inverted_snapped": n0, "boundary_max_disp": 0.0}]  # fmt: skip
+    rows = [
+        {
+            "iter": 0,
+            "seconds": t_pre,
+            "energy": energy_fn(y0),
+            "energy_snapped": energy_fn(y0),
+            "n_inverted": n0,
+            "n_inverted_snapped": n0,
+            "boundary_max_disp": 0.0,
+        }
+    ]
     elapsed = t_pre
     y = y0
     for i in range(1, iters + 1):
@@ -139,15 +155,31 @@ def run_slim(mesh, y0, iters, energy_fn, bnd, scale, soft_p, log):
         elapsed += time.perf_counter() - t0
         ys = y.copy()
         ys[bnd] = y0[bnd]  # the same iterate with the boundary put back: a fixed-boundary map
-        rows.append({"iter": i, "seconds": elapsed, "energy": energy_fn(y), "energy_snapped": energy_fn(ys),
-                     "n_inverted": int(np.sum(signed_volumes(y, mesh.tets) <= 0)),
-                     "n_inverted_snapped": int(np.sum(signed_volumes(ys, mesh.tets) <= 0)),
-                     "boundary_max_disp": float(np.max(np.abs(y[bnd] - y0[bnd])))})  # fmt: skip
-    info = {"precompute_seconds": t_pre, "total_seconds": elapsed, "iters": iters, "energy_after_common": rows[-1]["energy"],
-            "energy_after_snapped": rows[-1]["energy_snapped"], "n_inverted_snapped": rows[-1]["n_inverted_snapped"],
-            "n_inverted": rows[-1]["n_inverted"], "max_inverted_any_iter": max(r["n_inverted"] for r in rows),
-            "boundary_max_disp": rows[-1]["boundary_max_disp"],
-            "boundary_max_disp_any_iter": max(r["boundary_max_disp"] for r in rows), "soft_p": soft_p, "call": tried}  # fmt: skip
+        rows.append(
+            {
+                "iter": i,
+                "seconds": elapsed,
+                "energy": energy_fn(y),
+                "energy_snapped": energy_fn(ys),
+                "n_inverted": int(np.sum(signed_volumes(y, mesh.tets) <= 0)),
+                "n_inverted_snapped": int(np.sum(signed_volumes(ys, mesh.tets) <= 0)),
+                "boundary_max_disp": float(np.max(np.abs(y[bnd] - y0[bnd]))),
+            }
+        )
+    info = {
+        "precompute_seconds": t_pre,
+        "total_seconds": elapsed,
+        "iters": iters,
+        "energy_after_common": rows[-1]["energy"],
+        "energy_after_snapped": rows[-1]["energy_snapped"],
+        "n_inverted_snapped": rows[-1]["n_inverted_snapped"],
+        "n_inverted": rows[-1]["n_inverted"],
+        "max_inverted_any_iter": max(r["n_inverted"] for r in rows),
+        "boundary_max_disp": rows[-1]["boundary_max_disp"],
+        "boundary_max_disp_any_iter": max(r["boundary_max_disp"] for r in rows),
+        "soft_p": soft_p,
+        "call": tried,
+    }
     log(f"SLIM: precompute {t_pre:.3f}s, {iters} iters, {elapsed:.3f}s total, E {rows[-1]['energy']:.10g}")
     return rows, info, y
 
@@ -173,8 +205,13 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=None, help="L-BFGS steps for optimize_map (default 300; 60 quick)")
     ap.add_argument("--iters", type=int, default=None, help="SLIM iterations (default 40; 15 quick)")
     ap.add_argument("--start", choices=["ball", "perturb"], default="ball")
-    ap.add_argument("--soft-p", type=float, nargs="+", default=[1e5, 1e8],
-                    help="SLIM soft boundary penalties, one SLIM run each (default 1e5 1e8)")
+    ap.add_argument(
+        "--soft-p",
+        type=float,
+        nargs="+",
+        default=[1e5, 1e8],
+        help="SLIM soft boundary penalties, one SLIM run each (default 1e5 1e8)",
+    )
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--png", default="/tmp/bench_slim.png")
     ap.add_argument("--json", default=None)
@@ -183,7 +220,7 @@ def main(argv=None):
     n = a.n or (6 if a.quick else 12)
     steps = a.steps or (60 if a.quick else 300)
     iters = a.iters or (15 if a.quick else 40)
-    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    log = lambda s: print(s, file=sys.stderr, flush=True)
 
     mesh = cube_mesh(n)
     y0 = make_start(mesh, a.start)
@@ -194,11 +231,16 @@ def main(argv=None):
     scale = mean_scale(mesh, y0)
     energy_fn = SDEnergy(mesh, scale)
     e0 = energy_fn(y0)
-    cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), platform.processor())
+    cpu = next(
+        (ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
+        platform.processor(),
+    )
     print(f"machine: {cpu}, {os.cpu_count()} CPUs; jax {jax.__version__} ({jax.devices()[0]}), float64")
-    print(f"mesh: cube_mesh({n}) {mesh.n_tets} tets, {mesh.n_vertices} vertices ({bnd.size} boundary, fixed; "
-          f"{mesh.all_boundary_tets.size} tets have 4 boundary vertices); start: {a.start}, all {mesh.n_tets} tets positive "
-          f"(min vol ratio {np.min(vol0 / mesh.volumes):.3g}); scale s = {scale:.6f}; E(start) = {e0:.10g} (identity = 6)")  # fmt: skip
+    print(
+        f"mesh: cube_mesh({n}) {mesh.n_tets} tets, {mesh.n_vertices} vertices ({bnd.size} boundary, fixed; "
+        f"{mesh.all_boundary_tets.size} tets have 4 boundary vertices); start: {a.start}, all {mesh.n_tets} tets positive "
+        f"(min vol ratio {np.min(vol0 / mesh.volumes):.3g}); scale s = {scale:.6f}; E(start) = {e0:.10g} (identity = 6)"
+    )
 
     ours_rows, ours_info, y_ours = run_ours(mesh, y0, steps, energy_fn, bnd, log)
     slims = []
@@ -206,20 +248,28 @@ def main(argv=None):
         slims.append((sp, *run_slim(mesh, y0, iters, energy_fn, bnd, scale, sp, log)))
 
     print()
-    print(f"(a) voldist_jax optimize_map(energy='symmetric_dirichlet', level='tet', solver='lbfgs', max_steps={steps}, report_every=1)")
+    print(
+        f"(a) voldist_jax optimize_map(energy='symmetric_dirichlet', level='tet', solver='lbfgs', max_steps={steps}, report_every=1)"
+    )
     print(f"{'step':>6} {'seconds':>9} {'E':>16} {'inverted':>8}")
     for r in _sample(ours_rows, a.rows):
         print(f"{r['iter']:>6} {r['seconds']:>9.3f} {r['energy']:>16.10f} {r['n_inverted']:>8}")
     oi = ours_info
-    print(f"  result: {oi['steps']} steps ({oi['accepted_steps']} accepted), {oi['message']}; common E {oi['energy_after_common']:.10f} "
-          f"(own objective differs by {oi['own_vs_common_rel_diff']:.1e} rel); tets inverted: {oi['n_inverted']}; "
-          f"boundary max displacement: {oi['boundary_max_disp']:.3g}")  # fmt: skip
-    print(f"  optimize_map total {oi['total_seconds']:.2f}s with per-step reporting; {oi['total_seconds_no_reporting']:.2f}s "
-          f"without (incl. setup + JIT compile; {oi['steps_no_reporting']} steps, E {oi['energy_no_reporting']:.10f})")  # fmt: skip
+    print(
+        f"  result: {oi['steps']} steps ({oi['accepted_steps']} accepted), {oi['message']}; common E {oi['energy_after_common']:.10f} "
+        f"(own objective differs by {oi['own_vs_common_rel_diff']:.1e} rel); tets inverted: {oi['n_inverted']}; "
+        f"boundary max displacement: {oi['boundary_max_disp']:.3g}"
+    )
+    print(
+        f"  optimize_map total {oi['total_seconds']:.2f}s with per-step reporting; {oi['total_seconds_no_reporting']:.2f}s "
+        f"without (incl. setup + JIT compile; {oi['steps_no_reporting']} steps, E {oi['energy_no_reporting']:.10f})"
+    )
     if len(ours_rows) > 2:
-        print(f"  steps 1-2 finished at {ours_rows[2]['seconds']:.2f}s (they include JIT compilation); "
-              f"steps 2..{ours_rows[-1]['iter']}: {(ours_rows[-1]['seconds'] - ours_rows[2]['seconds']) / max(1, ours_rows[-1]['iter'] - 2) * 1e3:.1f} ms/step "
-              "incl. per-step reporting")  # fmt: skip
+        print(
+            f"  steps 1-2 finished at {ours_rows[2]['seconds']:.2f}s (they include JIT compilation); "
+            f"steps 2..{ours_rows[-1]['iter']}: {(ours_rows[-1]['seconds'] - ours_rows[2]['seconds']) / max(1, ours_rows[-1]['iter'] - 2) * 1e3:.1f} ms/step "
+            "incl. per-step reporting"
+        )
 
     e_o = oi["energy_after_common"]
     for sp, slim_rows, si, y_slim in slims:
@@ -228,27 +278,39 @@ def main(argv=None):
             print(f"(b) libigl SLIM soft_p={sp:g}: FAILED: {si['error']}")
             continue
         print(f"(b) libigl {si['call']} with soft_p={sp:g}, then slim_solve(data, 1) x {iters}")
-        print("    E: SLIM's iterate as is (its boundary moves: soft constraint); E bnd fixed: the same iterate with the "
-              "boundary vertices put back at the start positions")  # fmt: skip
-        print(f"{'iter':>6} {'seconds':>9} {'E':>16} {'E bnd fixed':>16} {'inverted':>8} {'inv (fixed)':>11} {'bnd disp':>9}")
+        print(
+            "    E: SLIM's iterate as is (its boundary moves: soft constraint); E bnd fixed: the same iterate with the "
+            "boundary vertices put back at the start positions"
+        )
+        print(
+            f"{'iter':>6} {'seconds':>9} {'E':>16} {'E bnd fixed':>16} {'inverted':>8} {'inv (fixed)':>11} {'bnd disp':>9}"
+        )
         for r in _sample(slim_rows, a.rows):
-            print(f"{r['iter']:>6} {r['seconds']:>9.3f} {r['energy']:>16.10f} {r['energy_snapped']:>16.10f} {r['n_inverted']:>8} "
-                  f"{r['n_inverted_snapped']:>11} {r['boundary_max_disp']:>9.2e}")  # fmt: skip
-        print(f"  precompute {si['precompute_seconds']:.3f}s; total {si['total_seconds']:.3f}s; final E {si['energy_after_common']:.10f} "
-              f"(boundary put back: {si['energy_after_snapped']:.10f}); tets inverted: final {si['n_inverted']}, max over iterates "
-              f"{si['max_inverted_any_iter']}, with boundary put back {si['n_inverted_snapped']}; boundary max displacement: "
-              f"final {si['boundary_max_disp']:.3g}, max over iterates {si['boundary_max_disp_any_iter']:.3g}")  # fmt: skip
+            print(
+                f"{r['iter']:>6} {r['seconds']:>9.3f} {r['energy']:>16.10f} {r['energy_snapped']:>16.10f} {r['n_inverted']:>8} "
+                f"{r['n_inverted_snapped']:>11} {r['boundary_max_disp']:>9.2e}"
+            )
+        print(
+            f"  precompute {si['precompute_seconds']:.3f}s; total {si['total_seconds']:.3f}s; final E {si['energy_after_common']:.10f} "
+            f"(boundary put back: {si['energy_after_snapped']:.10f}); tets inverted: final {si['n_inverted']}, max over iterates "
+            f"{si['max_inverted_any_iter']}, with boundary put back {si['n_inverted_snapped']}; boundary max displacement: "
+            f"final {si['boundary_max_disp']:.3g}, max over iterates {si['boundary_max_disp_any_iter']:.3g}"
+        )
         e_s = si["energy_after_snapped"]
-        print(f"  final E with the boundary fixed: ours {e_o:.10f}  SLIM {e_s:.10f}  (ours - SLIM = {e_o - e_s:+.3e}); "
-              f"SLIM as is (boundary moved): {si['energy_after_common']:.10f}")  # fmt: skip
+        print(
+            f"  final E with the boundary fixed: ours {e_o:.10f}  SLIM {e_s:.10f}  (ours - SLIM = {e_o - e_s:+.3e}); "
+            f"SLIM as is (boundary moved): {si['energy_after_common']:.10f}"
+        )
         best = min(e_o, e_s)
         snapped = [dict(r, energy=r["energy_snapped"]) for r in slim_rows]
         for tol in (1e-2, 1e-3, 1e-4):
             tgt = best + tol * (e0 - best)
             to, io = time_to_reach(ours_rows, tgt)
             ts, is_ = time_to_reach(snapped, tgt)
-            f = lambda t, i: "not reached" if t is None else f"{t:7.3f}s (iter {i})"  # noqa: E731
-            print(f"  time to close {1 - tol:.2%} of the gap E(start) - best (boundary fixed): ours {f(to, io)}, SLIM {f(ts, is_)}")
+            f = lambda t, i: "not reached" if t is None else f"{t:7.3f}s (iter {i})"
+            print(
+                f"  time to close {1 - tol:.2%} of the gap E(start) - best (boundary fixed): ours {f(to, io)}, SLIM {f(ts, is_)}"
+            )
         d = np.max(np.linalg.norm(y_ours - y_slim, axis=1))
         print(f"  max |y_ours - y_slim| over vertices: {d:.3e}  (mesh spacing {2 / n:.3g})")
 
@@ -282,14 +344,24 @@ def main(argv=None):
         fig.tight_layout()
         fig.savefig(a.png, dpi=110)
         print(f"wrote {a.png}")
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         print(f"plot failed: {type(e).__name__}: {e}")
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"n": n, "n_tets": mesh.n_tets, "start": a.start, "scale": scale, "E_start": e0,
-                       "ours": {"info": ours_info, "rows": ours_rows},
-                       "slim": [{"soft_p": sp, "info": si, "rows": rows} for sp, rows, si, _ in slims]},
-                      fh, indent=2, default=float)  # fmt: skip
+            json.dump(
+                {
+                    "n": n,
+                    "n_tets": mesh.n_tets,
+                    "start": a.start,
+                    "scale": scale,
+                    "E_start": e0,
+                    "ours": {"info": ours_info, "rows": ours_rows},
+                    "slim": [{"soft_p": sp, "info": si, "rows": rows} for sp, rows, si, _ in slims],
+                },
+                fh,
+                indent=2,
+                default=float,
+            )
         print(f"wrote {a.json}")
 
 

@@ -3,9 +3,17 @@ distributions of K, C and σ1..σ3, and how K̄ and the inverted count behave as
 
 import dataclasses
 
-from voldist_jax._config import DomainConfig, MapConfig
-from voldist_jax._pipeline import make_domain, make_map, measure_cfg, robust_stats, write_fields_vtu
-from voldist_jax._plots import curves, distribution_plots
+from voldist_jax.app import (
+    DomainConfig,
+    MapConfig,
+    curves,
+    distribution_plots,
+    make_domain,
+    make_map,
+    measure_cfg,
+    robust_stats,
+    write_fields_vtu,
+)
 
 
 @dataclasses.dataclass
@@ -24,15 +32,27 @@ def run_point(cfg, ctx):
             y, _ = make_map(mesh, MapConfig(kind=kind))
             r = measure_cfg(mesh, y, cfg.measure)
             s = r.summary
-            out[f"{kind}_N{n}"] = {k: s[k] for k in ("K_mean", "C_mean", "H_mean", "K_max", "C_max", "K_p50", "K_p99",
-                                                     "n_inverted", "n_tets")} | robust_stats(r) | {
-                "all_boundary_tets": int(mesh.all_boundary_tets.size), "K_tet_mean": s["K_tet_mean"]}  # fmt: skip
+            out[f"{kind}_N{n}"] = (
+                {
+                    k: s[k]
+                    for k in ("K_mean", "C_mean", "H_mean", "K_max", "C_max", "K_p50", "K_p99", "n_inverted", "n_tets")
+                }
+                | robust_stats(r)
+                | {"all_boundary_tets": int(mesh.all_boundary_tets.size), "K_tet_mean": s["K_tet_mean"]}
+            )
             f = r.fields
-            series[kind] = {"K": f["K_v"], "C": f["C_v"], "σ1": f["sigma_v"][:, 0], "σ2": f["sigma_v"][:, 1],
-                            "σ3": f["sigma_v"][:, 2]}  # fmt: skip
+            series[kind] = {
+                "K": f["K_v"],
+                "C": f["C_v"],
+                "σ1": f["sigma_v"][:, 0],
+                "σ2": f["sigma_v"][:, 1],
+                "σ3": f["sigma_v"][:, 2],
+            }
             if n == max(cfg.params.n):
                 write_fields_vtu(ctx.point_dir / f"{kind}_N{n}.vtu", mesh, y, r)
-        distribution_plots(ctx.point_dir / f"distributions_N{n}.png", series, title=f"cube N={n}: per-vertex distributions")
+        distribution_plots(
+            ctx.point_dir / f"distributions_N{n}.png", series, title=f"cube N={n}: per-vertex distributions"
+        )
     return out
 
 
@@ -45,5 +65,8 @@ def finish(cfg, results, ctx):
         ys[f"C̄ {kind}"] = [m[f"{kind}_N{n}"]["C_mean"] for n in ns]
         ys[f"median K {kind}"] = [m[f"{kind}_N{n}"]["K_median"] for n in ns]
     curves(ctx.run_dir / "refinement.png", ns, ys, xlabel="N (hexes per side)", title="cube maps under refinement")
-    return {k: {q: v[q] for q in ("K_mean", "C_mean", "K_median", "K_max", "n_inverted")} for k, v in m.items()
-            if k.endswith(tuple(f"_N{n}" for n in ns))}  # fmt: skip
+    return {
+        k: {q: v[q] for q in ("K_mean", "C_mean", "K_median", "K_max", "n_inverted")}
+        for k, v in m.items()
+        if k.endswith(tuple(f"_N{n}" for n in ns))
+    }

@@ -3,9 +3,16 @@ cross-sections of source and image coloured by the qc dilatation K."""
 
 import dataclasses
 
-from voldist_jax._config import MapConfig
-from voldist_jax._pipeline import make_domain, make_map, measure_cfg, robust_stats, write_fields_vtu
-from voldist_jax._plots import cross_section, curves
+from voldist_jax.app import (
+    MapConfig,
+    cross_section,
+    curves,
+    make_domain,
+    make_map,
+    measure_cfg,
+    robust_stats,
+    write_fields_vtu,
+)
 
 
 @dataclasses.dataclass
@@ -22,11 +29,22 @@ def run_point(cfg, ctx):
         y, rep = make_map(mesh, MapConfig(kind="ball", a=a, center=cfg.map.center, radius=cfg.map.radius))
         r = measure_cfg(mesh, y, cfg.measure)
         s = r.summary
-        out[f"a={a:g}"] = {k: s[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "K_p99", "C_p50", "n_inverted",
-                                             "n_inverted_vertices")} | robust_stats(r) | {
-            "n_multi_hit": rep.n_multi_hit, "n_missed": rep.n_missed}  # fmt: skip
-        cross_section(ctx.point_dir / f"section_a{a:g}.png", mesh, y, r.fields["K_t"], axis=ax,
-                      title=f"ball map a={a:g}: per-tet K on the {'xyz'[ax]}-section")  # fmt: skip
+        out[f"a={a:g}"] = (
+            {
+                k: s[k]
+                for k in ("K_mean", "C_mean", "K_max", "K_p50", "K_p99", "C_p50", "n_inverted", "n_inverted_vertices")
+            }
+            | robust_stats(r)
+            | {"n_multi_hit": rep.n_multi_hit, "n_missed": rep.n_missed}
+        )
+        cross_section(
+            ctx.point_dir / f"section_a{a:g}.png",
+            mesh,
+            y,
+            r.fields["K_t"],
+            axis=ax,
+            title=f"ball map a={a:g}: per-tet K on the {'xyz'[ax]}-section",
+        )
         write_fields_vtu(ctx.point_dir / f"ball_a{a:g}.vtu", mesh, y, r)
     return out
 
@@ -34,9 +52,15 @@ def run_point(cfg, ctx):
 def finish(cfg, results, ctx):
     m = results[0]["metrics"]
     a = cfg.params.a
-    curves(ctx.run_dir / "effect_of_a.png", a, {
-        "median K": [m[f"a={v:g}"]["K_median"] for v in a],
-        "median C": [m[f"a={v:g}"]["C_median"] for v in a],
-        "C̄": [m[f"a={v:g}"]["C_mean"] for v in a],
-    }, xlabel="a (Eq. 24)", title="ball map of the model vs a")  # fmt: skip
+    curves(
+        ctx.run_dir / "effect_of_a.png",
+        a,
+        {
+            "median K": [m[f"a={v:g}"]["K_median"] for v in a],
+            "median C": [m[f"a={v:g}"]["C_median"] for v in a],
+            "C̄": [m[f"a={v:g}"]["C_mean"] for v in a],
+        },
+        xlabel="a (Eq. 24)",
+        title="ball map of the model vs a",
+    )
     return {k: v for k, v in m.items() if k.startswith("a=")}

@@ -5,9 +5,7 @@ import dataclasses
 
 import numpy as np
 
-from voldist_jax._io import write_text
-from voldist_jax._pipeline import make_domain, make_map, measure_cfg, robust_stats
-from voldist_jax._plots import curves
+from voldist_jax.app import curves, make_domain, make_map, measure_cfg, robust_stats, write_text
 
 
 @dataclasses.dataclass
@@ -30,10 +28,30 @@ def run_point(cfg, ctx):
     y, rep = make_map(mesh, cfg.map)
     r = measure_cfg(mesh, y, cfg.measure)
     s = r.summary
-    return {"A": cfg.domain.amplitude[0], "omega": cfg.domain.frequency[0], "n_tets": mesh.n_tets,
-            "n_vertices": mesh.n_vertices, "n_multi_hit": rep.n_multi_hit, "n_missed": rep.n_missed,
-            **{k: s[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "K_p99", "C_p50", "n_inverted",
-                                 "n_inverted_vertices", "K_tet_mean", "C_tet_mean")}, **robust_stats(r)}  # fmt: skip
+    return {
+        "A": cfg.domain.amplitude[0],
+        "omega": cfg.domain.frequency[0],
+        "n_tets": mesh.n_tets,
+        "n_vertices": mesh.n_vertices,
+        "n_multi_hit": rep.n_multi_hit,
+        "n_missed": rep.n_missed,
+        **{
+            k: s[k]
+            for k in (
+                "K_mean",
+                "C_mean",
+                "K_max",
+                "K_p50",
+                "K_p99",
+                "C_p50",
+                "n_inverted",
+                "n_inverted_vertices",
+                "K_tet_mean",
+                "C_tet_mean",
+            )
+        },
+        **robust_stats(r),
+    }
 
 
 def fit(x, y, deg):
@@ -64,14 +82,26 @@ def finish(cfg, results, ctx):
                     xf = np.linspace(min(x), max(x), 50)
                     plotted[f"{q} deg{deg} fit (R²={r2:.3f})"] = (xf, np.polyval(c, xf))
             fits[q] = yv
-        curves(ctx.run_dir / f"fig5_vs_{label}.png", x, {"K̄": fits["K_mean"], "C̄": fits["C_mean"],
-               "median K": fits["K_median"], "median C": fits["C_median"]}, xlabel=label,
-               title=("ω = %g" % p.fixed_frequency) if label == "A" else ("A = %g" % p.fixed_amplitude),
-               fits=plotted)  # fmt: skip
-        curves(ctx.run_dir / f"fig5_inverted_vs_{label}.png", x, {"inverted tets": [m["n_inverted"] for m in rows]},
-               xlabel=label, title="inverted tets of the ball map")  # fmt: skip
+        curves(
+            ctx.run_dir / f"fig5_vs_{label}.png",
+            x,
+            {"K̄": fits["K_mean"], "C̄": fits["C_mean"], "median K": fits["K_median"], "median C": fits["C_median"]},
+            xlabel=label,
+            title=f"ω = {p.fixed_frequency:g}" if label == "A" else f"A = {p.fixed_amplitude:g}",
+            fits=plotted,
+        )
+        curves(
+            ctx.run_dir / f"fig5_inverted_vs_{label}.png",
+            x,
+            {"inverted tets": [m["n_inverted"] for m in rows]},
+            xlabel=label,
+            title="inverted tets of the ball map",
+        )
     lines = ["A,omega,n_tets,K_mean,C_mean,K_median,C_median,n_inverted"]
-    lines += [f"{m['A']},{m['omega']},{m['n_tets']},{m['K_mean']},{m['C_mean']},{m['K_median']},{m['C_median']},"
-              f"{m['n_inverted']}" for m in ms]  # fmt: skip
+    lines += [
+        f"{m['A']},{m['omega']},{m['n_tets']},{m['K_mean']},{m['C_mean']},{m['K_median']},{m['C_median']},"
+        f"{m['n_inverted']}"
+        for m in ms
+    ]
     write_text(ctx.run_dir / "fig5.csv", "\n".join(lines) + "\n")
     return head

@@ -7,25 +7,30 @@ import dataclasses
 
 import numpy as np
 
-from voldist_jax._config import DomainConfig
-from voldist_jax._io import write_text
-from voldist_jax._pipeline import (
+from voldist_jax.app import (
+    DomainConfig,
     make_domain,
     make_map,
+    matrix_plot,
     measure_cfg,
     normalize_to_unit_sphere,
     optimize_cfg,
     robust_stats,
+    scatter_plane,
     write_fields_vtu,
+    write_text,
 )
-from voldist_jax._plots import matrix_plot, scatter_plane
 
 
 @dataclasses.dataclass
 class Params:
-    shapes: dict = dataclasses.field(default_factory=lambda: {
-        f"{a}-{p}": f"data:surfaces/sumner-{a}/{a}-{p}.obj" for a in ("cat", "lion")
-        for p in ("reference", "01", "02", "03")})  # fmt: skip
+    shapes: dict = dataclasses.field(
+        default_factory=lambda: {
+            f"{a}-{p}": f"data:surfaces/sumner-{a}/{a}-{p}.obj"
+            for a in ("cat", "lion")
+            for p in ("reference", "01", "02", "03")
+        }
+    )
     edge_length: float = 0.04
     optimize: bool = True
 
@@ -36,20 +41,30 @@ def points(cfg):
 
 def run_point(cfg, ctx):
     ((name, path),) = cfg.params.shapes.items()
-    mesh = normalize_to_unit_sphere(make_domain(DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length)))
+    mesh = normalize_to_unit_sphere(
+        make_domain(DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length))
+    )
     y, rep = make_map(mesh, cfg.map)
     ctx.log(f"{name}: {mesh.n_vertices} vertices, {mesh.n_tets} tets; " + rep.lines()[-1].strip())
     r = measure_cfg(mesh, y, cfg.measure)
     s = r.summary
-    out = {"shape": name, "animal": name.split("-")[0], "n_tets": mesh.n_tets, "n_multi_hit": rep.n_multi_hit,
-           "ball": {k: s[k] for k in ("K_mean", "C_mean", "K_p50", "C_p50", "n_inverted")} | robust_stats(r)}  # fmt: skip
+    out = {
+        "shape": name,
+        "animal": name.split("-")[0],
+        "n_tets": mesh.n_tets,
+        "n_multi_hit": rep.n_multi_hit,
+        "ball": {k: s[k] for k in ("K_mean", "C_mean", "K_p50", "C_p50", "n_inverted")} | robust_stats(r),
+    }
     write_fields_vtu(ctx.point_dir / f"{name}_ball.vtu", mesh, y, r)
     if cfg.params.optimize:
         res = optimize_cfg(mesh, y, cfg.optimize, progress=ctx.log)
         ro = measure_cfg(res.mesh, res.points, cfg.measure)
         so = ro.summary
-        out["optimized"] = {k: so[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "C_p50", "n_inverted")} | \
-            robust_stats(ro) | {"untangled": res.untangled, "steps": res.steps}  # fmt: skip
+        out["optimized"] = (
+            {k: so[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "C_p50", "n_inverted")}
+            | robust_stats(ro)
+            | {"untangled": res.untangled, "steps": res.steps}
+        )
         write_fields_vtu(ctx.point_dir / f"{name}_optimized.vtu", res.mesh, res.points, ro)
     return out
 
@@ -73,8 +88,12 @@ def separation(names, animals, X):
     inter = float(D[~same].mean()) if (~same).any() else float("nan")
     nn = np.where(off, D, np.inf).argmin(1)
     acc = float(np.mean(np.asarray(animals)[nn] == np.asarray(animals)))
-    return D, {"intra_mean": intra, "inter_mean": inter, "ratio_inter_intra": inter / intra if intra > 0 else float("nan"),
-               "nn_accuracy": acc}  # fmt: skip
+    return D, {
+        "intra_mean": intra,
+        "inter_mean": inter,
+        "ratio_inter_intra": inter / intra if intra > 0 else float("nan"),
+        "nn_accuracy": acc,
+    }
 
 
 def finish(cfg, results, ctx):
@@ -89,12 +108,21 @@ def finish(cfg, results, ctx):
         D, sep = separation(names, animals, X)
         head[label] = sep | {"points": dict(zip(names, X))}
         tag = label.replace(" ", "_").replace("(", "").replace(")", "")
-        scatter_plane(ctx.run_dir / f"plane_{tag}.png", dict(zip(names, X)), xlabel=kx, ylabel=ky,
-                      title=f"{label}: inter/intra = {sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}",
-                      groups=dict(zip(names, animals)))  # fmt: skip
+        scatter_plane(
+            ctx.run_dir / f"plane_{tag}.png",
+            dict(zip(names, X)),
+            xlabel=kx,
+            ylabel=ky,
+            title=f"{label}: inter/intra = {sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}",
+            groups=dict(zip(names, animals)),
+        )
         matrix_plot(ctx.run_dir / f"distances_{tag}.png", names, D, title=f"distances: {label}")
-        write_text(ctx.run_dir / f"distances_{tag}.csv", ",".join(["shape"] + names) + "\n" + "".join(
-            ",".join([n] + [f"{v:.6g}" for v in row]) + "\n" for n, row in zip(names, D)))  # fmt: skip
+        write_text(
+            ctx.run_dir / f"distances_{tag}.csv",
+            ",".join(["shape"] + names)
+            + "\n"
+            + "".join(",".join([n] + [f"{v:.6g}" for v in row]) + "\n" for n, row in zip(names, D)),
+        )
     if head:
         best = max(head, key=lambda k: (head[k]["nn_accuracy"], np.nan_to_num(head[k]["ratio_inter_intra"], nan=0.0)))
         head["best_descriptor"] = best

@@ -6,18 +6,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import voldist_jax as vj
-from voldist_jax._mesh import TET_FACES
-
+from voldist_jax.core._mesh import TET_FACES
 
 
 def cube6(n=2):
     """A small conforming cube mesh ([-1,1]^3, each hex split into 6 tets around the main diagonal)."""
     g = np.linspace(-1, 1, n + 1)
     P = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    idx = lambda i, j, k: (i * (n + 1) + j) * (n + 1) + k  # noqa: E731
+    idx = lambda i, j, k: (i * (n + 1) + j) * (n + 1) + k
     T = []
     for i in range(n):
         for j in range(n):
@@ -64,7 +64,7 @@ def test_inverted_is_infinite_with_finite_gradient():
     s, d = vj.singular_values(A), jnp.linalg.det(A)
     for f in (vj.qc_dilatation, vj.qi_dilatation, vj.condition_number):
         assert jnp.isinf(f(s, d))
-        g = jax.grad(lambda a: f(vj.singular_values(a), jnp.linalg.det(a)))(A)
+        g = jax.grad(lambda a, f=f: f(vj.singular_values(a), jnp.linalg.det(a)))(A)
         assert np.isfinite(np.asarray(g)).all()
 
 
@@ -100,7 +100,7 @@ def test_similarity_invariance_of_K_rotation_invariance_of_C(seed):
     A[:, 0] *= np.sign(np.linalg.det(A))
     R1, R2 = random_rotation(rng), random_rotation(rng)
     lam = float(np.exp(rng.normal()))
-    f = lambda M, fn: float(fn(vj.singular_values(jnp.asarray(M)), jnp.asarray(np.linalg.det(M))))  # noqa: E731
+    f = lambda M, fn: float(fn(vj.singular_values(jnp.asarray(M)), jnp.asarray(np.linalg.det(M))))
     np.testing.assert_allclose(f(lam * R1 @ A @ R2, vj.qc_dilatation), f(A, vj.qc_dilatation), rtol=1e-9)
     np.testing.assert_allclose(f(R1 @ A @ R2, vj.qi_dilatation), f(A, vj.qi_dilatation), rtol=1e-9)
 
@@ -174,8 +174,14 @@ def test_sampled_sigma_converges_to_exact():
     rng = np.random.default_rng(4)
     # well-conditioned random maps R1 diag(s) R2, s in [0.5, 2]: the estimator's σ3 error grows
     # like σ1²δ²/σ3 for ill-conditioned J (δ the direction spacing), so convergence is studied here
-    J = jnp.asarray(np.stack([random_rotation(rng) @ np.diag(np.sort(rng.uniform(0.5, 2, 3))[::-1])
-                              @ random_rotation(rng) for _ in range(200)]))  # fmt: skip
+    J = jnp.asarray(
+        np.stack(
+            [
+                random_rotation(rng) @ np.diag(np.sort(rng.uniform(0.5, 2, 3))[::-1]) @ random_rotation(rng)
+                for _ in range(200)
+            ]
+        )
+    )
     exact = vj.singular_values(J)
     errs = []
     for m in (16, 64, 256, 1024, 4096):
@@ -234,10 +240,10 @@ def test_bounding_sphere_exact_and_k():
     d = rng.normal(size=(500, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     pts = np.vstack([2.0 * d + [1, 2, 3], 0.5 * rng.normal(size=(100, 3)).clip(-1, 1) + [1, 2, 3]])
-    c, r = vj.bounding_sphere(pts)
+    c, r = vj.smallest_enclosing_sphere(pts)
     assert r == pytest.approx(2.0, rel=1e-3) and np.allclose(c, [1, 2, 3], atol=1e-2)
     # two points: radius is half their distance (not a bounding-box radius)
-    c2, r2 = vj.bounding_sphere(np.array([[0.0, 0, 0], [2, 0, 0], [1, 0.1, 0.1]]))
+    c2, r2 = vj.smallest_enclosing_sphere(np.array([[0.0, 0, 0], [2, 0, 0], [1, 0.1, 0.1]]))
     assert r2 == pytest.approx(1.0) and np.allclose(c2, [1, 0, 0])
     assert vj.k_factor(2.0, 1.0) == vj.k_factor(1.0, 2.0) == 2.0
     m = cube6(2)

@@ -13,23 +13,25 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-from voldist_jax._cli_domains import build_parser  # noqa: E402
-from voldist_jax._domains import (  # noqa: E402
+from voldist_jax._errors import MeshError, SurfaceError, VoldistError  # noqa: E402
+from voldist_jax.app._cli_domains import build_parser  # noqa: E402
+from voldist_jax.core._mesh import TET_FACES, TetMesh, signed_volumes  # noqa: E402
+from voldist_jax.geometry._domains import (  # noqa: E402
     DEFAULT_POLE_CAP,
-    cache_dir,
-    check_surface,
     cube_mesh,
-    mesh_from_surface_file,
-    read_surface,
     spherical_angles,
-    tetrahedralize,
     wave_mesh,
     wave_radius,
     wave_surface,
 )
-from voldist_jax._errors import MeshError, SurfaceError, VoldistError  # noqa: E402
-from voldist_jax._io import read_pair, read_raw  # noqa: E402
-from voldist_jax._mesh import TET_FACES, TetMesh, signed_volumes  # noqa: E402
+from voldist_jax.geometry._io import read_pair, read_raw  # noqa: E402
+from voldist_jax.geometry._surfaces import (  # noqa: E402
+    cache_dir,
+    check_surface,
+    mesh_from_surface_file,
+    read_surface,
+    tetrahedralize,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VOLDIST_DATA") or REPO.parent / "shared" / "data")
@@ -184,9 +186,14 @@ def test_cli_mesh_cube_and_maps(tmp_path, capsys):
     assert run_cli("mesh", "cube", "--n", 3, "--split", 5, "--out", src) == 0
     raw = read_raw(src)
     assert raw.points.shape == (64, 3) and raw.tets.shape == (135, 4)
-    for kind, extra in [("cube-ball", []), ("cube-cylinder", []), ("ball", ["--center", "0,0,0", "--radius", 2]),
-                        ("cylinder", ["--axis", "z"]), ("affine", ["--matrix", "2,0,0,0,1,0,0,0,1"]),
-                        ("mobius", [])]:  # fmt: skip
+    for kind, extra in [
+        ("cube-ball", []),
+        ("cube-cylinder", []),
+        ("ball", ["--center", "0,0,0", "--radius", 2]),
+        ("cylinder", ["--axis", "z"]),
+        ("affine", ["--matrix", "2,0,0,0,1,0,0,0,1"]),
+        ("mobius", []),
+    ]:
         out = tmp_path / f"{kind}.vtu"
         assert run_cli("map", kind, src, "--out", out, *extra) == 0
         mesh, y = read_pair(src, out)
@@ -228,6 +235,23 @@ def test_cli_mesh_surface_and_wave(tmp_path, tmp_cache):
     assert run_cli("mesh", "surface", need(CAMEL / "camel-gallop-03.off"), "--out", out, "--edge-length", 0.1) == 0
     assert read_raw(out).tets.shape[0] > 100
     w = tmp_path / "w.vtu"
-    assert run_cli("mesh", "wave", "--amplitude", 0.1, "--frequency", 10, "--amplitude", 0.05, "--frequency", 3,
-                   "--resolution", 4, "--out", w) == 0  # fmt: skip
+    assert (
+        run_cli(
+            "mesh",
+            "wave",
+            "--amplitude",
+            0.1,
+            "--frequency",
+            10,
+            "--amplitude",
+            0.05,
+            "--frequency",
+            3,
+            "--resolution",
+            4,
+            "--out",
+            w,
+        )
+        == 0
+    )
     assert read_raw(w).tets.shape[0] > 100

@@ -7,13 +7,14 @@ import pytest
 
 import voldist_jax as vj
 from voldist_jax import SUMMARY_KEYS
-from voldist_jax.cli import main
+from voldist_jax.app.cli import main
+from voldist_jax.geometry._io import read_raw
 
 
 def test_qc_tool_index_bases(data):
     """bunny_attributes.t numbers vertices from 1, bunny_to_ball.t from 0; both give the same tets."""
-    a = vj.read_raw(data("tets/qc_tool/bunny_attributes.t"))
-    b = vj.read_raw(data("tets/qc_tool/bunny_to_ball.t"))
+    a = read_raw(data("tets/qc_tool/bunny_attributes.t"))
+    b = read_raw(data("tets/qc_tool/bunny_to_ball.t"))
     assert a.points.shape == b.points.shape == (2651, 3)
     np.testing.assert_array_equal(a.tets, b.tets)
     assert a.tets.min() == 0 and a.tets.max() == 2650
@@ -25,13 +26,15 @@ def test_qc_tool_index_bases(data):
 
 
 def test_qc_tool_one_tet_by_id(data):
-    r = vj.read_raw(data("tets/qc_tool/tet_one_attribute.t"))
+    r = read_raw(data("tets/qc_tool/tet_one_attribute.t"))
     np.testing.assert_array_equal(r.tets, [[1, 0, 2, 3]])
     np.testing.assert_allclose(r.point_data["attr0"], [0, 1, 2, -1])
 
 
-@pytest.mark.parametrize("stem,n_flipped,n_flat", [("twisted_3d_bar_12K", 1749, 2977), ("twisted_3d_bar_30K", 104, 0),
-                                                   ("wrench_bended_3d", 322, 0)])  # fmt: skip
+@pytest.mark.parametrize(
+    "stem,n_flipped,n_flat",
+    [("twisted_3d_bar_12K", 1749, 2977), ("twisted_3d_bar_30K", 104, 0), ("wrench_bended_3d", 322, 0)],
+)
 def test_abcd_pairs(data, stem, n_flipped, n_flat):
     mesh, y = vj.read_pair(data(f"tets/abcd/{stem}_s.mat"), data(f"tets/abcd/{stem}_t.mat"))
     assert mesh.tets.min() == 0  # 1-based T converted
@@ -62,7 +65,7 @@ def test_roundtrip_formats(tmp_path, ext):
 
     T = Delaunay(P).simplices
     vj.write_mesh(tmp_path / f"m{ext}", P, T)
-    r = vj.read_raw(tmp_path / f"m{ext}")
+    r = read_raw(tmp_path / f"m{ext}")
     np.testing.assert_allclose(r.points, P, rtol=1e-12 if ext != ".mesh" else 1e-6)
     np.testing.assert_array_equal(r.tets, T)
 
@@ -72,7 +75,7 @@ def test_vtu_fields(tmp_path):
 
     m = vj.one_tet()
     r = vj.measure(m, m.points * 2)
-    from voldist_jax._io import fields_for_vtu
+    from voldist_jax.geometry._io import fields_for_vtu
 
     pd, cd = fields_for_vtu(r.fields)
     vj.write_mesh(tmp_path / "f.vtu", m.points, m.tets, pd, cd)
@@ -81,8 +84,16 @@ def test_vtu_fields(tmp_path):
 
 
 BAD_FILES = [
-    ("bad.t", "Vertex 0 0 0 0\nVertex 1 1 0 0\nVertex 2 0 1 0\nVertex 3 0 0 x\nTet 0 0 1 2 3\n", "bad.t:4: cannot parse"),
-    ("ids.t", "Vertex 0 0 0 0\nVertex 1 1 0 0\nVertex 2 0 1 0\nVertex 3 0 0 1\nTet 0 0 1 2 9\n", "Vertex IDs that do not exist"),
+    (
+        "bad.t",
+        "Vertex 0 0 0 0\nVertex 1 1 0 0\nVertex 2 0 1 0\nVertex 3 0 0 x\nTet 0 0 1 2 3\n",
+        "bad.t:4: cannot parse",
+    ),
+    (
+        "ids.t",
+        "Vertex 0 0 0 0\nVertex 1 1 0 0\nVertex 2 0 1 0\nVertex 3 0 0 1\nTet 0 0 1 2 9\n",
+        "Vertex IDs that do not exist",
+    ),
     ("kw.t", "Vertex 0 0 0 0\nEdge 0 1\n", "unknown keyword 'Edge'"),
     ("empty.t", "# nothing\n", "need both"),
 ]
@@ -92,7 +103,7 @@ BAD_FILES = [
 def test_bad_files_raise_format_errors(tmp_path, name, text, msg):
     (tmp_path / name).write_text(text)
     with pytest.raises(vj.MeshFormatError, match=msg):
-        vj.read_raw(tmp_path / name)
+        read_raw(tmp_path / name)
 
 
 def test_pair_with_different_tets_is_rejected(tmp_path):
@@ -105,8 +116,17 @@ def test_pair_with_different_tets_is_rejected(tmp_path):
 
 def test_cli_measure_json_keys_and_vtu(data, tmp_path, capsys):
     out = tmp_path / "r.json"
-    rc = main(["measure", str(data("tets/qc_tool/bunny_attributes.t")), str(data("tets/qc_tool/bunny_to_ball.t")),
-               "--json", str(out), "--vtu", str(tmp_path / "r.vtu")])  # fmt: skip
+    rc = main(
+        [
+            "measure",
+            str(data("tets/qc_tool/bunny_attributes.t")),
+            str(data("tets/qc_tool/bunny_to_ball.t")),
+            "--json",
+            str(out),
+            "--vtu",
+            str(tmp_path / "r.vtu"),
+        ]
+    )
     assert rc == 0
     d = json.loads(out.read_text())
     assert set(SUMMARY_KEYS) <= set(d)
@@ -121,12 +141,28 @@ def test_cli_measure_sampled_and_errors(tmp_path, capsys):
     m = vj.one_tet()
     vj.write_mesh(tmp_path / "s.vtu", m.points, m.tets)
     vj.write_mesh(tmp_path / "t.vtu", m.points * [2.0, 1, 1], m.tets)
-    assert main(["measure", str(tmp_path / "s.vtu"), str(tmp_path / "t.vtu"), "--sigma", "sampled",
-                 "--directions", "500", "--weights", "uniform", "--json", str(tmp_path / "j.json")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "measure",
+                str(tmp_path / "s.vtu"),
+                str(tmp_path / "t.vtu"),
+                "--sigma",
+                "sampled",
+                "--directions",
+                "500",
+                "--weights",
+                "uniform",
+                "--json",
+                str(tmp_path / "j.json"),
+            ]
+        )
+        == 0
+    )
     d = json.loads((tmp_path / "j.json").read_text())
     assert d["K_mean"] == pytest.approx(4.0, rel=1e-2) and d["options"]["sigma"] == "sampled"
     assert main(["measure", str(tmp_path / "s.vtu"), str(tmp_path / "nope.vtu")]) == 2
     assert "not found" in capsys.readouterr().err
     # refuses to overwrite an input
     assert main(["measure", str(tmp_path / "s.vtu"), str(tmp_path / "t.vtu"), "--json", str(tmp_path / "s.vtu")]) == 2
-    assert "is an input file" in capsys.readouterr().err
+    assert "refusing to overwrite an input" in capsys.readouterr().err

@@ -13,11 +13,20 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-from voldist_jax._dilatation import qc_dilatation  # noqa: E402
-from voldist_jax._domains import DEFAULT_POLE_CAP, cube_mesh, spherical_angles, wave_mesh, wave_radius, wave_surface  # noqa: E402
 from voldist_jax._errors import MapError  # noqa: E402
-from voldist_jax._io import read_mesh, read_raw  # noqa: E402
-from voldist_jax._maps import (  # noqa: E402
+from voldist_jax.core._dilatation import qc_dilatation  # noqa: E402
+from voldist_jax.core._mesh import signed_volumes  # noqa: E402
+from voldist_jax.core._stats import measure  # noqa: E402
+from voldist_jax.geometry._domains import (  # noqa: E402
+    DEFAULT_POLE_CAP,
+    cube_mesh,
+    spherical_angles,
+    wave_mesh,
+    wave_radius,
+    wave_surface,
+)
+from voldist_jax.geometry._io import read_mesh, read_raw  # noqa: E402
+from voldist_jax.geometry._maps import (  # noqa: E402
     ExactIntersector,
     affine_map,
     ball_map,
@@ -28,8 +37,6 @@ from voldist_jax._maps import (  # noqa: E402
     mobius_map,
     resolve_center,
 )
-from voldist_jax._mesh import signed_volumes  # noqa: E402
-from voldist_jax._stats import measure  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VOLDIST_DATA") or REPO.parent / "shared" / "data")
@@ -113,7 +120,7 @@ def test_ball_map_reports_non_star_shaped_rays_and_inversions():
     # an L-shaped block seen from one arm: rays toward the other arm cross the notch (exit, re-enter)
     m = cube_mesh(4)
     keep = ~((m.points[m.tets].mean(axis=1)[:, 0] > 0) & (m.points[m.tets].mean(axis=1)[:, 1] > 0)).reshape(-1)
-    from voldist_jax._mesh import TetMesh
+    from voldist_jax.core._mesh import TetMesh
 
     ell = TetMesh(m.points, m.tets[keep], allow_unreferenced=True).compact()
     y, rep = ball_map(ell, center=(0.5, -0.5, 0.0), return_report=True)
@@ -188,8 +195,17 @@ def test_mobius_map_is_conformal_in_the_limit():
     assert ks[0] > ks[1] > ks[2] > 1.0 and ks[2] < 1.05
     # the exact map is a similarity pointwise: check its Jacobian's σ by finite differences
     x0, h = np.array([[0.2, -0.3, 0.4]]), 1e-6
-    jac = np.stack([(mobius_map(x0 + h * e, pole=(3.0, 0, 0), radius=2.0) - mobius_map(x0 - h * e, pole=(3.0, 0, 0), radius=2.0))[0] / (2 * h)
-                    for e in np.eye(3)], axis=1)  # fmt: skip
+    jac = np.stack(
+        [
+            (
+                mobius_map(x0 + h * e, pole=(3.0, 0, 0), radius=2.0)
+                - mobius_map(x0 - h * e, pole=(3.0, 0, 0), radius=2.0)
+            )[0]
+            / (2 * h)
+            for e in np.eye(3)
+        ],
+        axis=1,
+    )
     sig = np.linalg.svd(jac, compute_uv=False)
     assert np.linalg.det(jac) > 0 and np.ptp(sig) / sig.mean() < 1e-8
     with pytest.raises(MapError, match="inside the points' bounding box"):
@@ -223,8 +239,10 @@ def test_ball_map_agrees_with_qc_tool_bunny(record_property):
     d = np.linalg.norm(y - q, axis=1)
     record_property("bunny_max_dist", float(d.max()))
     record_property("bunny_median_dist", float(np.median(d)))
-    print(f"bunny vs qc_tool: max {d.max():.3g}, median {np.median(d):.3g}, "
-          f"> 1e-4 at {(d > 1e-4).sum()} of {len(d)} vertices; {rep.n_multi_hit} multi-hit rays")  # fmt: skip
+    print(
+        f"bunny vs qc_tool: max {d.max():.3g}, median {np.median(d):.3g}, "
+        f"> 1e-4 at {(d > 1e-4).sum()} of {len(d)} vertices; {rep.n_multi_hit} multi-hit rays"
+    )
     assert np.median(d) < 5e-6
     assert (d < 1e-4).mean() > 0.95
     assert rep.n_multi_hit > 0 and rep.n_missed == 0  # the bunny is not star-shaped about its bbox centre

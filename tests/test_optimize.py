@@ -4,13 +4,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_core import cube6
 
 import voldist_jax as vj
-from voldist_jax import _energies as E
-from voldist_jax._flips import max_feasible_step
-from voldist_jax._optimize import optimize_map, split_all_boundary_tets, untangle_energy
-
-from test_core import cube6
+from voldist_jax.core import _energies as E
+from voldist_jax.optim._driver import optimize_map
+from voldist_jax.optim._linesearch import max_feasible_step
+from voldist_jax.optim._refine import _split_at_centroids as split_all_boundary_tets
+from voldist_jax.optim._untangle import untangle_energy
 
 # energy, matrix, expected value (by hand)
 ENERGY_CASES = [
@@ -70,7 +71,9 @@ def test_loss_under_jit_grad_vmap():
     ys = jnp.stack([jnp.asarray(m.points) * s for s in (1.0, 1.5)])
     v = jax.jit(jax.vmap(lambda y: E.vertex_energy(rest, y, "K")))(ys)
     np.testing.assert_allclose(v, [1.0, 1.0])
-    assert E.vertex_energy(rest, jnp.asarray(m.points), "K+lambda*C", reduction="sum") == pytest.approx(2.0 * m.n_vertices)
+    assert E.vertex_energy(rest, jnp.asarray(m.points), "K+lambda*C", reduction="sum") == pytest.approx(
+        2.0 * m.n_vertices
+    )
     with pytest.raises(vj.VoldistError, match="unknown energy 'nope'"):
         E.get_energy("nope")
 
@@ -151,7 +154,7 @@ def test_untangle_energy_finite_on_inverted():
 
 
 def test_sphere_boundary_slides_on_the_sphere():
-    from voldist_jax._maps import cube_ball_map
+    from voldist_jax.geometry._maps import cube_ball_map
 
     m = cube6(3)
     y0 = cube_ball_map(m.points)
@@ -182,7 +185,7 @@ def test_unfixable_inverted_tets_are_left_out_and_the_rest_optimized():
 
 def _folded_ball_map():
     """cube6(3) → ball with one boundary vertex pulled inside the ball and one moved across a neighbour."""
-    from voldist_jax._maps import cube_ball_map
+    from voldist_jax.geometry._maps import cube_ball_map
 
     m = cube6(3)
     y = cube_ball_map(m.points)
@@ -198,7 +201,7 @@ def _folded_ball_map():
 
 
 def test_sphere_repair_unfolds_the_boundary_image():
-    from voldist_jax._sphere import cone_volumes, untangle_boundary_on_sphere
+    from voldist_jax.optim._sphere import cone_volumes, untangle_boundary_on_sphere
 
     m, y, u = _folded_ball_map()
     b = m.boundary_vertices
@@ -232,7 +235,7 @@ def test_optimize_map_runs_in_float64_even_without_x64():
 
 
 def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
-    from voldist_jax._optimize import pinned_vertices, refine_all_boundary_tets
+    from voldist_jax.optim._refine import pinned_vertices, refine_all_boundary_tets
 
     a = np.diag([1.5, 1.0, 0.8])
     m = cube6(3)
@@ -248,7 +251,7 @@ def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
 
 
 def test_refine_falls_back_to_centroids_for_tets_without_interior_edges():
-    from voldist_jax._optimize import refine_all_boundary_tets
+    from voldist_jax.optim._refine import refine_all_boundary_tets
 
     m = vj.cube_mesh(3, split=5)  # its corner tets have all six edges on the surface
     a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
@@ -258,7 +261,7 @@ def test_refine_falls_back_to_centroids_for_tets_without_interior_edges():
     pairs = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]
     e = np.unique(np.sort(m.tets[:, pairs].reshape(-1, 2), axis=1), axis=0)
     mid = 0.5 * (m.points[e[:, 0]] + m.points[e[:, 1]])
-    new = m2.points[m.n_vertices:]
+    new = m2.points[m.n_vertices :]
     d = np.linalg.norm(new[:, None] - mid[None], axis=2).min(1)
     assert (d > 1e-9).any() and (d < 1e-12).any()  # both edge midpoints and centroids were added
     assert (vj.signed_volumes(y2, m2.tets) > 0).all()
@@ -275,15 +278,9 @@ def test_pinned_vertex_k_cannot_change_and_is_reported():
     assert r.K_max_pinned == pytest.approx(kb[pinned].max())
 
 
-def test_package_import_sizes_the_xla_cpu_pool():
-    import os
-
-    assert int(os.environ["PJRT_NPROC"]) >= 8  # jaxlib 0.10.2 LAPACK calls deadlock a 2-thread pool
-
-
 def test_fixed_boundary_with_split_lowers_mean_and_max_K_of_a_ball_map():
     """cube → ball: the corner slivers pin vertices; refined, the optimizer lowers K̄ and max K."""
-    from voldist_jax._maps import cube_ball_map
+    from voldist_jax.geometry._maps import cube_ball_map
 
     m = cube6(4)
     y0 = cube_ball_map(m.points)
@@ -299,7 +296,7 @@ def test_fixed_boundary_with_split_lowers_mean_and_max_K_of_a_ball_map():
 @pytest.mark.slow
 def test_bunny_ball_map_optimizes_to_an_injective_map_on_the_sphere(data):
     """The qc_tool bunny (not star-shaped): its ball map folds the boundary; sphere mode unfolds it."""
-    from voldist_jax._maps import ball_map
+    from voldist_jax.geometry._maps import ball_map
 
     m = vj.read_mesh(data("tets/qc_tool/bunny_attributes.t"))
     y0 = ball_map(m)

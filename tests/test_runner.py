@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from voldist_jax import ConfigError
-from voldist_jax._runner import load_config, run_experiment
-from voldist_jax.cli import main
+from voldist_jax.app._runner import load_config, run_experiment
+from voldist_jax.app.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
@@ -20,13 +20,16 @@ def test_every_shipped_config_validates(path):
     assert cfg.name and hasattr(mod, "run_point")
 
 
-@pytest.mark.parametrize("override,msg", [
-    ("optimize.lamda=2", "unknown key 'optimize.lamda' (did you mean 'lam'?)"),
-    ("domain.kind=torus", "domain.kind: must be one of"),
-    ("optimize.max_steps=ten", "expected an integer"),
-    ("bogus=1", "unknown key 'bogus'"),
-    ("params.nn=[1]", "unknown key 'params.nn' (did you mean 'n'?)"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "override,msg",
+    [
+        ("optimize.lamda=2", "unknown key 'optimize.lamda' (did you mean 'lam'?)"),
+        ("domain.kind=torus", "domain.kind: must be one of"),
+        ("optimize.max_steps=ten", "expected an integer"),
+        ("bogus=1", "unknown key 'bogus'"),
+        ("params.nn=[1]", "unknown key 'params.nn' (did you mean 'n'?)"),
+    ],
+)
 def test_strict_errors_name_valid_keys(override, msg):
     with pytest.raises(ConfigError, match=re.escape(msg)):
         load_config(REPO / "configs" / "fig1.yaml", [override])
@@ -46,8 +49,14 @@ def _metrics(run_dir):
 
 
 def test_tiny_optimize_sweep_and_resume(tmp_path):
-    sets = ["domain.kind=cube", "domain.n=3", "map.kind=cube-ball", "optimize.max_steps=5", "optimize.report_every=1",
-            "sweep={optimize.lam: [0.5, 2.0]}"]  # fmt: skip
+    sets = [
+        "domain.kind=cube",
+        "domain.n=3",
+        "map.kind=cube-ball",
+        "optimize.max_steps=5",
+        "optimize.report_every=1",
+        "sweep={optimize.lam: [0.5, 2.0]}",
+    ]
     run = run_experiment(REPO / "configs" / "optimize.yaml", sets, out=tmp_path, progress=False)
     m = _metrics(run)
     assert len(m["points"]) == 2 and all(p["after"]["n_inverted"] == 0 for p in m["points"])
@@ -65,8 +74,21 @@ def test_tiny_optimize_sweep_and_resume(tmp_path):
 
 def test_tiny_default_wave_via_cli(tmp_path, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
-    rc = main(["run", str(REPO / "configs" / "default.yaml"), "--out", str(tmp_path), "--quiet",
-               "--set", "domain.resolution=2", "--set", "domain.edge_length=0.3", "--set", "optimize.max_steps=5"])  # fmt: skip
+    rc = main(
+        [
+            "run",
+            str(REPO / "configs" / "default.yaml"),
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--set",
+            "domain.resolution=2",
+            "--set",
+            "domain.edge_length=0.3",
+            "--set",
+            "optimize.max_steps=5",
+        ]
+    )
     assert rc == 0
     (run,) = (tmp_path / "default").glob("2*")
     p = _metrics(run)["points"][0]
@@ -90,10 +112,19 @@ def test_tiny_fig2(tmp_path, data):
 
 def test_tiny_fig5(tmp_path, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
-    run = run_experiment(REPO / "configs" / "fig5.yaml", [
-        "domain.resolution=2", "domain.edge_length=0.3", "params.amplitudes=[0.05, 0.1, 0.15]",
-        "params.frequencies=[2, 3]", "params.fixed_frequency=2", "params.fixed_amplitude=0.1"],
-        out=tmp_path, progress=False)  # fmt: skip
+    run = run_experiment(
+        REPO / "configs" / "fig5.yaml",
+        [
+            "domain.resolution=2",
+            "domain.edge_length=0.3",
+            "params.amplitudes=[0.05, 0.1, 0.15]",
+            "params.frequencies=[2, 3]",
+            "params.fixed_frequency=2",
+            "params.fixed_amplitude=0.1",
+        ],
+        out=tmp_path,
+        progress=False,
+    )
     h = _metrics(run)["headline"]
     assert "C_mean_vs_A_deg1" in h and (run / "fig5_vs_A.png").exists() and (run / "fig5.csv").exists()
 
@@ -101,10 +132,16 @@ def test_tiny_fig5(tmp_path, monkeypatch):
 def test_tiny_fig6(tmp_path, data, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     data("surfaces/sumner-cat/cat-reference.obj")
-    shapes = ("params.shapes={cat-reference: data:surfaces/sumner-cat/cat-reference.obj, "
-              "lion-reference: data:surfaces/sumner-lion/lion-reference.obj}")
-    run = run_experiment(REPO / "configs" / "fig6.yaml", [shapes, "params.edge_length=0.15", "params.optimize=false"],
-                         out=tmp_path, progress=False)  # fmt: skip
+    shapes = (
+        "params.shapes={cat-reference: data:surfaces/sumner-cat/cat-reference.obj, "
+        "lion-reference: data:surfaces/sumner-lion/lion-reference.obj}"
+    )
+    run = run_experiment(
+        REPO / "configs" / "fig6.yaml",
+        [shapes, "params.edge_length=0.15", "params.optimize=false"],
+        out=tmp_path,
+        progress=False,
+    )
     h = _metrics(run)["headline"]
     assert "best_descriptor" in h and (run / "plane_paper_means_ball_map.png").exists()
 

@@ -9,15 +9,16 @@ import warnings
 
 import numpy as np
 
-from ._config import DomainConfig, MapConfig, MeasureConfig, OptimizeConfig, resolve_path
-from ._errors import ConfigError
-from ._io import fields_for_vtu, read_mesh, write_mesh
-from ._mesh import OrientationNotice, TetMesh
+from .._errors import ConfigError
+from ..core._mesh import OrientationNotice, TetMesh
+from ..geometry._io import fields_for_vtu, read_mesh, write_mesh
+from ..optim._options import OptimizeOptions
+from ._config import DomainConfig, MapConfig, MeasureConfig, resolve_path
 
 
 def make_domain(d: DomainConfig) -> TetMesh:
     """The source tet mesh described by a ``domain`` section."""
-    from . import _domains
+    from ..geometry import _domains, _surfaces
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OrientationNotice)
@@ -26,13 +27,14 @@ def make_domain(d: DomainConfig) -> TetMesh:
         if d.kind == "wave":
             if len(d.amplitude) != len(d.frequency):
                 raise ConfigError(f"domain: {len(d.amplitude)} amplitudes but {len(d.frequency)} frequencies")
-            return _domains.wave_mesh(list(zip(d.amplitude, d.frequency)), edge_length=d.edge_length,
-                                      resolution=d.resolution)  # fmt: skip
+            return _domains.wave_mesh(
+                list(zip(d.amplitude, d.frequency)), edge_length=d.edge_length, resolution=d.resolution
+            )
         if d.path is None:
             raise ConfigError(f"domain.kind={d.kind!r} needs domain.path")
         p = resolve_path(d.path)
         if d.kind == "surface":
-            return _domains.mesh_from_surface_file(p, edge_length=d.edge_length)
+            return _surfaces.mesh_from_surface_file(p, edge_length=d.edge_length)
         return read_mesh(p)
 
 
@@ -41,15 +43,15 @@ def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
 
     Then k(D, B³) = 1 (Eq. 21) and the qi dilatations of different shapes are comparable.
     """
-    from ._stats import bounding_sphere
+    from ..core._stats import smallest_enclosing_sphere
 
-    c, r = bounding_sphere(mesh.points)
+    c, r = smallest_enclosing_sphere(mesh.points)
     return TetMesh((mesh.points - c) / r, mesh.tets, name=mesh.name)
 
 
 def make_map(mesh: TetMesh, m: MapConfig):
     """The start map of a ``map`` section: (image points, report or None)."""
-    from . import _maps
+    from ..geometry import _maps
 
     center = m.center
     if isinstance(center, list):
@@ -66,17 +68,16 @@ def make_map(mesh: TetMesh, m: MapConfig):
 
 
 def measure_cfg(mesh, y, m: MeasureConfig):
-    from ._stats import measure
+    from ..core._stats import measure
 
-    return measure(mesh, y, weights=m.weights, sigma=m.sigma, directions=m.directions)
+    return measure(mesh, y, weights=m.weights, sigma=m.sigma, directions=m.directions)  # type: ignore[arg-type]
 
 
-def optimize_cfg(mesh, y, o: OptimizeConfig, progress=False):
-    from ._optimize import optimize_map
+def optimize_cfg(mesh, y, o: OptimizeOptions, progress=None):
+    """Run the optimizer with a config's ``optimize`` section (an :class:`OptimizeOptions`)."""
+    from ..optim._driver import optimize_map
 
-    return optimize_map(mesh, y, energy=o.energy, lam=o.lam, solver=o.solver, max_steps=o.max_steps, level=o.level,
-                        boundary=o.boundary, split_boundary_tets=o.split_boundary_tets,
-                        report_every=o.report_every, untangle_steps=o.untangle_steps, progress=progress)  # fmt: skip
+    return optimize_map(mesh, y, o, progress=progress)
 
 
 def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):

@@ -16,23 +16,38 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._errors import VoldistError
 from ._dilatation import condition_number, k_factor, qc_dilatation, qi_dilatation
-from ._errors import VoldistError
 from ._jacobian import RestGeometry, Weights, mapped_jacobians, rest_geometry, vertex_average, vertex_jacobians
 from ._mesh import TetMesh
-from ._singular import sampled_singular_values, singular_values, sphere_directions
+from ._singular import SIGMA_METHODS, determinant, sampled_singular_values, singular_values, sphere_directions
 
 Sigma = Literal["exact", "sampled"]
 DetFrom = Literal["jacobian", "volume"]
 
 SUMMARY_KEYS = (
-    "n_vertices", "n_tets", "n_inverted", "n_inverted_vertices",
-    "K_mean", "C_mean", "H_mean", "K_max", "C_max", "H_max",
-    "K_p50", "K_p99", "C_p50", "C_p99", "k", "Cb_mean",
-)  # fmt: skip
+    "n_vertices",
+    "n_tets",
+    "n_inverted",
+    "n_inverted_vertices",
+    "K_mean",
+    "C_mean",
+    "H_mean",
+    "K_max",
+    "C_max",
+    "H_max",
+    "K_p50",
+    "K_p99",
+    "C_p50",
+    "C_p99",
+    "k",
+    "Cb_mean",
+)
 
 
-def _check_options(weights, sigma, det_from, directions):
+def _check_options(weights, sigma, det_from, directions, sigma_method="jacobi"):
+    if sigma_method not in SIGMA_METHODS:
+        raise VoldistError(f"sigma_method must be one of {list(SIGMA_METHODS)}, got {sigma_method!r}")
     if weights not in ("volume", "uniform"):
         raise VoldistError(f"weights must be 'volume' or 'uniform', got {weights!r}")
     if sigma not in ("exact", "sampled"):
@@ -50,26 +65,28 @@ def distortion_fields(
     sigma: Sigma = "exact",
     directions: int | None = 64,
     det_from: DetFrom = "jacobian",
+    sigma_method: str = "jacobi",
 ) -> dict[str, Array]:
     """All per-vertex and per-tet quantities of the map ``v ↦ y[v]``.
 
     Vertex quantities use the Eq. 15 Jacobian with ``weights``; ``sigma='sampled'`` uses the
     Eq. 16 estimator over ``directions`` sampled directions, with det taken from the vertex
     Jacobian (``det_from='jacobian'``) or as the ring-weighted average of tet volume ratios
-    (``'volume'``, Eq. 17). Tet quantities use the exact σ of each df_τ.
+    (``'volume'``, Eq. 17). Tet quantities use the exact σ of each df_τ. Exact σ come from the
+    ``sigma_method`` kernel (``"jacobi"`` or ``"lapack"``, see :func:`singular_values`).
     ``inverted_*`` marks det ≤ 0 (to working precision, see :func:`is_inverted`).
     Keys: ``sigma_v (n,3) det_v K_v C_v H_v inverted_v`` and ``sigma_t (m,3) det_t K_t C_t H_t inverted_t``.
     """
-    _check_options(weights, sigma, det_from, directions)
+    _check_options(weights, sigma, det_from, directions, sigma_method)
     jt = mapped_jacobians(rest, y)
-    det_t = jnp.linalg.det(jt)  # = signed volume ratio (Eq. 17)
+    det_t = determinant(jt)  # = signed volume ratio (Eq. 17)
     jv = vertex_jacobians(rest, jt, weights)
-    det_v = jnp.linalg.det(jv) if det_from == "jacobian" else vertex_average(rest, det_t, weights)
+    det_v = determinant(jv) if det_from == "jacobian" else vertex_average(rest, det_t, weights)
     if sigma == "exact":
-        sig_v = singular_values(jv)
+        sig_v = singular_values(jv, sigma_method)
     else:
-        sig_v = sampled_singular_values(jv, sphere_directions(int(directions)), det=det_v)
-    sig_t = singular_values(jt)
+        sig_v = sampled_singular_values(jv, jnp.asarray(sphere_directions(int(directions or 0))), det=det_v)
+    sig_t = singular_values(jt, sigma_method)
     out = {"sigma_v": sig_v, "det_v": det_v, "sigma_t": sig_t, "det_t": det_t}
     for sfx, s, d in (("v", sig_v, det_v), ("t", sig_t, det_t)):
         out[f"K_{sfx}"] = qc_dilatation(s, d)
@@ -79,7 +96,7 @@ def distortion_fields(
     return out
 
 
-def is_inverted(sigma: Float[Array, "... 3"], det: Float[Array, "..."]) -> Array:
+def is_inverted(sigma: Float[Array, "... 3"], det: Float[Array, ...]) -> Array:
     """det ≤ 0 to working precision: ``det <= eps**0.75 · σ1³`` (float64: 1.8e-12 σ1³).
 
     The relative test is scale-free; it counts images flattened to round-off (ABCD's 12K bar:
@@ -137,7 +154,7 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
     return out
 
 
-def bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+def smallest_enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Exact smallest enclosing sphere (center, radius) of a point set (miniball, on hull vertices)."""
     import miniball
     from scipy.spatial import ConvexHull, QhullError
@@ -158,7 +175,7 @@ def bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
             continue
         c = np.asarray(c)
         return c, float(np.sqrt(np.max(np.sum((p - c) ** 2, axis=1))))
-    raise VoldistError(f"bounding_sphere: miniball failed on {len(p)} hull points ({err})")
+    raise VoldistError(f"smallest_enclosing_sphere: miniball failed on {len(p)} hull points ({err})")
 
 
 @dataclasses.dataclass
@@ -178,7 +195,7 @@ def _py(v):
     return f if np.isfinite(f) else None
 
 
-_fields_jit = jax.jit(distortion_fields, static_argnames=("weights", "sigma", "directions", "det_from"))
+_fields_jit = jax.jit(distortion_fields, static_argnames=("weights", "sigma", "directions", "det_from", "sigma_method"))
 _summary_jit = jax.jit(summarize)
 
 
@@ -190,6 +207,7 @@ def measure(
     directions: int | None = 64,
     det_from: DetFrom = "jacobian",
     rest: RestGeometry | None = None,
+    sigma_method: str = "jacobi",
 ) -> Measurement:
     """Measure the map sending ``source.points[v]`` to ``image[v]``: fields and the summary.
 
@@ -205,18 +223,32 @@ def measure(
     >>> round(r.summary["K_mean"], 6), round(r.summary["C_mean"], 6)   # K = max(2/1, 8/2) = 4
     (4.0, 2.0)
     """
-    _check_options(weights, sigma, det_from, directions)
+    _check_options(weights, sigma, det_from, directions, sigma_method)
     y_np = source.image(image)
     y = jnp.asarray(y_np)
     if rest is None:
         rest = rest_geometry(source, dtype=y.dtype)
-    fields = _fields_jit(rest, y, weights=weights, sigma=sigma, directions=int(directions or 0) or None, det_from=det_from)
+    fields = _fields_jit(
+        rest,
+        y,
+        weights=weights,
+        sigma=sigma,
+        directions=int(directions or 0) or None,
+        det_from=det_from,
+        sigma_method=sigma_method,
+    )
     summ = {k: _py(v) for k, v in _summary_jit(rest, fields).items()}
-    _, r1 = bounding_sphere(source.points)
-    _, r2 = bounding_sphere(y_np)
+    _, r1 = smallest_enclosing_sphere(source.points)
+    _, r2 = smallest_enclosing_sphere(y_np)
     k = k_factor(r1, r2) if r2 > 0 else None
     summ.update(r_source=r1, r_target=r2, k=k)
     summ["Cb_mean"] = None if (k is None or summ["C_mean"] is None) else summ["C_mean"] / k
     summ = {key: summ[key] for key in SUMMARY_KEYS} | {key: v for key, v in summ.items() if key not in SUMMARY_KEYS}
-    opts = dict(weights=weights, sigma=sigma, directions=directions if sigma == "sampled" else None, det_from=det_from)
+    opts = dict(
+        weights=weights,
+        sigma=sigma,
+        directions=directions if sigma == "sampled" else None,
+        det_from=det_from,
+        sigma_method=sigma_method,
+    )
     return Measurement(summary=summ, fields={k: np.asarray(v) for k, v in fields.items()}, options=opts)

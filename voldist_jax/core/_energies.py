@@ -11,23 +11,26 @@ Adding an energy is one function plus one line in :data:`ENERGIES`.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+import functools
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._errors import VoldistError
+from .._errors import VoldistError
+from ._dilatation import condition_terms, qc_terms, qi_terms, safe_inputs
 from ._jacobian import RestGeometry, Weights, mapped_jacobians, vertex_jacobians
-from ._singular import singular_values
+from ._singular import determinant, singular_values
 
 
 class EnergyParams(NamedTuple):
     """Parameters shared by the energies: λ of Eq. 28, the smoothing δ of smooth max, exp scale s."""
 
-    lam: float = 1.0
-    delta: float = 1e-2
-    exp_scale: float = 1.0
+    lam: float | Array = 1.0
+    delta: float | Array = 1e-2
+    exp_scale: float | Array = 1.0
 
 
 def smooth_max(a, b, delta):
@@ -39,9 +42,7 @@ def _guard(fn):
     """Wrap an energy: +inf where det ≤ 0 or σ3 = 0, with safe (identity) inputs on that branch."""
 
     def guarded(sigma, det, params=EnergyParams()):
-        ok = (det > 0) & (sigma[2] > 0)
-        s = jnp.where(ok, sigma, jnp.ones_like(sigma))
-        d = jnp.where(ok, det, jnp.ones_like(det))
+        ok, s, d = safe_inputs(sigma, det)
         return jnp.where(ok, fn(s, d, params), jnp.inf)
 
     guarded.__name__ = fn.__name__
@@ -53,31 +54,31 @@ def _guard(fn):
 @_guard
 def qc(s, d, p):
     """K (Eq. 8): max{det/σ3³, σ1³/det}. Identity → 1; diag(2,1,1) → 4."""
-    return jnp.maximum(d / s[2] ** 3, s[0] ** 3 / d)
+    return jnp.maximum(*qc_terms(s, d))
 
 
 @_guard
 def qc_smooth(s, d, p):
     """K with the max replaced by :func:`smooth_max` (δ = params.delta); ≥ K, within δ/2."""
-    return smooth_max(d / s[2] ** 3, s[0] ** 3 / d, p.delta)
+    return smooth_max(*qc_terms(s, d), p.delta)
 
 
 @_guard
 def qi(s, d, p):
     """C (Eq. 9): max{1/σ3, σ1}. Identity → 1; 2·I → 2."""
-    return jnp.maximum(1.0 / s[2], s[0])
+    return jnp.maximum(*qi_terms(s))
 
 
 @_guard
 def qi_smooth(s, d, p):
     """C with the max replaced by :func:`smooth_max`."""
-    return smooth_max(1.0 / s[2], s[0], p.delta)
+    return smooth_max(*qi_terms(s), p.delta)
 
 
 @_guard
 def condition(s, d, p):
     """H (Eq. 7): σ1/σ3 (the condition number; Kovalsky et al. 2014 bound it)."""
-    return s[0] / s[2]
+    return condition_terms(s)
 
 
 @_guard
@@ -151,28 +152,39 @@ def lift(fn: Callable) -> Callable:
     return jax.vmap(fn, in_axes=(0, 0, None))
 
 
-def element_energies(name_or_fn, jac: Float[Array, "n 3 3"], params: EnergyParams = EnergyParams()) -> Array:
-    """Energy of each Jacobian in ``jac`` (σ by SVD, sign from det)."""
+@functools.partial(jax.jit, static_argnames=("name_or_fn", "sigma_method"))
+def element_energies(
+    name_or_fn, jac: Float[Array, "n 3 3"], params: EnergyParams = EnergyParams(), sigma_method: str = "jacobi"
+) -> Array:
+    """Energy of each Jacobian in ``jac`` (σ by ``sigma_method``, sign from det)."""
     fn = get_energy(name_or_fn) if isinstance(name_or_fn, str) else name_or_fn
-    return lift(fn)(singular_values(jac), jnp.linalg.det(jac), params)
+    return lift(fn)(singular_values(jac, sigma_method), determinant(jac), params)
 
 
+@functools.partial(jax.jit, static_argnames=("energy", "weights", "reduction", "sigma_method"))
 def vertex_energy(
-    rest: RestGeometry, y, energy="K+lambda*C_smooth", params: EnergyParams = EnergyParams(),
-    weights: Weights = "volume", reduction: str = "mean", mask=None,
-) -> Array:  # fmt: skip
+    rest: RestGeometry,
+    y,
+    energy="K+lambda*C_smooth",
+    params: EnergyParams = EnergyParams(),
+    weights: Weights = "volume",
+    reduction: str = "mean",
+    mask=None,
+    sigma_method: str = "jacobi",
+) -> Array:
     """Σ_v E(df_v) with Eq. 15 vertex Jacobians (Eq. 28 for ``energy='K+lambda*C'``).
 
     ``reduction='sum'`` is the paper's plain sum; ``'mean'`` (default) weights each vertex by its
     barycentric cell and divides by the total (Eq. 26–27), which is scale-free. ``mask`` (bool per
-    vertex) keeps only the vertices where it is True.
+    vertex) keeps only the vertices where it is True. ``energy``, ``weights``, ``reduction`` and
+    ``sigma_method`` are static (compiled in); ``rest``, ``y``, ``params`` and ``mask`` are traced.
 
     >>> import numpy as np, voldist_jax as vj
     >>> m = vj.one_tet(); rest = vj.rest_geometry(m)
     >>> float(vertex_energy(rest, jnp.asarray(m.points, jnp.float32), "K+lambda*C"))  # identity: 1 + 1
     2.0
     """
-    e = element_energies(energy, vertex_jacobians(rest, mapped_jacobians(rest, y), weights), params)
+    e = element_energies(energy, vertex_jacobians(rest, mapped_jacobians(rest, y), weights), params, sigma_method)
     w = rest.cell_volumes.astype(e.dtype)
     if mask is not None:  # vertices left out (e.g. inverted ones that cannot be repaired)
         e = jnp.where(mask, e, 0.0)
@@ -184,10 +196,20 @@ def vertex_energy(
     raise VoldistError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
 
 
-def tet_energy(rest: RestGeometry, y, energy="symmetric_dirichlet", params: EnergyParams = EnergyParams(),
-               mask=None) -> Array:  # fmt: skip
-    """Volume-weighted mean over tets Σ_τ vol(τ) E(df_τ) / Σ vol(τ) (over the tets where ``mask`` is True)."""
-    e = element_energies(energy, mapped_jacobians(rest, y), params)
+@functools.partial(jax.jit, static_argnames=("energy", "sigma_method"))
+def tet_energy(
+    rest: RestGeometry,
+    y,
+    energy="symmetric_dirichlet",
+    params: EnergyParams = EnergyParams(),
+    mask=None,
+    sigma_method: str = "jacobi",
+) -> Array:
+    """Volume-weighted mean over tets Σ_τ vol(τ) E(df_τ) / Σ vol(τ) (over the tets where ``mask`` is True).
+
+    ``energy`` and ``sigma_method`` are static; the rest is traced.
+    """
+    e = element_energies(energy, mapped_jacobians(rest, y), params, sigma_method)
     w = rest.volumes.astype(e.dtype)
     if mask is not None:
         e = jnp.where(mask, e, 0.0)

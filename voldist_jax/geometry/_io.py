@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._errors import MapError, MeshFormatError, first_indices
-from ._mesh import TetMesh
+from .._errors import MapError, MeshFormatError, first_indices
+from ..core._mesh import TetMesh
 
 MESHIO_TET_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".node", ".ele", ".ply")
 
@@ -55,11 +55,11 @@ def _read_t(path: Path) -> RawMesh:
                 raise MeshFormatError(f"{path}:{ln}: cannot parse {line.strip()!r} ({e})") from None
     if not ids or not tet_rows:
         raise MeshFormatError(f"{path}: found {len(ids)} Vertex and {len(tet_rows)} Tet lines; need both")
-    ids = np.asarray(ids, dtype=np.int64)
-    uid, first = np.unique(ids, return_index=True)
-    if uid.size != ids.size:
-        raise MeshFormatError(f"{path}: {ids.size - uid.size} repeated Vertex IDs")
-    order = np.argsort(ids, kind="stable")
+    id_arr = np.asarray(ids, dtype=np.int64)
+    uid = np.unique(id_arr)
+    if uid.size != id_arr.size:
+        raise MeshFormatError(f"{path}: {id_arr.size - uid.size} repeated Vertex IDs")
+    order = np.argsort(id_arr, kind="stable")
     points = np.asarray(xyz, dtype=np.float64)[order]
     t = np.asarray(tet_rows, dtype=np.int64)
     pos = np.searchsorted(uid, t)
@@ -181,6 +181,7 @@ def atomic_path(path, write_fn):
 
 def write_text(path, text: str):
     """Write a text file atomically."""
+
     def w(tmp):
         with open(tmp, "w") as fh:
             fh.write(text)
@@ -219,7 +220,7 @@ def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: di
         return atomic_path(path, lambda tmp: _write_t(tmp, points, tets, pdata))
     import meshio
 
-    clean = lambda a: np.where(np.isfinite(a), a, np.nan)  # noqa: E731
+    clean = lambda a: np.where(np.isfinite(a), a, np.nan)
     m = meshio.Mesh(
         points,
         [("tetra", tets)],
@@ -237,7 +238,8 @@ def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: di
 
 def fields_for_vtu(fields: dict) -> tuple[dict, dict]:
     """Split a ``distortion_fields`` result into vertex and tet fields named for ParaView."""
-    pdata, cdata = {}, {}
+    pdata: dict[str, np.ndarray] = {}
+    cdata: dict[str, np.ndarray] = {}
     for k, v in fields.items():
         v = np.asarray(v)
         tgt = pdata if k.endswith("_v") else cdata

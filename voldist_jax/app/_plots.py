@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._io import atomic_path
+from ..geometry._io import atomic_path
 
 
 def _plt():
@@ -26,14 +26,40 @@ def _save(fig, path):
     return path
 
 
-def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", "H")):
+ENERGY_TITLES = {
+    "K+lambda*C_smooth": "ΣK + λC (Eq. 28, smooth maxima)",
+    "K+lambda*C": "ΣK + λC (Eq. 28)",
+    "symmetric_dirichlet": "the symmetric Dirichlet energy",
+    "exp_symmetric_dirichlet": "the exponential symmetric Dirichlet energy",
+    "amips": "the AMIPS energy",
+    "conformal_amips": "the conformal AMIPS energy",
+    "arap": "the ARAP energy",
+}
+
+
+def energy_title(name: str) -> str:
+    """An energy's name in words, for plot titles (``K+lambda*C_smooth`` → ``ΣK + λC (Eq. 28, smooth maxima)``)."""
+    return ENERGY_TITLES.get(name, f"the energy {name}")
+
+
+QUANTITY_LABELS = {
+    "K": "K, qc dilatation (Eq. 8)",
+    "C": "C, qi dilatation (Eq. 9)",
+    "H": "H, condition number (Eq. 7)",
+    "σ1": "σ1, largest singular value",
+    "σ2": "σ2, middle singular value",
+    "σ3": "σ3, smallest singular value",
+}
+
+
+def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", "H"), unit: str = "vertices"):
     """One histogram panel per quantity; ``series`` maps a label to {quantity: values}.
 
-    Non-finite values (inverted elements) are left out and counted in the legend.
+    Non-finite values (inverted elements) are left out; the legend says how many.
     """
     plt = _plt()
     qs = list(next(iter(series.values())).keys())
-    fig, axes = plt.subplots(1, len(qs), figsize=(3.2 * len(qs), 3.0))
+    fig, axes = plt.subplots(1, len(qs), figsize=(3.4 * len(qs), 3.4), layout="constrained")
     axes = np.atleast_1d(axes)
     for ax, q in zip(axes, qs):
         for label, d in series.items():
@@ -48,12 +74,15 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
                 logx = False
             else:
                 bins = np.geomspace(lo, hi, 50) if logx else np.linspace(lo, hi, 51)
-            ax.hist(fin, bins=bins, histtype="step", label=f"{label}" + (f" ({v.size - fin.size} inf)" if fin.size < v.size else ""))
+            n_out = v.size - fin.size
+            note = f" ({n_out} inverted {unit} not shown)" if n_out else ""
+            ax.hist(fin, bins=bins, histtype="step", label=f"{label}{note}")
             if logx:
                 ax.set_xscale("log")
-        ax.set_title(q)
+        ax.set_xlabel(QUANTITY_LABELS.get(q, q) + (" (log scale)" if ax.get_xscale() == "log" else ""))
+        ax.set_ylabel(f"number of {unit} (log scale)")
         ax.set_yscale("log")
-    axes[0].legend(fontsize=7)
+        ax.legend(fontsize=7)
     fig.suptitle(title)
     return _save(fig, path)
 
@@ -122,7 +151,11 @@ def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None
     v = np.asarray(tet_values, dtype=float)[cut]
     fin = np.isfinite(v)
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.8))
-    norm = LogNorm(vmin=max(1.0, np.nanmin(v[fin])), vmax=max(1.01, np.nanpercentile(v[fin], 99))) if log and fin.any() else None
+    norm = (
+        LogNorm(vmin=max(1.0, np.nanmin(v[fin])), vmax=max(1.01, np.nanpercentile(v[fin], 99)))
+        if log and fin.any()
+        else None
+    )
     for ax, pts, name in ((axes[0], mesh.points, "source"), (axes[1], np.asarray(y), "image")):
         cen = pts[mesh.tets[cut]].mean(1)
         sc = ax.scatter(cen[fin, other[0]], cen[fin, other[1]], c=v[fin], s=4, cmap="inferno", norm=norm)
@@ -139,16 +172,17 @@ def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None
 
 
 def energy_curve(path, history: list, title=""):
-    """Energy and max K against step (log scale) from an optimizer history."""
+    """The optimizer's history against step: energy, mean K and max K, each on its own labelled axis."""
     plt = _plt()
     rows = [h for h in history if "step" in h]
-    fig, ax = plt.subplots(figsize=(4.8, 3.4))
     s = [h["step"] for h in rows]
-    ax.semilogy(s, [h["energy"] for h in rows], label="energy")
-    ax.semilogy(s, [h["K_max"] for h in rows], label="max K")
-    ax.semilogy(s, [h["K_mean"] for h in rows], label="K̄")
-    ax.set_xlabel("step")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    ax.set_title(title)
+    panels = (("energy", "objective (energy)"), ("K_mean", "K̄, cell-averaged K (Eq. 26)"), ("K_max", "max K (Eq. 11)"))
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), layout="constrained")
+    for ax, (key, label) in zip(axes, panels):
+        ax.semilogy(s, [h[key] for h in rows], label=label)
+        ax.set_xlabel("optimizer step")
+        ax.set_ylabel(label + " (log scale)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
     return _save(fig, path)

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from ._errors import MapError, MeshError, first_indices
+from .._errors import MapError, MeshError, first_indices
 
 # The four faces of a tet (v0 v1 v2 v3); face j is opposite vertex j and, for a positively
 # oriented tet, ordered so that its right-hand normal points outward.
@@ -58,6 +58,7 @@ class TetMesh:
     reoriented: bool = False
     allow_unreferenced: bool = False
     volume_tol: float = 0.0
+    _volumes: np.ndarray = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self):
         pts = np.asarray(self.points)
@@ -92,9 +93,7 @@ class TetMesh:
         s = np.sort(tets, axis=1)
         rep = (s[:, 1:] == s[:, :-1]).any(axis=1)
         if rep.any():
-            raise MeshError(
-                f"{self.name}: {int(rep.sum())} tets repeat a vertex, first tets {first_indices(rep)}"
-            )
+            raise MeshError(f"{self.name}: {int(rep.sum())} tets repeat a vertex, first tets {first_indices(rep)}")
         used = np.zeros(n, bool)
         used[tets.ravel()] = True
         if not used.all() and not self.allow_unreferenced:
@@ -187,15 +186,13 @@ class TetMesh:
         """Check that ``points`` can be the image of this mesh's vertices and return them as an array."""
         y = np.asarray(points)
         if y.shape != self.points.shape:
-            raise MapError(
-                f"{name}: image has shape {y.shape} but {self.name} has {self.points.shape} vertices"
-            )
+            raise MapError(f"{name}: image has shape {y.shape} but {self.name} has {self.points.shape} vertices")
         bad = ~np.isfinite(y).all(axis=1)
         if bad.any():
             raise MapError(f"{name}: {int(bad.sum())} image points are NaN/inf, first {first_indices(bad)}")
         return y
 
-    def compact(self) -> "TetMesh":
+    def compact(self) -> TetMesh:
         """Drop vertices that belong to no tet."""
         used = np.unique(self.tets)
         remap = -np.ones(self.n_vertices, np.int64)

@@ -1,6 +1,8 @@
 """``voldist run``: load a strict config, run its experiment's points (cached), write a run folder.
 
-An experiment is a file ``experiments/<name>.py`` that defines
+An experiment is a module (built in: ``experiments/<name>.py``, installed as
+``voldist_jax.experiments.<name>``; or one registered under the ``voldist_jax.experiments``
+entry-point group) that defines
 ``run_point(cfg, ctx) -> dict`` (metrics of one point; may write files into ``ctx.point_dir``),
 optionally ``Params`` (a dataclass: the schema of the config's ``params`` section) and
 ``finish(cfg, results, ctx) -> dict`` (tables and plots over all points; headline metrics) and
@@ -17,17 +19,18 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import hashlib
-import importlib.util
+import importlib
 import json
-import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import yaml
 
+from .._errors import ConfigError
+from ..geometry._io import write_text
 from ._config import Config, load_raw, resolve, sweep_points, to_dict, with_point
-from ._errors import ConfigError
-from ._io import write_text
 from ._report import _clean, rows_csv, write_json
 
 
@@ -35,37 +38,44 @@ from ._report import _clean, rows_csv, write_json
 class Context:
     run_dir: Path
     point_dir: Path | None
-    log: object
+    log: Callable
     quick: bool = False
 
 
-def experiments_dir(config_path=None) -> Path:
-    env = os.environ.get("VOLDIST_EXPERIMENTS")
-    cands = [Path(env)] if env else []
-    if config_path is not None:
-        cands.append(Path(config_path).resolve().parent.parent / "experiments")
-    cands.append(Path(__file__).resolve().parents[1] / "experiments")
-    for c in cands:
-        if c.is_dir():
-            return c
-    raise ConfigError(f"no experiments folder found (looked in {[str(c) for c in cands]}; set VOLDIST_EXPERIMENTS)")
+ENTRY_POINT_GROUP = "voldist_jax.experiments"
 
 
-def load_experiment(name: str, config_path=None):
-    d = experiments_dir(config_path)
-    f = d / f"{name}.py"
-    if not f.exists():
-        avail = sorted(p.stem for p in d.glob("*.py") if not p.stem.startswith("_"))
-        raise ConfigError(f"unknown experiment {name!r}; available in {d}: {avail}")
-    spec = importlib.util.spec_from_file_location(f"voldist_experiments.{name}", f)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def available_experiments() -> dict[str, str]:
+    """Experiment name → module name: the built-in ones (the modules of :mod:`voldist_jax.experiments`,
+    the repository's ``experiments/`` folder) and any that an installed package registers under the
+    ``voldist_jax.experiments`` entry-point group."""
+    import importlib.metadata
+    import pkgutil
+
+    experiments = importlib.import_module("voldist_jax.experiments")  # the repository's experiments/ folder
+
+    found = {
+        m.name: f"{experiments.__name__}.{m.name}"
+        for m in pkgutil.iter_modules(experiments.__path__)
+        if not m.name.startswith("_")
+    }
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep.value)
+    return found
+
+
+def load_experiment(name: str):
+    """The experiment module registered as ``name`` (an error lists the available ones)."""
+    avail = available_experiments()
+    if name not in avail:
+        raise ConfigError(f"unknown experiment {name!r}; available: {sorted(avail)}")
+    mod = importlib.import_module(avail[name])
     if not hasattr(mod, "run_point"):
-        raise ConfigError(f"experiment file {f} defines no run_point(cfg, ctx)")
+        raise ConfigError(f"experiment {name!r} ({avail[name]}) defines no run_point(cfg, ctx)")
     return mod
 
 
-def load_config(path, overrides=()) -> tuple[Config, object]:
+def load_config(path, overrides=()) -> tuple[Config, Any]:
     """Validate a config file (with ``--set`` overrides) against the schema and its experiment's params."""
     raw = load_raw(path)
     if "experiment" not in raw:
@@ -73,7 +83,7 @@ def load_config(path, overrides=()) -> tuple[Config, object]:
     for ov in overrides:
         if ov.startswith("experiment="):
             raw["experiment"] = ov.split("=", 1)[1]
-    mod = load_experiment(str(raw["experiment"]), path)
+    mod = load_experiment(str(raw["experiment"]))
     return resolve(raw, getattr(mod, "Params", None), overrides), mod
 
 
@@ -81,7 +91,7 @@ def point_key(cfg: Config) -> str:
     d = to_dict(cfg)
     d.pop("sweep", None)
     d.pop("description", None)
-    from . import __version__
+    from .. import __version__
 
     d["voldist_jax"] = __version__  # a new release recomputes cached points
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -92,6 +102,9 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from ._jaxsetup import configure_jax
+
+    configure_jax()
     cfg, mod = load_config(config_path, overrides)
     con = Console(stderr=True, quiet=not progress)
     root = Path(out or "runs") / cfg.name
@@ -102,8 +115,14 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
     points = mod.points(cfg) if hasattr(mod, "points") else sweep_points(cfg)
     results = []
     con.print(f"[bold]{cfg.name}[/bold] ({cfg.experiment}): {len(points)} point(s) → {run_dir}")
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=con, disable=not progress) as bar:  # fmt: skip
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=con,
+        disable=not progress,
+    ) as bar:
         task = bar.add_task(cfg.name, total=len(points))
         for point in points:
             pcfg = with_point(cfg, point)
@@ -126,10 +145,49 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
                     dest = run_dir / (f"{key}-{f.name}" if len(points) > 1 else f.name)
                     shutil.copy2(f, dest)
             bar.advance(task)
-    rows = [{**r["point"], **{k: v for k, v in r["metrics"].items() if not isinstance(v, (dict, list))}} for r in results]
+    rows = [
+        {**r["point"], **{k: v for k, v in r["metrics"].items() if not isinstance(v, (dict, list))}} for r in results
+    ]
     write_text(run_dir / "points.csv", rows_csv(rows))
     headline = mod.finish(cfg, results, Context(run_dir, None, con.print, quick)) if hasattr(mod, "finish") else {}
-    write_json(run_dir / "metrics.json", {"name": cfg.name, "experiment": cfg.experiment, "headline": headline,
-                                          "points": [r["metrics"] for r in results]})  # fmt: skip
+    write_json(
+        run_dir / "metrics.json",
+        {
+            "name": cfg.name,
+            "experiment": cfg.experiment,
+            "headline": headline,
+            "points": [r["metrics"] for r in results],
+        },
+    )
+    print_headline(cfg.name, headline)
     con.print(f"wrote {run_dir}")
     return run_dir
+
+
+def print_headline(name: str, headline: dict, console=None) -> None:
+    """The run's headline as a table: ``X_before`` / ``X_after`` pairs side by side, other numbers alone."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from ._report import _fmt
+
+    scalars = {k: v for k, v in headline.items() if isinstance(v, (int, float, str)) or v is None}
+    if not scalars:
+        return
+    pairs = [
+        k[: -len("_before")] for k in scalars if k.endswith("_before") and k[: -len("_before")] + "_after" in scalars
+    ]
+    t = Table(title=f"{name}: summary")
+    t.add_column("quantity")
+    if pairs:
+        t.add_column("before", justify="right")
+        t.add_column("after", justify="right")
+        for q in pairs:
+            t.add_row(q, _fmt(scalars[q + "_before"]), _fmt(scalars[q + "_after"]))
+    else:
+        t.add_column("value", justify="right")
+    done = {q + sfx for q in pairs for sfx in ("_before", "_after")}
+    for k, v in scalars.items():
+        if k not in done:
+            t.add_row(k, *([_fmt(v), ""] if pairs else [_fmt(v)]))
+    (console or Console()).print(t)

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import yaml
 
-from ._errors import ConfigError
+from .._errors import ConfigError, VoldistError
+from ..optim._options import OptimizeOptions
 
 
 @dataclasses.dataclass
@@ -32,7 +33,7 @@ class DomainConfig:
     edge_length: float = 0.05
     n: int = 8
     split: int = 6
-    path: typing.Optional[str] = None
+    path: str | None = None
 
 
 @dataclasses.dataclass
@@ -54,20 +55,6 @@ class MeasureConfig:
 
 
 @dataclasses.dataclass
-class OptimizeConfig:
-    enabled: bool = True
-    energy: str = "K+lambda*C_smooth"
-    lam: float = 1.0
-    solver: str = "lbfgs"
-    max_steps: int = 300
-    level: str = "both"
-    boundary: str = "fixed"
-    split_boundary_tets: bool = False
-    report_every: int = 10
-    untangle_steps: int = 20
-
-
-@dataclasses.dataclass
 class Config:
     name: str
     experiment: str
@@ -76,7 +63,7 @@ class Config:
     domain: DomainConfig = dataclasses.field(default_factory=DomainConfig)
     map: MapConfig = dataclasses.field(default_factory=MapConfig)
     measure: MeasureConfig = dataclasses.field(default_factory=MeasureConfig)
-    optimize: OptimizeConfig = dataclasses.field(default_factory=OptimizeConfig)
+    optimize: OptimizeOptions = dataclasses.field(default_factory=OptimizeOptions)
     params: typing.Any = None
     sweep: dict = dataclasses.field(default_factory=dict)
 
@@ -86,9 +73,6 @@ CHOICES = {
     "map.kind": ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity"),
     "measure.weights": ("volume", "uniform"),
     "measure.sigma": ("exact", "sampled"),
-    "optimize.level": ("vertex", "tet", "both"),
-    "optimize.boundary": ("fixed", "sphere"),
-    "optimize.solver": ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs"),
     "map.axis": ("x", "y", "z"),
     "domain.split": (5, 6),
 }
@@ -155,7 +139,10 @@ def build(cls, data, where: str = ""):
             kwargs[name] = _coerce(data[name], hints[name], f"{where}{name}")
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"missing required key {where}{name!r}")
-    obj = cls(**kwargs)
+    try:
+        obj = cls(**kwargs)
+    except VoldistError as e:  # the options' own checks (OptimizeOptions)
+        raise ConfigError(f"{where}{e}") from None
     for key, allowed in CHOICES.items():
         sect, _, leaf = key.partition(".")
         if where == f"{sect}." and leaf in fields and getattr(obj, leaf) not in allowed:
@@ -229,12 +216,15 @@ def with_point(cfg: Config, point: dict) -> Config:
     """A copy of ``cfg`` with a sweep point's values set."""
     c = copy.deepcopy(cfg)
     for key, value in point.items():
-        obj = c
-        parts = key.split(".")
-        for p in parts[:-1]:
-            obj = getattr(obj, p)
-        setattr(obj, parts[-1], value)
+        c = _replace_at(c, key.split("."), value)
     return c
+
+
+def _replace_at(obj, parts: list, value):
+    """``obj`` with the dotted attribute ``parts`` set to ``value`` (frozen sections are rebuilt)."""
+    if len(parts) == 1:
+        return dataclasses.replace(obj, **{parts[0]: value})
+    return dataclasses.replace(obj, **{parts[0]: _replace_at(getattr(obj, parts[0]), parts[1:], value)})
 
 
 def to_dict(cfg: Config) -> dict:
@@ -242,11 +232,9 @@ def to_dict(cfg: Config) -> dict:
 
 
 def data_dir() -> Path:
-    """The shared data folder: ``$VOLDIST_DATA``, else ``../shared/data`` beside the repository."""
+    """The shared data folder: ``$VOLDIST_DATA``, else ``../shared/data`` relative to the current directory."""
     env = os.environ.get("VOLDIST_DATA")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[2] / "shared" / "data"
+    return Path(env) if env else Path("..") / "shared" / "data"
 
 
 def resolve_path(path: str) -> Path:
@@ -254,6 +242,9 @@ def resolve_path(path: str) -> Path:
     if path.startswith("data:"):
         p = data_dir() / path[5:]
         if not p.exists():
-            raise FileNotFoundError(f"{path}: not found under {data_dir()} (set VOLDIST_DATA to the shared data folder)")
+            where = "$VOLDIST_DATA" if os.environ.get("VOLDIST_DATA") else "../shared/data (from the current directory)"
+            raise FileNotFoundError(
+                f"{path}: not found under {data_dir().resolve()} ({where}); set VOLDIST_DATA to the data folder"
+            )
         return p
     return Path(path)

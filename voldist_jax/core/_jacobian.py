@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._errors import VoldistError
+from .._errors import VoldistError
 from ._mesh import TET_FACES, TetMesh
 
 Weights = Literal["volume", "uniform"]
@@ -28,8 +28,8 @@ def face_area_normals(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
     the tet's orientation.
 
     >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
-    >>> face_area_normals(x)[0, 3]   # face (v0 v1 v2) lies in z = 0, points to -z, area 1/2
-    Array([ 0. ,  0. , -0.5], dtype=float32)
+    >>> face_area_normals(x)[0, 3].tolist()   # face (v0 v1 v2) lies in z = 0, points to -z, area 1/2
+    [0.0, 0.0, -0.5]
     """
     f = xt[:, TET_FACES]  # tets 4 3(face verts) 3
     s = 0.5 * jnp.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
@@ -44,7 +44,7 @@ def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 
     """
     s = face_area_normals(xt)
     e = xt[:, 1:] - xt[:, :1]
-    vol = jnp.abs(jnp.linalg.det(e)) / 6.0
+    vol = jnp.abs(jnp.sum(e[:, 0] * jnp.cross(e[:, 1], e[:, 2]), axis=-1)) / 6.0
     return -s / (3.0 * vol[:, None, None])
 
 
@@ -61,10 +61,8 @@ def tet_jacobians(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) ->
     ``xt``/``yt``: the rest and mapped corner positions of each tet.
 
     >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
-    >>> tet_jacobians(x, 2.0 * x)[0]          # uniform scaling by 2
-    Array([[2., 0., 0.],
-           [0., 2., 0.],
-           [0., 0., 2.]], dtype=float32)
+    >>> tet_jacobians(x, 2.0 * x)[0].tolist()          # uniform scaling by 2
+    [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 2.0]]
     """
     return tet_jacobians_from_gradients(yt, barycentric_gradients(xt))
 
@@ -104,16 +102,10 @@ def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
 
     ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled).
     """
-    x = mesh.points.astype(np.float64)
     t = mesh.tets
-    xt = x[t]
-    # Eq. 14 coefficients in float64 NumPy (done once), identical formula to barycentric_gradients.
-    f = xt[:, TET_FACES]
-    s = 0.5 * np.cross(f[:, :, 1] - f[:, :, 0], f[:, :, 2] - f[:, :, 0])
-    away = np.sum(s * (f[:, :, 0] - xt), axis=-1, keepdims=True)
-    s = np.where(away < 0, -s, s)
+    with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
+        grads = np.asarray(barycentric_gradients(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
     vol = mesh.volumes
-    grads = -s / (3.0 * vol[:, None, None])
     n = mesh.n_vertices
     flat = t.ravel()
     ring_vol = np.bincount(flat, weights=np.repeat(vol, 4), minlength=n)
@@ -123,7 +115,10 @@ def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
     cell = ring_vol / 8.0
     if dtype is None:
         dtype = jnp.zeros(()).dtype
-    cast = lambda a: jnp.asarray(a, dtype=dtype)  # noqa: E731
+
+    def cast(a):
+        return jnp.asarray(a, dtype=dtype)
+
     return RestGeometry(
         tets=jnp.asarray(t, dtype=jnp.int32 if n < 2**31 else jnp.int64),
         grads=cast(grads),
@@ -169,4 +164,4 @@ def volume_ratios(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Ar
     """Eq. 17: signed volume(f(τ)) / volume(τ) (= det df_τ)."""
     yt = y[rest.tets]
     e = yt[:, 1:] - yt[:, :1]
-    return jnp.linalg.det(e) / 6.0 / rest.volumes.astype(y.dtype)
+    return jnp.sum(e[:, 0] * jnp.cross(e[:, 1], e[:, 2]), axis=-1) / 6.0 / rest.volumes.astype(y.dtype)

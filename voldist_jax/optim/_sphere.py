@@ -1,4 +1,4 @@
-"""Untangle the boundary of a ball map on its sphere, before the volume.
+"""The sphere of a ball map, and untangling the boundary on it before the volume.
 
 A radial map (Eq. 24) of a domain that is not star-shaped folds its boundary image: some rays
 cross the surface more than once, so boundary triangles land on the sphere flipped, and
@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import dataclasses
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._jacobian import RestGeometry, barycentric_gradients
-from ._mesh import TetMesh, signed_volumes
-from ._precision import in_float64
+from .._errors import MapError
+from ..core._jacobian import RestGeometry, barycentric_gradients
+from ..core._mesh import TetMesh, signed_volumes
+from ..core._precision import in_float64
+from ._untangle import untangle
 
 
 @dataclasses.dataclass
@@ -51,10 +54,47 @@ class SphereRepair:
         return self.n_folded_after == 0 and self.n_boundary_tets_inverted_after == 0
 
     def __str__(self) -> str:
-        return (f"boundary on the sphere: {self.n_off_sphere} vertices projected onto it; folded triangles "
-                f"{self.n_folded_before} → {self.n_folded_after}; inverted all-boundary tets "
-                f"{self.n_boundary_tets_inverted_before} → {self.n_boundary_tets_inverted_after} "
-                f"({self.iterations} rounds)")  # fmt: skip
+        return (
+            f"boundary on the sphere: {self.n_off_sphere} vertices projected onto it; folded triangles "
+            f"{self.n_folded_before} → {self.n_folded_after}; inverted all-boundary tets "
+            f"{self.n_boundary_tets_inverted_before} → {self.n_boundary_tets_inverted_after} "
+            f"({self.iterations} rounds)"
+        )
+
+
+class _UnitSphereParam(eqx.Module):
+    """Variables → points: the centre (row 0), then the boundary directions normalized onto the unit sphere."""
+
+    def __call__(self, x):
+        v = x["boundary"]
+        return jnp.concatenate([jnp.zeros((1, 3), v.dtype), v / jnp.linalg.norm(v, axis=1, keepdims=True)])
+
+
+def least_squares_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²)."""
+    a = np.c_[2 * p, np.ones(len(p))]
+    sol = np.linalg.lstsq(a, np.sum(p * p, 1), rcond=None)[0]
+    c = sol[:3]
+    return c, float(np.sqrt(sol[3] + c @ c))
+
+
+def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask, tolerance).
+
+    A least-squares fit, refitted to the points within a shrinking relative tolerance of it (a
+    radial map of a domain that is not star-shaped leaves some boundary vertices inside the
+    ball). ``tolerance`` is the last one that kept at least half of the points (inf if none did).
+    """
+    on = np.ones(len(yb), bool)
+    c, r = least_squares_sphere(yb)
+    reached = np.inf
+    for tol in (1e-1, 1e-2, 1e-3, 1e-5, 1e-7):
+        near = np.abs(np.linalg.norm(yb - c, axis=1) - r) <= tol * r
+        if near.sum() < max(4, len(yb) // 2):
+            break
+        on, reached = near, tol
+        c, r = least_squares_sphere(yb[on])
+    return c, r, on, reached
 
 
 def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -83,8 +123,9 @@ def _cone_rest(mesh: TetMesh, faces: np.ndarray, radius: float) -> tuple[np.ndar
 
 
 @in_float64  # the boundary must land on the sphere to round-off
-def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80,
-                                inner_steps: int = 300, log=None) -> SphereRepair:  # fmt: skip
+def untangle_boundary_on_sphere(
+    mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80, inner_steps: int = 300, log=None
+) -> SphereRepair:
     """Project every boundary vertex of the map ``y`` onto the sphere and unfold the boundary there.
 
     Returns a :class:`SphereRepair` whose ``points`` equal ``y`` on interior vertices. If the
@@ -108,20 +149,20 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     d = y[bnd] - centre
     rad = np.linalg.norm(d, axis=1)
     if np.any(rad == 0):
-        from ._errors import MapError
-
-        raise MapError(f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's centre (first: "
-                       f"{bnd[rad == 0][:5].tolist()}): they have no direction to project along")  # fmt: skip
+        raise MapError(
+            f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's centre (first: "
+            f"{bnd[rad == 0][:5].tolist()}): they have no direction to project along"
+        )
     off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
     u = np.vstack([np.zeros(3), d / rad[:, None]])  # unit sphere around 0
-    inv_allb = lambda u: int(np.sum(signed_volumes(u, local[mesh.tets[allb]]) <= 0)) if allb.size else 0  # noqa: E731
+    inv_allb = lambda u: int(np.sum(signed_volumes(u, local[mesh.tets[allb]]) <= 0)) if allb.size else 0
     fold0, inv0 = int(np.sum(cone_volumes(u, faces) <= 0)), inv_allb(u)
     if off == 0 and fold0 == 0 and inv0 == 0:
         return SphereRepair(y, 0, 0, 0, 0, 0, 0)
-    log(f"boundary image: {off} of {bnd.size} vertices off the sphere, {fold0} of {len(faces)} triangles folded, "
-        f"{inv0} of {allb.size} all-boundary tets inverted: untangling it on the sphere")  # fmt: skip
-    from ._optimize import untangle  # the ε-continuation loop, shared with the volume stage
-
+    log(
+        f"boundary image: {off} of {bnd.size} vertices off the sphere, {fold0} of {len(faces)} triangles folded, "
+        f"{inv0} of {allb.size} all-boundary tets inverted: untangling it on the sphere"
+    )
     # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
     # scaled to the ball's size); reference volumes as weights
     xt_cone, vol_cone = _cone_rest(mesh, mesh.boundary_faces, 1.0)
@@ -132,17 +173,26 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     vol = np.concatenate([vol_cone, s**3 * mesh.volumes[allb]])
     nv = bnd.size + 1
     rest = RestGeometry(
-        tets=jnp.asarray(tets), grads=barycentric_gradients(jnp.asarray(xt)), volumes=jnp.asarray(vol),
-        w_volume=jnp.zeros(tets.shape), w_uniform=jnp.zeros(tets.shape), cell_volumes=jnp.zeros(nv),
-        is_boundary=jnp.zeros(nv, bool), n_vertices=nv,
-    )  # fmt: skip
+        tets=jnp.asarray(tets),
+        grads=barycentric_gradients(jnp.asarray(xt)),
+        volumes=jnp.asarray(vol),
+        w_volume=jnp.zeros(tets.shape),
+        w_uniform=jnp.zeros(tets.shape),
+        cell_volumes=jnp.zeros(nv),
+        is_boundary=jnp.zeros(nv, bool),
+        n_vertices=nv,
+    )
 
-    def param(x):
-        v = x["boundary"]
-        return jnp.concatenate([jnp.zeros((1, 3), v.dtype), v / jnp.linalg.norm(v, axis=1, keepdims=True)])
-
-    x, n_left, it = untangle(rest, param, {"boundary": jnp.asarray(u[1:])}, 1.0, max_outer=max_outer,
-                             inner_steps=inner_steps, log=lambda m: log("sphere " + m))  # fmt: skip
+    param = _UnitSphereParam()
+    x, n_left, it = untangle(
+        rest,
+        param,
+        {"boundary": jnp.asarray(u[1:])},
+        1.0,
+        max_outer=max_outer,
+        inner_steps=inner_steps,
+        log=lambda m: log("sphere " + m),
+    )
     u = np.asarray(param(x))
     out = y.copy()
     out[bnd] = centre + radius * u[1:]
@@ -151,4 +201,29 @@ def untangle_boundary_on_sphere(mesh: TetMesh, y: np.ndarray, centre, radius: fl
     return rep
 
 
-__all__ = ["SphereRepair", "cone_volumes", "untangle_boundary_on_sphere"]
+def report_folded_boundary(mesh: TetMesh, y, log) -> int:
+    """Say when a start that looks like a ball map has boundary triangles facing its sphere's centre.
+
+    If every boundary vertex is on the sphere, such a triangle is folded: the boundary image then
+    covers part of the sphere more than once, and no injective map has this boundary. If some
+    boundary vertices are inside the ball, it only shows that the boundary image is not a star
+    about the centre (as a radial map of a domain that is not star-shaped leaves it).
+    """
+    bnd = mesh.boundary_vertices
+    c, r, on, tol = fit_boundary_sphere(y[bnd])
+    if not tol <= 1e-3:
+        return 0  # not a ball map's boundary
+    n = int(np.sum(cone_volumes(y - c, mesh.boundary_faces) <= 0))
+    off = int(np.sum(np.abs(np.linalg.norm(y[bnd] - c, axis=1) - r) > 1e-5 * r))
+    if n and off == 0:
+        log(
+            f"the start map folds its boundary on its sphere: {n} of {len(mesh.boundary_faces)} boundary triangles "
+            "face its centre, so no injective map has this boundary (boundary='sphere' unfolds it)"
+        )
+    elif n:
+        log(
+            f"the start map's boundary image is not a star about its sphere's centre: {off} boundary vertices lie "
+            f"inside the ball and {n} boundary triangles face the centre (boundary='sphere' projects and unfolds "
+            "them)"
+        )
+    return n

@@ -7,12 +7,12 @@ Bad input raises :class:`VoldistError` (the main CLI prints it as one line).
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
 
-from ._errors import MeshFormatError, VoldistError
+from .._errors import MeshFormatError, VoldistError
+from ._paths import refuse_overwrite
 
 MAP_KINDS = ("ball", "cylinder", "cube-ball", "cube-cylinder", "affine", "mobius")
 
@@ -32,32 +32,22 @@ def _parse_center(text: str):
     return text if text in ("origin", "bbox", "centroid") else _numbers(text, 3, "--center")
 
 
-def _refuse_overwrite(out, *inputs) -> None:
-    """Raise unless ``out`` differs from every input path (same file, even via another spelling)."""
-    o = Path(out)
-    for p in inputs:
-        p = Path(p)
-        same = o.resolve() == p.resolve()
-        if not same and o.exists() and p.exists():
-            same = os.path.samefile(o, p)
-        if same:
-            raise VoldistError(f"--out {out} is the input file {p}: refusing to overwrite an input")
-
-
 def _write(out, mesh_points, tets) -> None:
-    from ._io import write_mesh
+    from ..geometry._io import write_mesh
 
     write_mesh(out, mesh_points, tets)
 
 
 def _say_mesh(mesh, out) -> None:
-    print(f"wrote {out}: {mesh.n_vertices} vertices, {mesh.n_tets} tets, "
-          f"{len(mesh.boundary_vertices)} boundary vertices, volume {float(mesh.volumes.sum()):.6g}")  # fmt: skip
+    print(
+        f"wrote {out}: {mesh.n_vertices} vertices, {mesh.n_tets} tets, "
+        f"{len(mesh.boundary_vertices)} boundary vertices, volume {float(mesh.volumes.sum()):.6g}"
+    )
 
 
 # ---------------------------------------------------------------------------- mesh verbs
 def _cmd_mesh_cube(args) -> int:
-    from ._domains import cube_mesh
+    from ..geometry._domains import cube_mesh
 
     m = cube_mesh(args.n, split=args.split)
     _write(args.out, m.points, m.tets)
@@ -66,7 +56,7 @@ def _cmd_mesh_cube(args) -> int:
 
 
 def _cmd_mesh_wave(args) -> int:
-    from ._domains import wave_mesh
+    from ..geometry._domains import wave_mesh
 
     amps, freqs = args.amplitude or [], args.frequency or []
     if len(amps) != len(freqs) or not amps:
@@ -74,17 +64,23 @@ def _cmd_mesh_wave(args) -> int:
             f"mesh wave: give --amplitude and --frequency in pairs (one each per wave), got "
             f"{len(amps)} amplitudes {amps} and {len(freqs)} frequencies {freqs}"
         )
-    m = wave_mesh(list(zip(amps, freqs)), edge_length=args.edge_length, resolution=args.resolution,
-                  r0=args.r0, pole_cap=np.radians(args.pole_cap), cache=not args.no_cache)  # fmt: skip
+    m = wave_mesh(
+        list(zip(amps, freqs)),
+        edge_length=args.edge_length,
+        resolution=args.resolution,
+        r0=args.r0,
+        pole_cap=np.radians(args.pole_cap),
+        cache=not args.no_cache,
+    )
     _write(args.out, m.points, m.tets)
     _say_mesh(m, args.out)
     return 0
 
 
 def _cmd_mesh_surface(args) -> int:
-    from ._domains import mesh_from_surface_file
+    from ..geometry._surfaces import mesh_from_surface_file
 
-    _refuse_overwrite(args.out, args.input)
+    refuse_overwrite(args.out, args.input, what="--out")
     m = mesh_from_surface_file(args.input, edge_length=args.edge_length, cache=not args.no_cache)
     _write(args.out, m.points, m.tets)
     _say_mesh(m, args.out)
@@ -94,14 +90,15 @@ def _cmd_mesh_surface(args) -> int:
 # ---------------------------------------------------------------------------- map verb
 def _map_points(args, mesh):
     """Image points and (for radial maps) the report, for ``args.kind``."""
-    from . import _maps
+    from ..geometry import _maps
 
     kind = args.kind
     if kind == "ball":
         return _maps.ball_map(mesh, a=args.a, center=_parse_center(args.center), radius=args.radius, return_report=True)
     if kind == "cylinder":
-        return _maps.cylinder_map(mesh, a=args.a, axis=args.axis, center=_parse_center(args.center),
-                                  radius=args.radius, return_report=True)  # fmt: skip
+        return _maps.cylinder_map(
+            mesh, a=args.a, axis=args.axis, center=_parse_center(args.center), radius=args.radius, return_report=True
+        )
     if kind == "cube-ball":
         return _maps.cube_ball_map(mesh.points), None
     if kind == "cube-cylinder":
@@ -109,7 +106,9 @@ def _map_points(args, mesh):
     if kind == "affine":
         if args.matrix is None:
             raise VoldistError('map affine needs --matrix "a,b,c,d,e,f,g,h,i" (row-major 3×3)')
-        return _maps.affine_map(mesh.points, _numbers(args.matrix, 9, "--matrix"), _numbers(args.offset, 3, "--offset")), None
+        return _maps.affine_map(
+            mesh.points, _numbers(args.matrix, 9, "--matrix"), _numbers(args.offset, 3, "--offset")
+        ), None
     if kind == "mobius":
         pole = None if args.pole is None else _numbers(args.pole, 3, "--pole")
         return _maps.mobius_map(mesh.points, pole=pole, radius=args.inversion_radius), None
@@ -117,10 +116,10 @@ def _map_points(args, mesh):
 
 
 def _cmd_map(args) -> int:
-    from ._io import read_raw, write_mesh
-    from ._mesh import TetMesh, signed_volumes
+    from ..core._mesh import TetMesh, signed_volumes
+    from ..geometry._io import read_raw, write_mesh
 
-    _refuse_overwrite(args.out, args.source)
+    refuse_overwrite(args.out, args.source, what="--out")
     raw = read_raw(args.source)
     if raw.tets is None:
         raise MeshFormatError(f"{args.source}: holds only image points; give a mesh with tets as SOURCE")
@@ -156,7 +155,12 @@ def _add_mesh(sub) -> None:
     w.add_argument("--edge-length", type=float, default=0.05, help="target edge length / bbox diagonal (default 0.05)")
     w.add_argument("--resolution", type=int, default=5, help="icosphere subdivisions of the surface (default 5)")
     w.add_argument("--r0", type=float, default=1.0, help="base radius (default 1)")
-    w.add_argument("--pole-cap", type=float, default=18.0, help="polar cap half-angle in degrees where the wave tapers to 0 (default 18)")
+    w.add_argument(
+        "--pole-cap",
+        type=float,
+        default=18.0,
+        help="polar cap half-angle in degrees where the wave tapers to 0 (default 18)",
+    )
     w.add_argument("--no-cache", action="store_true", help="do not read or write the tet-mesh cache")
     w.add_argument("--out", required=True)
     w.set_defaults(func=_cmd_mesh_wave)
@@ -170,7 +174,9 @@ def _add_mesh(sub) -> None:
 
 
 def _add_map(sub) -> None:
-    p = sub.add_parser("map", help="map a tet mesh: ball (Eq. 24), cylinder (Eq. 23), cube maps (Eq. 22), affine, mobius")
+    p = sub.add_parser(
+        "map", help="map a tet mesh: ball (Eq. 24), cylinder (Eq. 23), cube maps (Eq. 22), affine, mobius"
+    )
     p.add_argument("kind", choices=MAP_KINDS, metavar="KIND", help=" | ".join(MAP_KINDS))
     p.add_argument("source", metavar="SOURCE", help="source tet mesh")
     p.add_argument("--out", required=True, help="output mesh: the image points with SOURCE's tets")

@@ -15,7 +15,9 @@ def _cmd_check(args) -> int:
 
     for c in args.configs:
         cfg, _ = load_config(c, args.set or ())
-        print(f"{c}: ok ({cfg.experiment}, {len(cfg.sweep) and 'sweep over ' + ', '.join(cfg.sweep) or 'single point'})")
+        print(
+            f"{c}: ok ({cfg.experiment}, {len(cfg.sweep) and 'sweep over ' + ', '.join(cfg.sweep) or 'single point'})"
+        )
     return 0
 
 

@@ -4,12 +4,21 @@ For a tet with edge matrix E (columns y1−y0, y2−y0, y3−y0) moving along dE
 det(E + t·dE) = a0 + a1 t + a2 t² + a3 t³ with a0 = det E, a1 = tr(adj(E) dE),
 a2 = tr(adj(dE) E), a3 = det dE. The largest safe step is the smallest positive root over all
 tets (libigl's ``flip_avoiding_line_search``, Smith & Schaefer 2015).
+
+:class:`FlipAvoidingBacktracking` is an optimistix search built on it: it never accepts a step
+that crosses a flip.
 """
 
 from __future__ import annotations
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
+import optimistix as optx
+from equinox.internal import ω
 from jaxtyping import Array, Float, Int
+
+from ..core._singular import determinant
 
 
 def _adj(m):
@@ -22,10 +31,10 @@ def _adj(m):
 
 def det_cubic(e: Float[Array, "tets 3 3"], de: Float[Array, "tets 3 3"]) -> Float[Array, "tets 4"]:
     """Coefficients (a0, a1, a2, a3) of det(E + t·dE)."""
-    a0 = jnp.linalg.det(e)
+    a0 = determinant(e)
     a1 = jnp.einsum("...ij,...ji->...", _adj(e), de)
     a2 = jnp.einsum("...ij,...ji->...", _adj(de), e)
-    a3 = jnp.linalg.det(de)
+    a3 = determinant(de)
     return jnp.stack([a0, a1, a2, a3], axis=-1)
 
 
@@ -49,7 +58,9 @@ def smallest_positive_root(coef: Float[Array, "tets 4"]) -> Float[Array, " tets"
     return jnp.where(a0 > 0, t, 0.0)
 
 
-def max_feasible_step(tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Float[Array, "n 3"], ignore=None) -> Array:
+def max_feasible_step(
+    tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Float[Array, "n 3"], ignore=None
+) -> Array:
     """Largest t such that every tet keeps det > 0 on the segment y + [0, t)·dy (+inf if unbounded).
 
     Tets already inverted at ``y`` give 0, unless ``ignore`` (bool per tet) leaves them out.
@@ -67,3 +78,48 @@ def max_feasible_step(tets: Int[Array, "tets 4"], y: Float[Array, "n 3"], dy: Fl
     if ignore is not None:
         t = jnp.where(ignore, jnp.inf, t)
     return jnp.min(t)
+
+
+class _SearchState(eqx.Module):
+    step_size: jax.Array
+
+
+class FlipAvoidingBacktracking(optx.AbstractSearch):
+    """Backtracking Armijo search that never accepts a step crossing a tet flip.
+
+    ``to_points`` maps the optimization variable to image points (a callable pytree such as
+    :class:`~voldist_jax.optim._objective.MapParam`); ``tets`` are the mesh's tets. Both are
+    pytree fields, not static, so one compiled solver step serves every mesh of the same size.
+    A trial is accepted only if the whole segment to it is flip-free (:func:`max_feasible_step`
+    > 1), the energy is finite and the Armijo condition holds. After a rejection the step shrinks
+    by ``decrease_factor``, or to ``safety · t`` of the trial if that is smaller, so the next
+    trial lies before the first flip. ``ignore`` (bool per tet) leaves tets out of the test.
+    """
+
+    to_points: eqx.Module
+    tets: Int[Array, "tets 4"]
+    ignore: jax.Array | None = None
+    decrease_factor: float = 0.5
+    slope: float = 1e-4
+    step_init: float = 1.0
+    safety: float = 0.8
+
+    def max_step(self, y, y_diff):
+        ya = self.to_points(y)
+        yb = self.to_points((y**ω + y_diff**ω).ω)
+        return max_feasible_step(self.tets, ya, yb - ya, ignore=self.ignore)
+
+    def init(self, y, f_info_struct):
+        return _SearchState(step_size=jnp.array(self.step_init))
+
+    def step(self, first_step, y, y_eval, f_info, f_eval_info, state):
+        y_diff = (y_eval**ω - y**ω).ω
+        t = self.max_step(y, y_diff)
+        feasible = t > 1.0
+        predicted = f_info.compute_grad_dot(y_diff)
+        f_diff = f_eval_info.as_min() - f_info.as_min()
+        ok = jnp.isfinite(f_eval_info.as_min()) & (f_diff <= self.slope * predicted) & (predicted <= 0)
+        accept = first_step | (ok & feasible)
+        shrink = jnp.where(feasible, self.decrease_factor, jnp.minimum(self.decrease_factor, self.safety * t))
+        step_size = jnp.where(accept, self.step_init, shrink * state.step_size)
+        return step_size, accept, optx.RESULTS.successful, _SearchState(step_size=step_size)

@@ -4,21 +4,25 @@ from __future__ import annotations
 
 import json
 import math
+from typing import TYPE_CHECKING
 
-from ._io import write_text
+from ..geometry._io import write_text
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 
 def _fmt(v):
     if v is None:
         return "—"
-    if isinstance(v, int):
+    if isinstance(v, (int, str)):
         return str(v)
     if isinstance(v, float) and (math.isinf(v) or math.isnan(v)):
         return str(v)
     return f"{v:.6g}"
 
 
-def summary_table(summary: dict, title: str = "distortion") -> "rich.table.Table":  # noqa: F821
+def summary_table(summary: dict, title: str = "distortion") -> Table:
     """A rich table of the vertex and tet statistics of a summary."""
     from rich.table import Table
 
@@ -26,8 +30,13 @@ def summary_table(summary: dict, title: str = "distortion") -> "rich.table.Table
     for col in ("measure", "mean", "max", "p50", "p99", "tet mean", "tet max"):
         t.add_column(col, justify="right" if col != "measure" else "left")
     for q, name in (("K", "K (Eq. 8)"), ("C", "C (Eq. 9)"), ("H", "H (Eq. 7)")):
-        t.add_row(name, *(_fmt(summary.get(k)) for k in
-                  (f"{q}_mean", f"{q}_max", f"{q}_p50", f"{q}_p99", f"{q}_tet_mean", f"{q}_tet_max")))  # fmt: skip
+        t.add_row(
+            name,
+            *(
+                _fmt(summary.get(k))
+                for k in (f"{q}_mean", f"{q}_max", f"{q}_p50", f"{q}_p99", f"{q}_tet_mean", f"{q}_tet_max")
+            ),
+        )
     return t
 
 

@@ -1,0 +1,151 @@
+"""The package's shape: layers import only downstream, no import cycles, the library never prints,
+modules stay small, the public API is explicit, static arguments are marked, a second optimize call
+compiles nothing new."""
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import voldist_jax as vj
+
+PKG = Path(vj.__file__).resolve().parent
+LAYERS = {"_errors": 0, "core": 1, "geometry": 2, "optim": 3, "app": 4, "experiments": 5}
+
+
+def _modules():
+    """(dotted module name, path) of every module of the package, experiments included."""
+    out = []
+    for p in sorted(PKG.rglob("*.py")):
+        rel = p.relative_to(PKG).with_suffix("")
+        out.append((("voldist_jax." + ".".join(rel.parts)).removesuffix(".__init__"), p))
+    exp = Path(__import__("voldist_jax.experiments").experiments.__path__[0])
+    out += [(f"voldist_jax.experiments.{p.stem}", p) for p in sorted(exp.glob("*.py")) if p.stem != "__init__"]
+    return out
+
+
+def _layer(mod: str) -> int | None:
+    parts = mod.split(".")
+    if parts == ["voldist_jax"]:
+        return None  # the public re-export module
+    return LAYERS[parts[1]]
+
+
+def _imports(mod: str, path: Path) -> set[str]:
+    """voldist_jax modules that ``mod`` imports (relative imports resolved)."""
+    tree = ast.parse(path.read_text())
+    pkg = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("voldist_jax")}
+        elif isinstance(node, ast.ImportFrom):
+            base = pkg[: len(pkg) - node.level + 1] if node.level else []
+            name = ".".join(base + ([node.module] if node.module else []))
+            if name.startswith("voldist_jax"):
+                found.add(name)
+                found |= {f"{name}.{a.name}" for a in node.names if f"{name}.{a.name}" in dict(_modules())}
+    return found - {mod}
+
+
+MODULES = _modules()
+
+
+@pytest.mark.parametrize("mod,path", MODULES, ids=[m for m, _ in MODULES])
+def test_imports_point_only_downstream(mod, path):
+    me = _layer(mod)
+    if me is None:
+        return
+    for dep in _imports(mod, path):
+        if dep == "voldist_jax":  # experiments and the app may use the public API
+            assert me >= LAYERS["app"], f"{mod} imports the top-level package"
+            continue
+        assert _layer(dep) <= me, f"{mod} (layer {me}) imports {dep} (layer {_layer(dep)}): imports point downstream"
+
+
+def test_no_import_cycles():
+    graph = {m: {d for d in _imports(m, p) if d in dict(MODULES)} for m, p in MODULES}
+    state: dict[str, int] = {}
+
+    def visit(m, stack):
+        state[m] = 1
+        for d in graph[m]:
+            if state.get(d) == 1:
+                raise AssertionError("import cycle: " + " → ".join(stack[stack.index(d) :] + [d]))
+            if d not in state:
+                visit(d, stack + [d])
+        state[m] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m, [m])
+
+
+@pytest.mark.parametrize("mod,path", [(m, p) for m, p in MODULES if _layer(m) is not None and _layer(m) <= 3])
+def test_library_layers_never_print_and_stay_small(mod, path):
+    src = path.read_text()
+    tree = ast.parse(src)
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"]
+    assert not calls, f"{mod} calls print()"
+    assert "rich" not in {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert "from rich" not in src
+    assert len(src.splitlines()) <= 420, f"{mod} has {len(src.splitlines())} lines"
+
+
+def test_experiments_use_only_the_public_api():
+    for mod, path in MODULES:
+        if mod.startswith("voldist_jax.experiments."):
+            for dep in _imports(mod, path):
+                assert dep in ("voldist_jax", "voldist_jax.app"), f"{mod} imports {dep}"
+
+
+def test_public_api_is_explicit_and_private_modules_stay_private():
+    src = (PKG / "__init__.py").read_text()
+    assert "dir()" not in src and "__all__" not in src
+    public = {n for n in dir(vj) if not n.startswith("_")} - {"core", "geometry", "optim", "app", "experiments"}
+    for name in public:
+        assert f"import {name} as {name}" in src, f"{name} is exported without an explicit re-export"
+    assert not hasattr(vj, "untangle") and not hasattr(vj, "split_all_boundary_tets")
+
+
+def test_documented_losses_jit_with_static_names():
+    m = vj.cube_mesh(2)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    y = jnp.asarray(vj.cube_ball_map(m.points))
+    want = float(vj.vertex_energy(rest, y, "K+lambda*C"))
+    assert float(jax.jit(vj.vertex_energy, static_argnames="energy")(rest, y, "K+lambda*C")) == pytest.approx(want)
+    assert float(eqx.filter_jit(vj.vertex_energy)(rest, y, "K+lambda*C")) == pytest.approx(want)
+    g = jax.grad(vj.vertex_energy, argnums=1)(rest, y, "K+lambda*C")
+    assert g.shape == y.shape and np.isfinite(np.asarray(g)).all()
+    assert float(jax.jit(vj.tet_energy, static_argnames="energy")(rest, y, "arap")) >= 0.0
+
+
+def test_second_optimize_call_does_not_recompile():
+    from voldist_jax.optim._objective import TRACES
+
+    m = vj.cube_mesh(3)
+    y = vj.cube_ball_map(m.points)
+    vj.optimize_map(m, y, max_steps=3)
+    before = dict(TRACES)
+    rng = np.random.default_rng(0)
+    y2 = y + 1e-3 * rng.normal(size=y.shape) * ~m.is_boundary_vertex[:, None]
+    r = vj.optimize_map(m, y2, max_steps=3, lam=2.0)  # same size, other map and λ: same compiled step
+    assert r.steps >= 1
+    assert dict(TRACES) == before, f"traced again: {before} → {dict(TRACES)}"
+
+
+def test_package_import_sizes_the_xla_cpu_pool():
+    env = {k: v for k, v in os.environ.items() if k not in ("PJRT_NPROC", "NPROC")}
+    code = "import os, voldist_jax; print(os.environ.get('PJRT_NPROC'))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert int(out.stdout.strip()) >= 8
+    env["NPROC"] = "3"  # a user's own setting wins
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "None"

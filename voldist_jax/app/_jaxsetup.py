@@ -1,0 +1,29 @@
+"""Process-wide JAX settings of the CLI and the experiment runner: float64 and the compilation cache."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..geometry._surfaces import cache_dir
+
+
+def configure_jax(compile_cache: bool | None = None) -> Path | None:
+    """Enable float64 and JAX's persistent compilation cache under ``cache_dir()/jax``.
+
+    The cache is on unless ``compile_cache`` is False or ``VOLDIST_COMPILE_CACHE=0``; a second process
+    then loads the optimizer's compiled programs instead of compiling them again. Returns the cache
+    folder (None when off).
+    """
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    if compile_cache is None:
+        compile_cache = os.environ.get("VOLDIST_COMPILE_CACHE", "1") not in ("0", "false", "no", "off")
+    if not compile_cache:
+        return None
+    path = cache_dir() / "jax"
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path

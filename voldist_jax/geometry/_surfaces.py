@@ -1,0 +1,254 @@
+"""Closed triangle surfaces → tet meshes: checks, reading, pytetwild (fTetWild) and its disk cache.
+
+* :func:`surface_defects`, :func:`check_surface` — what keeps a surface from bounding a volume;
+* :func:`read_surface` — .obj .off .stl .ply through trimesh, vertices merged by position;
+* :func:`tetrahedralize`, :func:`mesh_from_surface_file` — pytetwild, checked first and cached on
+  disk (pytetwild is slow and not deterministic; the cache makes experiments repeat exactly).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .._errors import MeshError, SurfaceError, VoldistError, first_indices
+from ..core._mesh import TetMesh, signed_volumes
+
+CACHE_FORMAT = "voldist-tetwild-cache-v1"
+
+
+def _edge_table(faces: np.ndarray):
+    """Directed edges of the faces, their undirected keys and per-key counts."""
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key = np.sort(directed, axis=1)
+    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    return directed, uniq, inv.ravel(), counts
+
+
+def surface_defects(vertices, faces) -> dict:
+    """Counts (and first examples) of what keeps a triangle surface from bounding a volume.
+
+    Keys: ``degenerate_faces`` (a repeated vertex), ``boundary_edges`` (one face: not
+    watertight), ``nonmanifold_edges`` (more than two faces), ``inconsistent_edges`` (two faces
+    that traverse the edge in the same direction: orientation flips), each a ``(count,
+    first_edges_or_faces)`` pair, and ``signed_volume``.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    degenerate = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+    directed, uniq, inv, counts = _edge_table(f[~degenerate])
+    out: dict = {"degenerate_faces": (int(degenerate.sum()), np.flatnonzero(degenerate)[:5].tolist())}
+    out["boundary_edges"] = (int((counts == 1).sum()), uniq[counts == 1][:5].tolist())
+    out["nonmanifold_edges"] = (int((counts > 2).sum()), uniq[counts > 2][:5].tolist())
+    # For a manifold edge shared by two faces, consistent orientation means opposite directions:
+    # the sum over its two directed copies of (a < b ? +1 : -1) is 0.
+    sign = np.where(directed[:, 0] < directed[:, 1], 1, -1)
+    net = np.bincount(inv, weights=sign, minlength=len(uniq))
+    bad = (counts == 2) & (net != 0)
+    out["inconsistent_edges"] = (int(bad.sum()), uniq[bad][:5].tolist())
+    p = v[f[~degenerate]]
+    out["signed_volume"] = float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
+    return out
+
+
+def check_surface(vertices, faces, name: str = "surface") -> None:
+    """Raise :class:`SurfaceError` unless the triangles form a closed, manifold, consistently oriented surface.
+
+    The message names every defect with its count and first examples (vertex pairs of edges), e.g.
+    ``camel-gallop-02.off: not a closed 2-manifold: 1 non-manifold edges (in > 2 faces), first [[..]]``.
+    An inward (consistently negative) orientation is accepted: pytetwild does not need it outward.
+    """
+    v = np.asarray(vertices)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+        raise SurfaceError(f"{name}: need (n, 3) vertices and (f, 3) triangles, got {v.shape} and {f.shape}")
+    if not np.isfinite(v).all():
+        bad = ~np.isfinite(v).all(axis=1)
+        raise SurfaceError(f"{name}: {int(bad.sum())} vertices have NaN/inf coordinates, first {first_indices(bad)}")
+    if f.min() < 0 or f.max() >= len(v):
+        raise SurfaceError(f"{name}: face indices run {f.min()}..{f.max()}, but there are {len(v)} vertices")
+    d = surface_defects(v, f)
+    problems = []
+    labels = {
+        "degenerate_faces": "degenerate faces (repeated vertex), first faces",
+        "boundary_edges": "boundary edges (in 1 face: not watertight), first",
+        "nonmanifold_edges": "non-manifold edges (in > 2 faces), first",
+        "inconsistent_edges": "edges whose two faces disagree in orientation, first",
+    }
+    for key, label in labels.items():
+        count, first = d[key]
+        if count:
+            problems.append(f"{count} {label} {first}")
+    if problems:
+        raise SurfaceError(f"{name}: not a closed, consistently oriented 2-manifold: " + "; ".join(problems))
+    if d["signed_volume"] == 0.0:
+        raise SurfaceError(f"{name}: encloses zero volume")
+
+
+def read_surface(path):
+    """Read a triangle surface (.obj .off .stl .ply ...) with trimesh; coincident vertices merged.
+
+    Returns a :class:`trimesh.Trimesh`. Faces are kept exactly as in the file (no repair), so
+    :func:`check_surface` sees the file's real defects.
+    """
+    import trimesh
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"surface file not found: {p}")
+    try:
+        m = trimesh.load(str(p), process=False, force="mesh")
+    except Exception as e:  # trimesh raises many types; report the file and the cause
+        raise SurfaceError(f"{p}: trimesh could not read it ({type(e).__name__}: {e})") from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise SurfaceError(f"{p}: no triangles found (got {type(m).__name__})")
+    # Merge exactly coincident vertices only (texture seams in .obj); never drop faces.
+    v, inv = np.unique(np.asarray(m.vertices, dtype=np.float64), axis=0, return_inverse=True)
+    return trimesh.Trimesh(v, inv.ravel()[np.asarray(m.faces)], process=False)
+
+
+# ---------------------------------------------------------------------------- cache
+def cache_dir() -> Path:
+    """The tet-mesh cache folder: ``$VOLDIST_CACHE`` or ``~/.cache/voldist_jax``."""
+    return Path(os.environ.get("VOLDIST_CACHE") or Path.home() / ".cache" / "voldist_jax")
+
+
+def _pytetwild_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("pytetwild")
+    except Exception:
+        return "unknown"
+
+
+def cache_key(vertices, faces, params: dict) -> str:
+    """SHA-256 of the surface (float64 vertices, int64 faces), the parameters and the pytetwild version."""
+    h = hashlib.sha256()
+    h.update(CACHE_FORMAT.encode())
+    h.update(_pytetwild_version().encode())
+    h.update(json.dumps(params, sort_keys=True).encode())
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    h.update(str(v.shape).encode() + v.tobytes())
+    h.update(str(f.shape).encode() + f.tobytes())
+    return h.hexdigest()
+
+
+def _cache_load(path: Path):
+    try:
+        with np.load(path) as z:
+            return np.array(z["points"]), np.array(z["tets"])
+    except Exception:
+        return None
+
+
+def _cache_store(path: Path, points, tets) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, points=points, tets=tets)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _orient_positive(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Swap the last two vertices of every negatively oriented tet."""
+    neg = signed_volumes(points, tets) < 0
+    tets = tets.copy()
+    tets[neg] = tets[neg][:, [0, 1, 3, 2]]
+    return tets
+
+
+# ---------------------------------------------------------------------------- tetrahedralize
+def _run_pytetwild(vertices, faces, params: dict):
+    import pytetwild
+
+    # pytetwild writes __tracked_surface.stl into the working directory: run it in a scratch one.
+    with tempfile.TemporaryDirectory(prefix="voldist_tetwild_") as tmp, contextlib.chdir(tmp):
+        raw_pts, raw_tets = pytetwild.tetrahedralize(
+            np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int32), **params
+        )
+    pts = np.asarray(raw_pts, dtype=np.float64)
+    tets = np.asarray(raw_tets, dtype=np.int64)
+    if tets.size == 0:
+        raise MeshError(f"pytetwild produced no tets (parameters {params})")
+    used = np.unique(tets)
+    if used.size != len(pts):  # drop unreferenced vertices
+        remap = -np.ones(len(pts), np.int64)
+        remap[used] = np.arange(used.size)
+        pts, tets = pts[used], remap[tets]
+    return pts, _orient_positive(pts, tets)
+
+
+def tetrahedralize(
+    surface,
+    edge_length: float = 0.05,
+    *,
+    edge_length_abs: float | None = None,
+    epsilon: float = 1e-3,
+    optimize: bool = True,
+    stop_energy: float = 10.0,
+    name: str = "tetwild",
+    cache: bool = True,
+    check: bool = True,
+) -> TetMesh:
+    """A tet mesh of the volume inside a closed triangle surface, by pytetwild (fTetWild); cached.
+
+    ``surface`` is a :class:`trimesh.Trimesh` or a ``(vertices, faces)`` pair. It is checked
+    first (:func:`check_surface`; ``check=False`` skips that). ``edge_length`` is the target edge
+    length as a fraction of the bounding-box diagonal (pytetwild's ``edge_length_fac``);
+    ``edge_length_abs`` overrides it with an absolute length. pytetwild's tets come negatively
+    oriented and are flipped to positive here.
+
+    pytetwild is slow and not deterministic, so results are cached in :func:`cache_dir` under
+    :func:`cache_key` (surface bytes, parameters, pytetwild version), written atomically; a
+    second call with the same inputs returns the identical mesh. ``cache=False`` neither reads
+    nor writes the cache.
+    """
+    if isinstance(surface, tuple) and len(surface) == 2:
+        vertices, faces = surface
+    else:
+        vertices, faces = surface.vertices, surface.faces
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if check:
+        check_surface(vertices, faces, name=name)
+    if not (np.isfinite(edge_length) and edge_length > 0):
+        raise VoldistError(f"tetrahedralize: edge_length must be > 0, got {edge_length!r}")
+    if edge_length_abs is not None and not (np.isfinite(edge_length_abs) and edge_length_abs > 0):
+        raise VoldistError(f"tetrahedralize: edge_length_abs must be > 0, got {edge_length_abs!r}")
+    params = dict(
+        edge_length_fac=float(edge_length),
+        edge_length_abs=None if edge_length_abs is None else float(edge_length_abs),
+        epsilon=float(epsilon),
+        optimize=bool(optimize),
+        stop_energy=float(stop_energy),
+        quiet=True,
+    )
+    path = cache_dir() / f"tets-{cache_key(vertices, faces, params)}.npz"
+    hit = _cache_load(path) if cache and path.exists() else None
+    if hit is None:
+        pts, tets = _run_pytetwild(vertices, faces, params)
+        if cache:
+            _cache_store(path, pts, tets)
+    else:
+        pts, tets = hit
+    return TetMesh(pts, tets, name=name)
+
+
+def mesh_from_surface_file(path, edge_length: float = 0.05, **kwargs) -> TetMesh:
+    """Read a closed surface file, check it and tetrahedralize it (:func:`tetrahedralize`, cached)."""
+    surf = read_surface(path)
+    kwargs.setdefault("name", Path(path).name)
+    return tetrahedralize(surf, edge_length=edge_length, **kwargs)

@@ -1,0 +1,128 @@
+"""The optimizer's objective, in optimistix's ``fn(y, args)`` form, and its variables.
+
+:class:`MapParam` turns the optimization variables (interior rows, and boundary rows on a sphere)
+into image points. :class:`Objective` holds only static choices (the energy's name and level);
+the mesh, the map parametrization, the energy's parameters and the masks travel in
+:class:`ObjectiveArgs`. A compiled step is therefore reused by every call on a mesh of the same
+size (:data:`TRACES` counts how often the objective was traced).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ..core._energies import EnergyParams, tet_energy, vertex_energy
+from ..core._jacobian import RestGeometry, mapped_jacobians
+from ..core._singular import determinant, singular_values
+from ..core._stats import is_inverted
+
+TRACES: collections.Counter = collections.Counter()  # how often each jitted piece was traced (tests)
+
+
+class MapParam(eqx.Module):
+    """Full image points from the optimization variable: interior rows (and boundary rows on a sphere)."""
+
+    y0: jax.Array
+    free: jax.Array  # indices of interior vertices
+    bnd: jax.Array  # indices of boundary vertices
+    centre: jax.Array
+    radius: jax.Array
+    slide: bool = eqx.field(static=True)
+
+    def __call__(self, x):
+        y = self.y0.at[self.free].set(x["interior"])
+        if self.slide:
+            u = x["boundary"]
+            y = y.at[self.bnd].set(self.centre + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
+        return y
+
+    def variables(self):
+        x = {"interior": self.y0[self.free]}
+        if self.slide:
+            x["boundary"] = self.y0[self.bnd] - self.centre
+        return x
+
+    def held(self, x) -> MapParam:
+        """The same variables with the boundary held where ``x`` puts it."""
+        return MapParam(self(x), self.free, self.bnd, self.centre, self.radius, False)
+
+
+def mean_scale(rest: RestGeometry, y) -> jax.Array:
+    """(total image volume / total rest volume)^(1/3), the map's mean linear scale."""
+    yt = y[rest.tets]
+    v = determinant(yt[:, 1:] - yt[:, :1]) / 6.0
+    return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
+
+
+class ObjectiveArgs(eqx.Module):
+    """The data of the objective (all arrays: traced, not baked into the compiled step).
+
+    ``keep_t`` / ``keep_v``: tets / vertices that count (None: all). Those inverted beyond repair
+    are left out of the energy and of the +inf guard, so the rest of the map can be optimized.
+    """
+
+    rest: RestGeometry
+    param: MapParam
+    params: EnergyParams
+    scale: jax.Array
+    keep_t: jax.Array | None = None
+    keep_v: jax.Array | None = None
+
+
+def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method: str = "jacobi"):
+    """The energy of image points ``y``; +inf if any kept tet is inverted (to working precision).
+
+    The energies see the map divided by its mean scale (K is scale-free anyway).
+    """
+    rest = args.rest
+    y = y / args.scale
+    jt = mapped_jacobians(rest, y)
+    inv = is_inverted(singular_values(jt, sigma_method), determinant(jt))
+    bad = jnp.any(inv if args.keep_t is None else inv & args.keep_t)
+    e = 0.0
+    if level in ("vertex", "both"):
+        e = e + vertex_energy(rest, y, energy, args.params, mask=args.keep_v, sigma_method=sigma_method)
+    if level in ("tet", "both"):
+        e = e + tet_energy(rest, y, energy, args.params, mask=args.keep_t, sigma_method=sigma_method)
+    return jnp.where(bad, jnp.inf, e)
+
+
+class Objective(eqx.Module):
+    """``fn(x, args) -> (energy, None)`` over the optimization variables (optimistix's contract).
+
+    Only the energy's name and its level are part of the function; everything else is in ``args``.
+    """
+
+    energy: str = eqx.field(static=True)
+    level: str = eqx.field(static=True)
+    sigma_method: str = eqx.field(static=True, default="jacobi")
+
+    def __call__(self, x, args: ObjectiveArgs):
+        TRACES["objective"] += 1  # runs only while JAX traces
+        return points_energy(self.energy, self.level, args.param(x), args, self.sigma_method), None
+
+
+@eqx.filter_jit
+def objective_value(fn: Objective, x, args: ObjectiveArgs):
+    """The objective's value, compiled once per (energy, level, mesh size)."""
+    return fn(x, args)[0]
+
+
+@eqx.filter_jit
+def start_energy(fn: Objective, y, args: ObjectiveArgs):
+    """The energy of image points ``y`` (the start map itself; +inf if it inverts tets)."""
+    return points_energy(fn.energy, fn.level, y, args, fn.sigma_method)
+
+
+def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=None) -> ObjectiveArgs:
+    """:class:`ObjectiveArgs` with the energy parameters as float64 arrays (so they are traced)."""
+    params = EnergyParams(
+        lam=jnp.asarray(lam, jnp.float64),
+        delta=jnp.asarray(delta, jnp.float64),
+        exp_scale=jnp.asarray(1.0, jnp.float64),
+    )
+    return ObjectiveArgs(rest, param, params, jnp.asarray(scale), keep_t, keep_v)

@@ -1,0 +1,93 @@
+"""Refinement of tets whose four vertices are all on the boundary, and the vertices no move can change.
+
+With a fixed boundary, such a tet cannot change, and neither can the Eq. 15 Jacobian of a vertex
+whose neighbours are all fixed (:func:`pinned_vertices`). :func:`refine_all_boundary_tets` gives
+each such tet an interior vertex without changing the map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core._mesh import TetMesh
+
+
+def _split_at_centroids(mesh: TetMesh, init: np.ndarray, tet_ids=None):
+    """Split each tet whose four vertices are on the boundary into 4, around a new interior vertex.
+
+    The new vertex sits at the tet's centroid in the source and at the centroid of the four image
+    points in the map, so the map (affine on each tet) is unchanged. Returns (mesh, init, n_split).
+    """
+    ids = mesh.all_boundary_tets if tet_ids is None else np.asarray(tet_ids)
+    if ids.size == 0:
+        return mesh, init, 0
+    n = mesh.n_vertices
+    new = n + np.arange(ids.size)
+    t = mesh.tets[ids]
+    subs = [t.copy() for _ in range(4)]
+    for j in range(4):
+        subs[j][:, j] = new
+    keep = np.ones(mesh.n_tets, bool)
+    keep[ids] = False
+    tets = np.concatenate([mesh.tets[keep]] + subs)
+    pts = np.concatenate([mesh.points, mesh.points[t].mean(1)])
+    y = np.concatenate([init, init[t].mean(1)])
+    return TetMesh(pts, tets, name=mesh.name), y, int(ids.size)
+
+
+def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
+    """Give every tet whose four vertices are on the boundary an interior vertex: split its interior edges.
+
+    An edge between two boundary vertices that is not a boundary-surface edge runs through the
+    interior; a new vertex at its midpoint splits each tet around it in two. Splitting these
+    edges (one after another) removes every all-boundary tet that has one; a tet whose six edges
+    are all on the surface is split at its centroid (:func:`_split_at_centroids`). Midpoints
+    sit at the edge midpoints in the source and in the map, so the map is unchanged.
+
+    Unlike a centroid alone (whose Eq. 15 ring is the four pieces of one tet, so its vertex
+    Jacobian is fixed by the boundary: the ring-averaged gradient is a boundary integral), an
+    edge midpoint's ring is the star of its edge, which usually contains other free vertices;
+    :func:`pinned_vertices` tells which vertices stay pinned.
+    Returns (mesh, init, number of new vertices).
+    """
+    ids = mesh.all_boundary_tets
+    if ids.size == 0:
+        return mesh, init, 0
+    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+    f = mesh.boundary_faces
+    surf = {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
+    cand = np.unique(np.sort(mesh.tets[ids][:, pairs].reshape(-1, 2), axis=1), axis=0)
+    edges = [e for e in cand.tolist() if tuple(e) not in surf]
+    tets, pts, y = mesh.tets.copy(), [mesh.points], [np.asarray(init, dtype=np.float64)]
+    n = mesh.n_vertices
+    for a, b in edges:
+        around = (tets == a).any(1) & (tets == b).any(1)
+        t = tets[around]
+        t1, t2 = t.copy(), t.copy()
+        t1[t1 == a] = n  # the half next to b, and the half next to a: orientation is kept
+        t2[t2 == b] = n
+        tets = np.concatenate([tets[~around], t1, t2])
+        pts.append(0.5 * (mesh.points[a] + mesh.points[b])[None])
+        y.append(0.5 * (y[0][a] + y[0][b])[None])
+        n += 1
+    out = TetMesh(np.concatenate(pts), tets, name=mesh.name)
+    yy = np.concatenate(y)
+    out, yy, k = _split_at_centroids(out, yy)  # tets with no interior edge
+    return out, yy, len(edges) + k
+
+
+def pinned_vertices(mesh: TetMesh, movable: np.ndarray) -> np.ndarray:
+    """Vertices whose Eq. 15 Jacobian (volume weights) no move of the ``movable`` vertices can change.
+
+    The ring-averaged gradient of a vertex v is ∫_{star v} ∇f / |star v| = ∮_{∂ star v} f ⊗ n / |star v|,
+    so it depends only on the vertices of its star other than v itself, and also on v when v is
+    on the boundary. With the boundary fixed, a vertex whose ring has only boundary vertices is
+    pinned: its K and C are whatever the start map gave it.
+    """
+    t = mesh.tets
+    mv = movable[t]
+    others_free = (mv.sum(1, keepdims=True) - mv) > 0  # (tets, 4): some other corner can move
+    free_ring = np.zeros(mesh.n_vertices, bool)
+    np.logical_or.at(free_ring, t.ravel(), others_free.ravel())
+    self_matters = movable & mesh.is_boundary_vertex
+    return ~free_ring & ~self_matters

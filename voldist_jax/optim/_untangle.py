@@ -1,0 +1,270 @@
+"""Untangling: make every tet of an inverted start map positive.
+
+Two tools, used in turn by :func:`untangle_start`:
+- :func:`untangle`: the regularized barrier energy of Garanzha et al. 2021 ("Foldover-free maps in
+  50 lines of code") with their decreasing-ε rule, minimized by optimistix L-BFGS;
+- :func:`local_untangle`: single-vertex moves — a small LP that maximizes the smallest det of a
+  vertex's ring (interior vertices), or random slides on a sphere (boundary vertices).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ..core._jacobian import RestGeometry, mapped_jacobians
+from ..core._mesh import TetMesh, signed_volumes
+from ..core._singular import determinant, singular_values
+from ..core._stats import is_inverted
+from ._objective import TRACES, MapParam
+
+
+def _chi(d, eps):
+    return 0.5 * (d + jnp.sqrt(eps**2 + d**2))
+
+
+def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
+    """Garanzha et al. 2021: Σ vol·[(1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ)], χ(D,ε) = (D + √(ε² + D²))/2.
+
+    χ > 0 for every D, so the energy is finite on inverted tets; as ε → 0 it becomes a barrier.
+    """
+    jt = mapped_jacobians(rest, y)
+    d = determinant(jt)
+    c = _chi(d, eps)
+    f = (1 - theta) * jnp.sum(jt**2, axis=(1, 2)) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+    w = rest.volumes.astype(f.dtype)
+    return jnp.sum(w * f) / jnp.sum(w)
+
+
+class UntangleArgs(eqx.Module):
+    rest: RestGeometry
+    param: Any  # an eqx.Module: variables → image points
+    scale: jax.Array
+    eps: jax.Array
+
+
+def _untangle_objective(x, args: UntangleArgs):
+    """``fn(x, args)``: the Garanzha energy of the map ``args.param(x) / args.scale`` at ``args.eps``."""
+    TRACES["untangle"] += 1
+    return untangle_energy(args.rest, args.param(x) / args.scale, args.eps)
+
+
+_untangle_value = jax.jit(_untangle_objective)
+
+
+@jax.jit
+def _inverted(x, args: UntangleArgs):
+    jt = mapped_jacobians(args.rest, args.param(x) / args.scale)
+    d = determinant(jt)
+    return jnp.sum(is_inverted(singular_values(jt), d)), jnp.min(d)
+
+
+def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None, eps0: float | None = None):
+    """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations).
+
+    ``param`` maps the variables ``x`` to image points (an ``eqx.Module``, so the compiled inner
+    solve is reused across calls). ``eps0``: the first ε; by default Garanzha et al.'s rule
+    ε₀ = √(10⁻¹² + 0.04 min(det, 0)²), which is small when the start is nearly untangled, so the
+    first round cannot undo it.
+    """
+    args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64))
+
+    def n_inv(x):
+        n, dmin = _inverted(x, args)
+        return int(n), float(dmin)
+
+    solver: Any = optx.LBFGS(rtol=1e-8, atol=1e-10)
+    n, dmin = n_inv(x)
+    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2)) if eps0 is None else eps0
+    it = 0
+    for it in range(1, max_outer + 1):
+        if n == 0:
+            break
+        args = eqx.tree_at(lambda a: a.eps, args, jnp.asarray(eps, jnp.float64))
+        e_prev = float(_untangle_value(x, args))
+        sol: Any = optx.minimise(_untangle_objective, solver, x, args=args, max_steps=inner_steps, throw=False)
+        x = sol.value
+        e = float(_untangle_value(x, args))
+        n, dmin = n_inv(x)
+        if log:
+            status = "" if sol.result == optx.RESULTS.successful else ", not converged"
+            log(
+                f"untangle {it}: ε={eps:.3g} energy={e:.6g} inverted={n} min det={dmin:.3g} "
+                f"({int(sol.stats['num_steps'])} steps{status})"
+            )
+        sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
+        mu = (1.0 - sigma) * float(_chi(dmin, eps))
+        eps = 2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12
+        eps = max(eps, 1e-12)
+    return x, n, it
+
+
+def _ring_lp(y, tets_ring, v, box):
+    """Best position of vertex ``v`` with its ring's other vertices fixed: maximize the smallest
+    normalized det over the ring (a 4-variable LP: det is affine in v's position)."""
+    from scipy.optimize import linprog
+
+    a_rows, b_rows = [], []
+
+    def det_at(q, j, pos):
+        q = q.copy()
+        q[j] = pos
+        return np.linalg.det(np.stack([q[1] - q[0], q[2] - q[0], q[3] - q[0]]))
+
+    for t in tets_ring:
+        j = int(np.flatnonzero(t == v)[0])
+        q = y[t]
+        h = det_at(q, j, np.zeros(3))  # det is affine in the vertex position: g·p + h, exactly
+        g = np.array([det_at(q, j, e) - h for e in np.eye(3)])
+        scale = np.linalg.norm(g)
+        if not (np.isfinite(scale) and scale > 0 and np.isfinite(h)):
+            continue  # a degenerate ring tet gives no usable constraint
+        a_rows.append(np.r_[-g / scale, 1.0])  # t <= (g·p + h)/|g|: signed distance to the face plane
+        b_rows.append(h / scale)
+    if not a_rows:
+        return None, -np.inf
+    lo, hi = box
+    res = linprog(
+        c=[0, 0, 0, -1.0],
+        A_ub=np.array(a_rows),
+        b_ub=np.array(b_rows),
+        bounds=[(lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]), (None, None)],
+        method="highs",
+    )
+    return (res.x[:3], res.x[3]) if res.status == 0 else (None, -np.inf)
+
+
+def _slide_on_sphere(y, ring, v, sphere, rng, n_cand=400):
+    """Best of random positions of boundary vertex ``v`` on the sphere near its own (ring min det)."""
+    c, r = sphere
+    u = (y[v] - c) / np.linalg.norm(y[v] - c)
+    spread = np.linalg.norm(y[np.unique(ring)] - y[v], axis=1).max() / r
+    cand = u + spread * rng.uniform(-1, 1, size=(n_cand, 3)) * rng.uniform(0, 1, size=(n_cand, 1))
+    cand = c + r * cand / np.linalg.norm(cand, axis=1, keepdims=True)
+    best, best_val = y[v].copy(), signed_volumes(y, ring).min()
+    for p in cand:
+        y[v] = p
+        val = signed_volumes(y, ring).min()
+        if val > best_val:
+            best, best_val = p.copy(), val
+    y[v] = best
+    return best_val
+
+
+def local_untangle(
+    mesh: TetMesh,
+    y: np.ndarray,
+    movable: np.ndarray,
+    passes: int = 5,
+    log=None,
+    sphere=None,
+    slidable=None,
+    n_orig=None,
+):
+    """Reposition single vertices of inverted tets, one at a time, a few passes.
+
+    Free (interior) vertices: a small LP maximizes the smallest det of the vertex's ring with the
+    other vertices fixed. With ``sphere=(centre, radius)``, instead, the ``slidable`` boundary
+    vertices of inverted tets that no interior move can fix (no movable vertex, or only vertices
+    with index >= ``n_orig`` if that is given) move on that sphere (best of random nearby positions).
+    Returns (points, n_inverted).
+    """
+    rng = np.random.default_rng(0)
+    y = np.array(y, dtype=np.float64)
+    t2v: list[list[int]] = [[] for _ in range(mesh.n_vertices)]
+    for i, t in enumerate(mesh.tets):
+        for v in t:
+            t2v[v].append(i)
+    for p in range(passes):
+        inv = np.flatnonzero(signed_volumes(y, mesh.tets) <= 0)
+        if inv.size == 0:
+            break
+        if sphere is None:
+            verts = [v for v in np.unique(mesh.tets[inv]) if movable[v]]
+        else:  # slide boundary vertices of inverted tets that no interior move can fix
+            # stuck: no movable vertex, or only the centroids of split all-boundary tets (index >= n_orig)
+            t = mesh.tets[inv]
+            stuck = inv[~(movable[t] & (t < (n_orig or mesh.n_vertices))).any(axis=1)]
+            sl = slidable if slidable is not None else ~movable
+            verts = [v for v in np.unique(mesh.tets[stuck]) if sl[v]]
+        moved = 0
+        for v in verts:
+            ring = mesh.tets[t2v[v]]
+            before = signed_volumes(y, ring).min()
+            if sphere is not None:
+                moved += int(_slide_on_sphere(y, ring, v, sphere, rng) > before)
+                continue
+            pts = y[np.unique(ring)]
+            pad = 0.5 * np.ptp(pts, axis=0).max()
+            pos, t = _ring_lp(y, ring, v, (pts.min(0) - pad, pts.max(0) + pad))
+            if pos is None:
+                continue
+            old = y[v].copy()
+            y[v] = pos
+            if signed_volumes(y, ring).min() <= before:
+                y[v] = old
+            else:
+                moved += 1
+        n = int((signed_volumes(y, mesh.tets) <= 0).sum())
+        if log:
+            log(f"local untangle pass {p + 1}: moved {moved} vertices, inverted {n}")
+        if moved == 0:
+            break
+    return y, int((signed_volumes(y, mesh.tets) <= 0).sum())
+
+
+def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log):
+    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha rounds.
+
+    The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
+    the boundary); there the boundary only moves by local slides. Returns (x, untangled, rounds).
+    """
+    if param.free.size == 0:
+        return x, False, 0
+    free, bnd = np.asarray(param.free), np.asarray(param.bnd)
+    slide = boundary == "sphere"
+    interior = ~mesh.is_boundary_vertex
+    slidable = np.zeros(mesh.n_vertices, bool)
+    slidable[bnd] = slide
+    sphere = (np.asarray(param.centre), float(param.radius))
+
+    def repair(xx):
+        """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
+        yl = np.array(param(xx))
+        yl, n = local_untangle(mesh, yl, interior, log=log)
+        if n and slide:
+            yl, n = local_untangle(mesh, yl, interior, log=log, sphere=sphere, passes=10, slidable=slidable)
+            yl, n = local_untangle(mesh, yl, interior, log=log)
+        out = {"interior": jnp.asarray(yl[free])}
+        if slide:
+            out["boundary"] = jnp.asarray(yl[bnd]) - param.centre
+        return out, n
+
+    x, n_left = repair(x)
+    it = 0
+    for rnd in range(3 if n_left else 0):
+        pfix = param.held(x)
+        xi, n_left, k = untangle(
+            rest,
+            pfix,
+            {"interior": x["interior"]},
+            scale,
+            max_outer=untangle_steps if rnd == 0 else 10,
+            log=log,
+            eps0=untangle_eps0,
+        )
+        it += k
+        x = {**x, "interior": xi["interior"]}
+        if n_left == 0:
+            break
+        x, n_left = repair(x)
+        if n_left == 0:
+            break
+    if n_left:
+        log(f"could not untangle: {n_left} tets still inverted after {it} rounds")
+    return x, n_left == 0, it

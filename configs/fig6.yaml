@@ -1,15 +1,17 @@
 # Paper Fig. 6: shape similarity in the (K̄, C̄) plane — Sumner cat and lion poses.
-# These settings are the ones behind the README's fig6 figures (about 25 min on 2 cores).
+# Each surface is repaired and meshed keeping its genus-0 topology, to 20,000 tets (±5%), scaled to its
+# unit bounding sphere (k = 1), then (a) ball-mapped radially about its centroid (the paper's map) and
+# (b) parametrized injectively (sphere map of the boundary, harmonic interior, ΣK + λC).
 name: fig6
 experiment: fig6
 map:
   kind: ball
   center: centroid
 optimize:
-  max_steps: 30
-  untangle_steps: 3
-  boundary: fixed
+  max_steps: 200
+  boundary: sphere
   split_boundary_tets: true
 params:
-  edge_length: 0.08
+  edge_length: 0.04
+  target_tets: 20000
   optimize: true

@@ -1,6 +1,7 @@
-"""Paper Fig. 6: Sumner cat and lion poses as volumes, mapped to the ball, placed in the (K̄, C̄)
-plane with distance matrices — for the paper's means, robust statistics, and the optimized map
-(an upper estimate of the qc coefficient K(D, B³), Eq. 18). Measures which descriptor separates
+"""Paper Fig. 6: Sumner cat and lion poses as volumes (meshed to a common tet count), mapped to the
+ball, placed in the (K̄, C̄) plane with distance matrices — for the paper's means of the radial map,
+robust statistics, and the injective optimized map of ``parametrize`` (upper estimates of the qc and
+qi coefficients K(D, B³), C(D, B³), Eq. 18–19). Measures which descriptor separates
 the two animals (intra- vs inter-animal distances, leave-one-out nearest neighbour)."""
 
 import dataclasses
@@ -14,7 +15,7 @@ from voldist_jax.app import (
     matrix_plot,
     measure_cfg,
     normalize_to_unit_sphere,
-    optimize_cfg,
+    parametrize_cfg,
     robust_stats,
     scatter_plane,
     write_fields_vtu,
@@ -31,8 +32,9 @@ class Params:
             for p in ("reference", "01", "02", "03")
         }
     )
-    edge_length: float = 0.04
-    optimize: bool = True
+    edge_length: float = 0.04  # first try; the volume is meshed again until it has target_tets (±5%)
+    target_tets: int | None = 20000  # null: keep the first mesh
+    optimize: bool = True  # parametrize: injective map onto the ball, then ΣK + λC
 
 
 def points(cfg):
@@ -41,9 +43,8 @@ def points(cfg):
 
 def run_point(cfg, ctx):
     ((name, path),) = cfg.params.shapes.items()
-    mesh = normalize_to_unit_sphere(
-        make_domain(DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length))
-    )
+    domain = DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length)
+    mesh = normalize_to_unit_sphere(make_domain(domain, target_tets=cfg.params.target_tets))
     y, rep = make_map(mesh, cfg.map)
     ctx.log(f"{name}: {mesh.n_vertices} vertices, {mesh.n_tets} tets; " + rep.lines()[-1].strip())
     r = measure_cfg(mesh, y, cfg.measure)
@@ -57,13 +58,19 @@ def run_point(cfg, ctx):
     }
     write_fields_vtu(ctx.point_dir / f"{name}_ball.vtu", mesh, y, r)
     if cfg.params.optimize:
-        res = optimize_cfg(mesh, y, cfg.optimize, progress=ctx.log)
+        res = parametrize_cfg(mesh, cfg.optimize, progress=ctx.log)
         ro = measure_cfg(res.mesh, res.points, cfg.measure)
         so = ro.summary
         out["optimized"] = (
-            {k: so[k] for k in ("K_mean", "C_mean", "K_max", "K_p50", "C_p50", "n_inverted")}
+            {k: so[k] for k in ("K_mean", "C_mean", "K_max", "C_max", "K_p50", "C_p50", "n_inverted")}
             | robust_stats(ro)
-            | {"untangled": res.untangled, "steps": res.steps}
+            | {
+                "injective": res.injective,
+                "steps": res.optimize.steps,
+                "seconds": res.seconds,
+                "folded_boundary_after": res.folded_boundary_after,
+                "boundary_method": res.boundary_method,
+            }
         )
         write_fields_vtu(ctx.point_dir / f"{name}_optimized.vtu", res.mesh, res.points, ro)
     return out
@@ -75,6 +82,8 @@ DESCRIPTORS = {
     "log-means (ball map)": ("ball", "K_log_mean", "C_log_mean"),
     "means (optimized map)": ("optimized", "K_mean", "C_mean"),
     "medians (optimized map)": ("optimized", "K_median", "C_median"),
+    "log-means (optimized map)": ("optimized", "K_log_mean", "C_log_mean"),
+    "K(D,B³), C(D,B³) upper (optimized map)": ("optimized", "K_max", "C_max"),
 }
 
 

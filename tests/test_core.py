@@ -327,3 +327,20 @@ def test_boundary_faces_and_all_boundary_tets():
     n = 0.5 * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     assert np.sum(n * p.mean(1)) == pytest.approx(3 * 8.0)
     assert set(TET_FACES.ravel()) == {0, 1, 2, 3}
+
+
+@pytest.mark.parametrize("dtype,rtol", [(jnp.float32, 2e-4), (jnp.float64, 1e-12)])
+@pytest.mark.parametrize("sigma_method", ["jacobi", "lapack"])
+def test_functions_follow_the_input_dtype(dtype, rtol, sigma_method):
+    m = vj.cube_mesh(2)
+    y64 = vj.cube_ball_map(m.points)
+    ref = vj.distortion_fields(vj.rest_geometry(m, dtype=jnp.float64), jnp.asarray(y64), sigma_method="lapack")
+    rest = vj.rest_geometry(m, dtype=dtype)
+    y = jnp.asarray(y64, dtype=dtype)
+    f = vj.distortion_fields(rest, y, sigma_method=sigma_method)
+    for key in ("K_v", "C_v", "H_v", "sigma_t", "det_t"):
+        assert f[key].dtype == dtype, key
+        np.testing.assert_allclose(np.asarray(f[key], np.float64), np.asarray(ref[key]), rtol=rtol, err_msg=key)
+    e = vj.vertex_energy(rest, y, "K+lambda*C_smooth", sigma_method=sigma_method)
+    g = jax.grad(vj.tet_energy, argnums=1)(rest, y, "symmetric_dirichlet", sigma_method=sigma_method)
+    assert e.dtype == dtype and g.dtype == dtype and np.isfinite(np.asarray(g)).all()

@@ -224,7 +224,7 @@ def test_cli_map_keeps_source_tets_as_written(tmp_path):
 
 def test_cli_mesh_surface_refuses_bad_surface(tmp_path, tmp_cache):
     with pytest.raises(SurfaceError, match="non-manifold"):
-        run_cli("mesh", "surface", need(CAMEL / "camel-gallop-01.off"), "--out", tmp_path / "c.vtu")
+        run_cli("mesh", "surface", need(CAMEL / "camel-gallop-01.off"), "--out", tmp_path / "c.vtu", "--no-repair")
     with pytest.raises(VoldistError, match="refusing to overwrite"):
         run_cli("mesh", "surface", CAMEL / "camel-gallop-03.off", "--out", CAMEL / "camel-gallop-03.off")
 

@@ -129,6 +129,7 @@ def test_tiny_fig5(tmp_path, monkeypatch):
     assert "C_mean_vs_A_deg1" in h and (run / "fig5_vs_A.png").exists() and (run / "fig5.csv").exists()
 
 
+@pytest.mark.slow
 def test_tiny_fig6(tmp_path, data, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     data("surfaces/sumner-cat/cat-reference.obj")
@@ -138,7 +139,7 @@ def test_tiny_fig6(tmp_path, data, monkeypatch):
     )
     run = run_experiment(
         REPO / "configs" / "fig6.yaml",
-        [shapes, "params.edge_length=0.15", "params.optimize=false"],
+        [shapes, "params.edge_length=0.15", "params.target_tets=null", "params.optimize=false"],
         out=tmp_path,
         progress=False,
     )

@@ -13,6 +13,7 @@ from ._pipeline import make_map as make_map
 from ._pipeline import measure_cfg as measure_cfg
 from ._pipeline import normalize_to_unit_sphere as normalize_to_unit_sphere
 from ._pipeline import optimize_cfg as optimize_cfg
+from ._pipeline import parametrize_cfg as parametrize_cfg
 from ._pipeline import robust_stats as robust_stats
 from ._pipeline import write_fields_vtu as write_fields_vtu
 from ._plots import cross_section as cross_section

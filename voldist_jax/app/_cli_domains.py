@@ -78,10 +78,17 @@ def _cmd_mesh_wave(args) -> int:
 
 
 def _cmd_mesh_surface(args) -> int:
+    from ..geometry._surface_repair import mesh_surface_keeping_topology
     from ..geometry._surfaces import mesh_from_surface_file
 
     refuse_overwrite(args.out, args.input, what="--out")
-    m = mesh_from_surface_file(args.input, edge_length=args.edge_length, cache=not args.no_cache)
+    if args.keep_topology:
+        m, rep, trep = mesh_surface_keeping_topology(args.input, edge_length=args.edge_length, repair=args.repair)
+        if rep is not None:
+            print(rep)
+        print(trep)
+    else:
+        m = mesh_from_surface_file(args.input, edge_length=args.edge_length, cache=not args.no_cache)
     _write(args.out, m.points, m.tets)
     _say_mesh(m, args.out)
     return 0
@@ -169,6 +176,19 @@ def _add_mesh(sub) -> None:
     s.add_argument("input", metavar="IN")
     s.add_argument("--edge-length", type=float, default=0.05, help="target edge length / bbox diagonal (default 0.05)")
     s.add_argument("--no-cache", action="store_true", help="do not read or write the tet-mesh cache")
+    s.add_argument(
+        "--repair",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="repair the surface first (merge by position, drop degenerate faces, MeshFix); default on",
+    )
+    s.add_argument(
+        "--keep-topology",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="check genus 0 and keep the boundary's topology (pytetwild, else TetGen); default on. "
+        "--no-keep-topology: plain pytetwild on the checked surface",
+    )
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_mesh_surface)
 

@@ -12,6 +12,7 @@ import dataclasses
 import difflib
 import itertools
 import os
+import types
 import typing
 from pathlib import Path
 
@@ -24,7 +25,8 @@ from ..optim._options import OptimizeOptions
 @dataclasses.dataclass
 class DomainConfig:
     """kind: ``wave`` (Eq. 25/29, pytetwild), ``cube`` (N³ hexes), ``surface`` (a closed surface file,
-    pytetwild) or ``tets`` (a tet mesh file). Paths may start with ``data:`` (the shared data folder)."""
+    repaired and tetrahedralized keeping its topology) or ``tets`` (a tet mesh file). Paths may start
+    with ``data:`` (the shared data folder)."""
 
     kind: str = "wave"
     amplitude: list = dataclasses.field(default_factory=lambda: [0.1])
@@ -34,6 +36,7 @@ class DomainConfig:
     n: int = 8
     split: int = 6
     path: str | None = None
+    keep_topology: bool = True  # surface: repair it, keep its genus-0 topology (pytetwild, else TetGen)
 
 
 @dataclasses.dataclass
@@ -88,7 +91,7 @@ def _coerce(value, typ, where):
     origin = typing.get_origin(typ)
     if typ is typing.Any:
         return value
-    if origin is typing.Union:  # Optional[X]
+    if origin is typing.Union or origin is types.UnionType:  # Optional[X], X | None
         if value is None:
             return None
         (inner,) = [t for t in typing.get_args(typ) if t is not type(None)]

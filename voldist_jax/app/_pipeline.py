@@ -16,8 +16,8 @@ from ..optim._options import OptimizeOptions
 from ._config import DomainConfig, MapConfig, MeasureConfig, resolve_path
 
 
-def make_domain(d: DomainConfig) -> TetMesh:
-    """The source tet mesh described by a ``domain`` section."""
+def make_domain(d: DomainConfig, target_tets: int | None = None) -> TetMesh:
+    """The source tet mesh described by a ``domain`` section (a surface meshed to ``target_tets`` if given)."""
     from ..geometry import _domains, _surfaces
 
     with warnings.catch_warnings():
@@ -33,6 +33,10 @@ def make_domain(d: DomainConfig) -> TetMesh:
         if d.path is None:
             raise ConfigError(f"domain.kind={d.kind!r} needs domain.path")
         p = resolve_path(d.path)
+        if d.kind == "surface" and d.keep_topology:
+            from ..geometry._surface_repair import mesh_surface_keeping_topology
+
+            return mesh_surface_keeping_topology(p, edge_length=d.edge_length, target_tets=target_tets)[0]
         if d.kind == "surface":
             return _surfaces.mesh_from_surface_file(p, edge_length=d.edge_length)
         return read_mesh(p)
@@ -78,6 +82,13 @@ def optimize_cfg(mesh, y, o: OptimizeOptions, progress=None):
     from ..optim._driver import optimize_map
 
     return optimize_map(mesh, y, o, progress=progress)
+
+
+def parametrize_cfg(mesh, o: OptimizeOptions, start: str = "harmonic", progress=None):
+    """:func:`~voldist_jax.optim._parametrize.parametrize` with a config's ``optimize`` section."""
+    from ..optim._parametrize import ParametrizeOptions, parametrize
+
+    return parametrize(mesh, ParametrizeOptions(start=start), o, progress=progress)
 
 
 def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import _cli_domains, _cli_measure, _cli_optimize, _cli_run
+from . import _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_run
 from ._jaxsetup import configure_jax
 
 
@@ -24,7 +24,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not use JAX's persistent compilation cache ($VOLDIST_CACHE/jax; also VOLDIST_COMPILE_CACHE=0)",
     )
     sub = ap.add_subparsers(dest="command", required=True)
-    for register in (_cli_measure.register, _cli_domains.register, _cli_optimize.register, _cli_run.register):
+    for register in (
+        _cli_measure.register,
+        _cli_domains.register,
+        _cli_optimize.register,
+        _cli_parametrize.register,
+        _cli_run.register,
+    ):
         register(sub)
     return ap
 

@@ -109,9 +109,9 @@ def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", a, np.cross(b, c))
 
 
-def _cone_rest(mesh: TetMesh, faces: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _cone_rest(points: np.ndarray, faces: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Reference cone tets: the source triangle scaled to the sphere's total area, apex at depth ``radius``."""
-    p = mesh.points[faces]  # (f, 3, 3)
+    p = points[faces]  # (f, 3, 3)
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     area = 0.5 * np.linalg.norm(n, axis=1)
     s = np.sqrt(4.0 * np.pi * radius**2 / area.sum())
@@ -165,35 +165,9 @@ def untangle_boundary_on_sphere(
     )
     # elements: cone tets over the boundary triangles, and the all-boundary tets (source shape,
     # scaled to the ball's size); reference volumes as weights
-    xt_cone, vol_cone = _cone_rest(mesh, mesh.boundary_faces, 1.0)
     s = (4.0 * np.pi / 3.0 / mesh.volumes.sum()) ** (1.0 / 3.0)
-    xt_b = s * mesh.points[mesh.tets[allb]]
-    tets = np.concatenate([np.c_[np.zeros(len(faces), int), faces], local[mesh.tets[allb]]]).astype(np.int32)
-    xt = np.concatenate([xt_cone, xt_b.reshape(-1, 4, 3)])
-    vol = np.concatenate([vol_cone, s**3 * mesh.volumes[allb]])
-    nv = bnd.size + 1
-    rest = RestGeometry(
-        tets=jnp.asarray(tets),
-        grads=barycentric_gradients(jnp.asarray(xt)),
-        volumes=jnp.asarray(vol),
-        w_volume=jnp.zeros(tets.shape),
-        w_uniform=jnp.zeros(tets.shape),
-        cell_volumes=jnp.zeros(nv),
-        is_boundary=jnp.zeros(nv, bool),
-        n_vertices=nv,
-    )
-
-    param = _UnitSphereParam()
-    x, n_left, it = untangle(
-        rest,
-        param,
-        {"boundary": jnp.asarray(u[1:])},
-        1.0,
-        max_outer=max_outer,
-        inner_steps=inner_steps,
-        log=lambda m: log("sphere " + m),
-    )
-    u = np.asarray(param(x))
+    extra = (local[mesh.tets[allb]], s * mesh.points[mesh.tets[allb]], s**3 * mesh.volumes[allb])
+    u, it = _untangle_cones(mesh.points, mesh.boundary_faces, faces, u, extra, max_outer, inner_steps, log)
     out = y.copy()
     out[bnd] = centre + radius * u[1:]
     rep = SphereRepair(out, off, fold0, int(np.sum(cone_volumes(u, faces) <= 0)), inv0, inv_allb(u), it)
@@ -227,3 +201,55 @@ def report_folded_boundary(mesh: TetMesh, y, log) -> int:
             "them)"
         )
     return n
+
+
+def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, log):
+    """Garanzha untangling of cone tets (centre = row 0 of ``u``, then the triangles ``faces``) and of the
+    ``extra`` tets (local tets, reference corners, reference volumes), with the vertices on the unit sphere.
+
+    Returns (points on the unit sphere with the centre as row 0, outer rounds).
+    """
+    xt_cone, vol_cone = _cone_rest(points, faces_src, 1.0)
+    tets = np.c_[np.zeros(len(faces), int), faces]
+    xt, vol = xt_cone, vol_cone
+    if extra is not None:
+        tets = np.concatenate([tets, extra[0]])
+        xt = np.concatenate([xt_cone, extra[1].reshape(-1, 4, 3)])
+        vol = np.concatenate([vol_cone, extra[2]])
+    nv = len(u)
+    rest = RestGeometry(
+        tets=jnp.asarray(tets.astype(np.int32)),
+        grads=barycentric_gradients(jnp.asarray(xt)),
+        volumes=jnp.asarray(vol),
+        w_volume=jnp.zeros(tets.shape),
+        w_uniform=jnp.zeros(tets.shape),
+        cell_volumes=jnp.zeros(nv),
+        is_boundary=jnp.zeros(nv, bool),
+        n_vertices=nv,
+    )
+    param = _UnitSphereParam()
+    x, _, it = untangle(
+        rest,
+        param,
+        {"boundary": jnp.asarray(u[1:])},
+        1.0,
+        max_outer=max_outer,
+        inner_steps=inner_steps,
+        log=lambda m: log("sphere " + m),
+    )
+    return np.asarray(param(x)), it
+
+
+@in_float64
+def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_steps: int = 300, log=None):
+    """Unfold a sphere image ``u`` of a closed triangle surface (``vertices``, outward ``faces``).
+
+    The Garanzha et al. 2021 barrier over the cone tets (0, a, b, c), whose reference shapes are the
+    source triangles scaled to the sphere's area with the apex at depth 1, so the energy also evens out
+    the area. The variables are the vertices, normalized onto the unit sphere. Returns (u, rounds).
+    """
+    log = log or (lambda s: None)
+    f = np.asarray(faces, np.int64)
+    u0 = np.vstack([np.zeros(3), np.asarray(u, np.float64)])
+    out, it = _untangle_cones(np.asarray(vertices, np.float64), f, f + 1, u0, None, max_outer, inner_steps, log)
+    return out[1:], it

@@ -1,0 +1,92 @@
+"""``parametrize``: injective ball maps of shapes that are not star-shaped, topology checks, the CLI verb."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from test_topology_sphere import bent_tube
+
+import voldist_jax as vj
+from voldist_jax.app.cli import main
+from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, ParametrizeOptions, parametrize
+
+QUICK = vj.OptimizeOptions.from_kwargs(PARAMETRIZE_OPTIMIZE, max_steps=15)
+
+
+def _radial_folded(mesh) -> int:
+    """Boundary triangles that the radial ball map about the centroid folds (faces towards the centre)."""
+    from voldist_jax.geometry._maps import resolve_center
+    from voldist_jax.optim._sphere import cone_volumes
+
+    y = vj.ball_map(mesh, center="centroid")
+    return int(np.sum(cone_volumes(y - resolve_center(mesh, "centroid"), mesh.boundary_faces) <= 0))
+
+
+def _check_injective_result(r):
+    assert r.injective and r.n_inverted_after == 0 and r.folded_boundary_after == 0
+    assert r.genus == 0 and r.sphere_report.n_folded_after == 0
+    assert np.all(vj.signed_volumes(r.points, r.mesh.tets) > 0)
+    rad = np.linalg.norm(r.points[r.mesh.boundary_vertices] - r.centre, axis=1)
+    assert np.allclose(rad, r.radius, rtol=1e-9)  # the boundary lies on the sphere
+    d = r.as_dict()
+    for key in ("n_tets", "n_inverted_after", "K_mean", "K_max", "C_mean", "C_max", "K_p50", "C_p50", "seconds",
+                "genus", "boundary_method", "folded_boundary_before", "folded_boundary_after", "stages"):  # fmt: skip
+        assert key in d
+    assert d["descriptors"]["K_D_B3_upper"] == d["K_max"] >= d["K_mean"] >= 1.0
+
+
+@pytest.mark.slow
+def test_bent_limb_whose_radial_map_folds_comes_out_injective():
+    mesh = vj.tetrahedralize(bent_tube(np.radians(300), tube_radius=0.2, size=0.15), edge_length=0.15)
+    assert _radial_folded(mesh) > 0.05 * len(mesh.boundary_faces)
+    _check_injective_result(parametrize(mesh, optimize=QUICK, progress=lambda s: None))
+
+
+def test_genus_1_and_non_manifold_volumes_are_refused():
+    torus = vj.tetrahedralize(trimesh.creation.torus(1.0, 0.4, major_sections=24, minor_sections=12), edge_length=0.2)
+    with pytest.raises(vj.SurfaceError, match="genus 1"):
+        parametrize(torus)
+    a = vj.cube_mesh(1)
+    b = a.points + np.array([2.0, 2.0, 0.0])  # touches a along the edge x = y = 1
+    pts, inv = np.unique(np.r_[a.points, b], axis=0, return_inverse=True)
+    tets = inv.ravel()[np.r_[a.tets, a.tets + len(a.points)]]
+    two = vj.TetMesh(pts, tets, name="two cubes")
+    with pytest.raises(vj.SurfaceError, match="non-manifold"):
+        parametrize(two)
+
+
+def test_cli_u_bend_surface_goes_through_pytetwild_and_comes_out_injective(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "ubend.obj"
+    bent_tube(np.pi, size=0.15).export(src)
+    out, js = tmp_path / "o.vtu", tmp_path / "o.json"
+    rc = main(["parametrize", str(src), "--out", str(out), "--json", str(js), "--edge-length", "0.15",
+               "--max-steps", "10", "--quiet"])  # fmt: skip
+    d = json.loads(js.read_text())
+    assert rc == 0 and d["injective"] and d["n_inverted_after"] == 0 and d["folded_boundary_after"] == 0
+    assert d["source_mesh"]["tetrahedralization"]["mesher"] == "pytetwild" and d["genus"] == 0
+    assert d["descriptors"]["K_D_B3_upper"] == d["K_max"] >= d["K_mean"] >= 1.0
+    m, y = vj.read_pair(tmp_path / "o.source.vtu", out)
+    assert m.n_tets == d["n_tets"] and np.all(vj.signed_volumes(y, m.tets) > 0)
+    c, r = np.asarray(d["centre"]), d["radius"]
+    assert np.allclose(np.linalg.norm(y[m.boundary_vertices] - c, axis=1), r, rtol=1e-9)
+    assert _radial_folded(m) > 0.05 * len(m.boundary_faces)  # the radial map folds much of this boundary
+
+
+def test_cli_refuses_a_torus_with_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "torus.obj"
+    trimesh.creation.torus(1.0, 0.4, major_sections=24, minor_sections=12).export(src)
+    assert main(["parametrize", str(src), "--out", str(tmp_path / "o.vtu"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("voldist: error:") and "genus 1" in err
+
+
+def test_star_shaped_input_ends_no_worse_than_radial_start_and_optimize():
+    mesh = vj.cube_mesh(3)
+    opt = vj.OptimizeOptions.from_kwargs(PARAMETRIZE_OPTIMIZE, max_steps=30)
+    new = parametrize(mesh, ParametrizeOptions(start="harmonic"), opt, progress=lambda s: None)
+    old = parametrize(mesh, ParametrizeOptions(start="radial"), opt, progress=lambda s: None)
+    assert new.injective and old.injective
+    assert new.summary["K_mean"] <= 1.02 * old.summary["K_mean"]

@@ -1,0 +1,162 @@
+"""Topology checks, surface repair, the bijective sphere map and harmonic extension (issue 10).
+
+Fast tests use small generated shapes: a U-bend and a spiral limb (a capped tube bent by 180° and 330°).
+"""
+
+import numpy as np
+import pytest
+import trimesh
+
+import voldist_jax as vj
+from voldist_jax.geometry._harmonic import harmonic_extension
+from voldist_jax.geometry._sphere_map import (
+    area_centroid,
+    ball_automorphism,
+    cone_dets,
+    mobius_centre,
+    n_folded,
+    project_to_sphere,
+    sphere_map,
+)
+from voldist_jax.geometry._surface_repair import merge_by_position, repair_surface, tetrahedralize_keeping_topology
+from voldist_jax.geometry._topology import check_ball_topology, surface_topology
+
+
+def bent_tube(angle: float, bend_radius: float = 1.0, tube_radius: float = 0.25, size: float = 0.08):
+    """A capsule bent along an arc of ``angle`` radians: a smooth genus-0 surface, not star-shaped."""
+    length = angle * bend_radius
+    c = trimesh.creation.capsule(height=length, radius=tube_radius, count=[12, 12])
+    v, f = trimesh.remesh.subdivide_to_size(c.vertices, c.faces, max_edge=size)
+    c = trimesh.Trimesh(v, f, process=True)
+    x, y, z = c.vertices.T
+    phi = angle * (z / length + 0.5) - angle / 2  # the axis z ∈ [-L/2, L/2] → arc angle
+    r = bend_radius + x
+    out = np.c_[r * np.cos(phi), y, r * np.sin(phi)]
+    m = trimesh.Trimesh(out, c.faces, process=False)
+    if m.volume < 0:
+        m.invert()
+    return m
+
+
+def radial_folded(m) -> int:
+    """Folded triangles of the central projection from the area centroid (what the radial ball map does)."""
+    u = project_to_sphere(m.vertices - m.center_mass)
+    return n_folded(u, m.faces)
+
+
+@pytest.fixture(scope="module")
+def ubend():
+    return bent_tube(np.pi, size=0.15)
+
+
+@pytest.fixture(scope="module")
+def spiral():
+    return bent_tube(np.radians(330), bend_radius=1.0, tube_radius=0.18, size=0.15)
+
+
+# ---------------------------------------------------------------------------- topology
+def test_topology_of_sphere_and_torus():
+    s = surface_topology(trimesh.creation.icosphere(2).faces)
+    assert s.is_sphere and s.genus == 0 and s.euler == 2 and s.n_components == 1
+    t = surface_topology(trimesh.creation.torus(1.0, 0.3).faces)
+    assert t.genus == 1 and not t.is_sphere
+    with pytest.raises(vj.SurfaceError, match="genus 1.*one closed, manifold, genus-0"):
+        check_ball_topology(trimesh.creation.torus(1.0, 0.3).faces, "torus")
+
+
+def test_torus_t_refused(data):
+    m = vj.read_mesh(data("tets/qc_tool/torus.t"))
+    with pytest.raises(vj.SurfaceError, match=r"torus.t: .*genus 1"):
+        check_ball_topology(m, "torus.t")
+
+
+def test_nonmanifold_edge_named():
+    b1, b2 = trimesh.creation.box(), trimesh.creation.box()
+    b2.apply_translation([1.0, 1.0, 0.0])  # shares one vertical edge with b1
+    v, f, _, _ = merge_by_position(np.r_[b1.vertices, b2.vertices], np.r_[b1.faces, b2.faces + 8])
+    topo = surface_topology(f)
+    assert topo.n_nonmanifold_edges == 1
+    a, b = topo.nonmanifold_edges[0]
+    assert np.allclose(v[[a, b], :2], 0.5)  # the shared edge x = y = 0.5
+    with pytest.raises(vj.SurfaceError, match=rf"1 non-manifold edges .*\[\[{a}, {b}\]\]"):
+        check_ball_topology(f, "two boxes")
+
+
+def test_components_and_open_edges():
+    b1, b2 = trimesh.creation.box(), trimesh.creation.box()
+    b2.apply_translation([3.0, 0, 0])
+    with pytest.raises(vj.SurfaceError, match="2 components"):
+        check_ball_topology(np.r_[b1.faces, b2.faces + 8], "apart")
+    with pytest.raises(vj.SurfaceError, match="open .boundary. edges"):
+        check_ball_topology(b1.faces[1:], "open box")
+
+
+# ---------------------------------------------------------------------------- repair
+def test_self_intersecting_boxes_repaired_to_genus_0():
+    b1, b2 = trimesh.creation.box(), trimesh.creation.box()
+    b2.apply_translation([0.5, 0.5, 0.5])
+    _, f, rep = repair_surface(np.r_[b1.vertices, b2.vertices], np.r_[b1.faces, b2.faces + 8])
+    assert surface_topology(f).is_sphere, rep
+    assert rep.n_faces_before == 24 and rep.hausdorff_rel >= 0 and "Hausdorff" in str(rep)
+
+
+def test_tetrahedralize_keeping_topology_tetgen(ubend):
+    mesh, rep = tetrahedralize_keeping_topology(ubend.vertices, ubend.faces, 0.1, meshers=("tetgen",))
+    assert rep.mesher == "tetgen" and surface_topology(mesh.boundary_faces).is_sphere
+    assert (~mesh.is_boundary_vertex).sum() > 0
+
+
+def test_tetrahedralize_refuses_torus():
+    t = trimesh.creation.torus(1.0, 0.3)
+    with pytest.raises(vj.SurfaceError, match="genus 1"):
+        tetrahedralize_keeping_topology(t.vertices, t.faces, 0.1, meshers=("tetgen",))
+
+
+# ---------------------------------------------------------------------------- sphere map
+def test_mobius_centring_puts_centroid_at_origin():
+    s = trimesh.creation.icosphere(3)
+    w = s.area_faces
+    u = project_to_sphere(ball_automorphism(np.asarray(s.vertices), np.array([0.1, -0.3, 0.5])))
+    assert np.linalg.norm(area_centroid(u, s.faces, w)) > 0.1
+    u2, steps, norm = mobius_centre(u, s.faces, w, tol=1e-8)
+    assert norm < 1e-8 and np.linalg.norm(area_centroid(u2, s.faces, w)) < 1e-8 and steps > 0
+    assert np.allclose(np.linalg.norm(u2, axis=1), 1.0) and n_folded(u2, s.faces) == 0
+
+
+@pytest.mark.parametrize("shape", ["ubend", "spiral"])
+def test_sphere_map_bijective_where_radial_folds(shape, request):
+    m = request.getfixturevalue(shape)
+    assert radial_folded(m) > 0.1 * len(m.faces)  # the radial map folds a good part of the boundary
+    flow = {"flow_steps": 100, "dt": 0.5} if shape == "spiral" else {}  # a long limb needs a longer flow to round
+    U, rep = sphere_map(m.vertices, m.faces, repair="local", **flow)
+    assert rep.n_folded_after == 0, rep
+    assert np.allclose(np.linalg.norm(U, axis=1), 1.0)
+    assert cone_dets(U, m.faces).min() > 0
+
+
+def test_sphere_map_refuses_genus_1():
+    t = trimesh.creation.torus(1.0, 0.3)
+    with pytest.raises(vj.SurfaceError, match="genus 1"):
+        sphere_map(t.vertices, t.faces)
+
+
+def test_harmonic_extension_fixes_boundary(ubend):
+    mesh, _ = tetrahedralize_keeping_topology(ubend.vertices, ubend.faces, 0.1, meshers=("tetgen",))
+    U, rep = sphere_map(mesh.points, mesh.boundary_faces, repair="local")
+    assert rep.ok
+    for lap in ("uniform", "cotan"):
+        y = harmonic_extension(mesh, U, lap)
+        assert np.array_equal(y[mesh.boundary_vertices], U[mesh.boundary_vertices])
+        assert np.all(np.linalg.norm(y, axis=1) < 1 + 1e-9)  # inside the ball
+    with pytest.raises(vj.MapError, match="boundary positions have shape"):
+        harmonic_extension(mesh, U[:3])
+
+
+@pytest.mark.slow
+def test_sumner_cat_02_sphere_map(data):
+    from voldist_jax.geometry._surfaces import read_surface
+
+    s = read_surface(data("surfaces/sumner-cat/cat-02.obj"))
+    v, f, _ = repair_surface(s.vertices, s.faces)
+    _, rep = sphere_map(v, f, repair="local")
+    assert rep.n_folded_after == 0, rep

@@ -1,0 +1,85 @@
+"""``voldist parametrize SOURCE --out OUT``: an injective map of a genus-0 volume onto the ball.
+
+SOURCE is a tet mesh, or a closed triangle surface (.obj .off .stl .ply), which is repaired and
+tetrahedralized on the topology-keeping path first. The flags come from ``ParametrizeOptions`` and
+``OptimizeOptions``. Exit code 0 only if the map is injective, 1 if it is not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from ..optim._options import OptimizeOptions
+from ..optim._parametrize import PARAMETRIZE_OPTIMIZE, ParametrizeOptions
+from ._cli_options import add_option_arguments, options_from_args
+
+SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
+
+
+def load_volume(source, edge_length: float, log) -> tuple:
+    """The source tet mesh (and, for a surface file, how it was made: a dict, else None)."""
+    from ..geometry._io import read_mesh
+    from ..geometry._surface_repair import mesh_surface_keeping_topology
+
+    p = Path(source)
+    if p.suffix.lower() in SURFACE_EXTS:
+        mesh, rep, trep = mesh_surface_keeping_topology(p, edge_length=edge_length)
+        log(str(rep))
+        log(str(trep))
+        made = {"repair": dataclasses.asdict(rep) if rep else None, "tetrahedralization": dataclasses.asdict(trep)}
+        return mesh, made
+    return read_mesh(p), None
+
+
+def _cmd_parametrize(args) -> int:
+    from rich.console import Console
+
+    from ..geometry._io import write_mesh
+    from ..optim._parametrize import parametrize
+    from ._paths import refuse_overwrite
+    from ._report import print_summary, write_json
+
+    out = Path(args.out)
+    src_out = out.with_name(out.stem + ".source" + out.suffix)
+    for o in (args.out, args.json, src_out):
+        refuse_overwrite(o, args.source)
+    popt = options_from_args(ParametrizeOptions, args)
+    oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
+    con = Console()
+    log = (lambda s: None) if args.quiet else con.print
+    mesh, made = load_volume(args.source, args.edge_length, log)
+    res = parametrize(mesh, popt, oopt, progress=log)
+    print_summary(res.summary_start, title=f"start map ({popt.start})", console=con)
+    print_summary(res.summary, title="parametrization", console=con)
+    wrote_source = made is not None or res.mesh is not mesh
+    if wrote_source:  # a mesh we made or refined: write the source the map is defined on
+        write_mesh(src_out, res.mesh.points, res.mesh.tets)
+    write_mesh(out, res.points, res.mesh.tets)
+    verdict = "injective" if res.injective else "NOT injective"
+    con.print(f"{verdict}: {res.n_inverted_after} inverted tets, {res.folded_boundary_after} folded boundary "
+              f"triangles; K̄ {res.summary['K_mean']:.4g}, max K {res.summary['K_max']:.4g}, "
+              f"C̄ {res.summary['C_mean']:.4g}; {res.seconds:.1f} s")  # fmt: skip
+    con.print(f"wrote {out}" + (f" and its source mesh {src_out}" if wrote_source else ""))
+    if args.json:
+        report = res.as_dict() | {
+            "source": str(args.source),
+            "source_mesh": made,
+            "options": popt.as_dict(),
+            "source_out": str(src_out) if wrote_source else None,
+        }
+        write_json(args.json, report)
+        con.print(f"wrote {args.json}")
+    return 0 if res.injective else 1
+
+
+def register(sub):
+    p = sub.add_parser("parametrize", help="injective map of a genus-0 volume onto the ball, then minimize ΣK+λC")
+    p.add_argument("source", help="tet mesh, or a closed triangle surface (.obj .off .stl .ply)")
+    p.add_argument("--out", required=True, help="image mesh (OUT.source.vtu holds the source when it was made)")
+    p.add_argument("--json", metavar="PATH", help="report: measures, descriptors (Eq. 18–19), stages")
+    p.add_argument("--edge-length", type=float, default=0.05, help="surface input: edge length / bbox diagonal")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    add_option_arguments(p, ParametrizeOptions, "start map")
+    add_option_arguments(p, OptimizeOptions, "optimizer options (defaults here: boundary sphere, split, 300 steps)")
+    p.set_defaults(func=_cmd_parametrize)

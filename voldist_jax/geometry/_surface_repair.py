@@ -1,0 +1,282 @@
+"""Surface repair and a topology-keeping surface → tet mesh path.
+
+* :func:`repair_surface` — merge vertices by position, drop degenerate and duplicate faces, then
+  MeshFix (Attene 2010, "A lightweight approach to repairing digitized polygon meshes", via
+  ``pymeshfix``) removes self-intersections, fills holes and keeps the largest component. The
+  report gives counts before/after and the symmetric Hausdorff distance between input and output.
+* :func:`tetrahedralize_keeping_topology` — pytetwild (fTetWild, Hu et al. 2020) first; its
+  envelope may fuse parts of the surface that come closer than ε (the Sumner cat's touching
+  paws), which changes the boundary's genus. If the tet mesh boundary is not one closed genus-0
+  manifold, fall back to TetGen (Si 2015, constrained Delaunay, surface preserving) via ``tetgen``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from .._errors import MeshError, SurfaceError
+from ..core._mesh import TetMesh
+from ._surfaces import _orient_positive, tetrahedralize
+from ._topology import SurfaceTopology, check_ball_topology, surface_topology
+
+
+@dataclasses.dataclass
+class RepairReport:
+    """What :func:`repair_surface` changed."""
+
+    n_vertices_before: int
+    n_faces_before: int
+    n_vertices_merged: int  # vertices removed by merging by position
+    n_faces_dropped: int  # degenerate + duplicate faces removed before MeshFix
+    n_vertices_after: int
+    n_faces_after: int
+    topology_before: str
+    topology_after: str
+    hausdorff: float  # symmetric, absolute
+    hausdorff_rel: float  # divided by the input's bounding-box diagonal
+    hausdorff_method: str
+    seconds: float
+
+    def __str__(self) -> str:
+        return (
+            f"repair: {self.n_vertices_before} v / {self.n_faces_before} f → {self.n_vertices_after} v / "
+            f"{self.n_faces_after} f ({self.n_vertices_merged} vertices merged, {self.n_faces_dropped} faces "
+            f"dropped before MeshFix); Hausdorff {self.hausdorff_rel:.2e} of the bbox diagonal "
+            f"({self.hausdorff_method}); {self.seconds:.1f} s"
+        )
+
+
+def merge_by_position(vertices, faces, tol: float = 1e-9):
+    """Merge vertices closer than ``tol`` × bbox diagonal (grid snapping), drop degenerate and duplicate faces.
+
+    Returns ``(vertices, faces, n_merged, n_dropped)``. Unreferenced vertices are removed.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0))) or 1.0
+    q = np.round((v - v.min(0)) / (tol * diag)).astype(np.int64)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    f2 = inv.ravel()[f]
+    good = (f2[:, 0] != f2[:, 1]) & (f2[:, 1] != f2[:, 2]) & (f2[:, 0] != f2[:, 2])
+    f2 = f2[good]
+    _, keep = np.unique(np.sort(f2, axis=1), axis=0, return_index=True)
+    f2 = f2[np.sort(keep)]
+    used = np.unique(f2)
+    remap = -np.ones(len(first), np.int64)
+    remap[used] = np.arange(used.size)
+    return v[first][used], remap[f2], len(v) - len(first), len(f) - len(f2)
+
+
+def _sample_surface(v, f, n, seed=0):
+    import trimesh
+
+    m = trimesh.Trimesh(v, f, process=False)
+    pts, _ = trimesh.sample.sample_surface(m, n, seed=seed)
+    return np.vstack([pts, v]), m
+
+
+def hausdorff(v1, f1, v2, f2, n_samples: int = 20000) -> tuple[float, str]:
+    """Symmetric Hausdorff distance estimate: max over sampled points (area samples + vertices) of each
+    surface of the exact point-to-triangle distance to the other (libigl ``point_mesh_squared_distance``, AABB)."""
+    import igl
+
+    def one_way(va, fa, vb, fb):
+        p, _ = _sample_surface(va, fa, n_samples)
+        d2 = igl.point_mesh_squared_distance(p, np.asarray(vb, np.float64), np.asarray(fb, np.int64))[0]
+        return float(np.sqrt(np.max(d2)))
+
+    h = max(one_way(v1, f1, v2, f2), one_way(v2, f2, v1, f1))
+    return h, f"{n_samples} area samples + vertices each way, exact distance to the other surface (igl AABB)"
+
+
+def repair_surface(vertices, faces, *, tol: float = 1e-9, n_samples: int = 20000, name: str = "surface"):
+    """Merge by position, drop degenerate/duplicate faces, MeshFix (self-intersections, holes, small parts).
+
+    Returns ``(vertices, faces, RepairReport)``; faces are outward oriented (positive volume).
+    Raises :class:`SurfaceError` if MeshFix leaves no surface.
+    """
+    import pymeshfix
+
+    t0 = time.perf_counter()
+    v0 = np.asarray(vertices, dtype=np.float64)
+    f0 = np.asarray(faces, dtype=np.int64)
+    topo0 = surface_topology(f0, len(v0)).describe()
+    v1, f1, n_merged, n_dropped = merge_by_position(v0, f0, tol)
+    mf = pymeshfix.MeshFix(v1, f1.astype(np.int32))
+    mf.repair()
+    v2 = np.asarray(mf.points, dtype=np.float64)
+    f2 = np.asarray(mf.faces, dtype=np.int64).reshape(-1, 3)
+    if len(f2) == 0:
+        raise SurfaceError(f"{name}: MeshFix removed every face (input {len(v0)} v / {len(f0)} f: {topo0})")
+    p = v2[f2]
+    if np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() < 0:
+        f2 = f2[:, [0, 2, 1]]
+    h, how = hausdorff(v0, f0, v2, f2, n_samples)
+    diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
+    rep = RepairReport(
+        len(v0),
+        len(f0),
+        n_merged,
+        n_dropped,
+        len(v2),
+        len(f2),
+        topo0,
+        surface_topology(f2, len(v2)).describe(),
+        h,
+        h / diag,
+        how,
+        time.perf_counter() - t0,
+    )
+    return v2, f2, rep
+
+
+# ============================================================================ tetrahedralization
+@dataclasses.dataclass
+class TetReport:
+    """What :func:`tetrahedralize_keeping_topology` did."""
+
+    mesher: str  # "pytetwild" or "tetgen"
+    reason: str  # why that mesher's result was taken
+    surface_topology: str
+    boundary_topology: str  # of the returned tet mesh
+    attempts: list  # (mesher, outcome) per try
+    n_tets: int
+    seconds: float
+
+    def __str__(self) -> str:
+        return f"{self.mesher}: {self.n_tets} tets ({self.reason}); {self.seconds:.1f} s"
+
+
+def _compact(points, tets):
+    used = np.unique(tets)
+    remap = -np.ones(len(points), np.int64)
+    remap[used] = np.arange(used.size)
+    return points[used], remap[tets]
+
+
+def run_tetgen(vertices, faces, edge_length_abs: float, minratio: float = 2.0):
+    """TetGen (switches ``pYq{minratio}a{vol}``): constrained Delaunay of the surface with the surface kept
+    exactly (``Y``, no Steiner points on it: its topology cannot change), quality refinement inside, tet
+    volume bounded by that of a regular tet with edge ``edge_length_abs``. Returns positive ``(points, tets)``.
+
+    Measured on the repaired Sumner cat-02 (6862 v): ``q1.5`` without ``Y`` refines the fine surface to 260k
+    tets with 113 zero-volume slivers; ``pY q2.0 a`` gives 32.7k tets, 1871 interior vertices, none degenerate;
+    plain ``p`` gives 22.7k tets but no interior vertex at all.
+    """
+    import tetgen
+
+    tg = tetgen.TetGen(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int32))
+    maxvol = edge_length_abs**3 / (6.0 * np.sqrt(2.0))
+    res = tg.tetrahedralize(
+        plc=True, nobisect=True, quality=True, minratio=minratio, maxvolume=maxvol, quiet=True, nowarning=True
+    )
+    pts = np.asarray(res[0], dtype=np.float64)
+    tets = np.asarray(res[1], dtype=np.int64)[:, :4]
+    if tets.size == 0:
+        raise MeshError(f"tetgen produced no tets (maxvolume {maxvol:.3g}, minratio {minratio})")
+    pts, tets = _compact(pts, tets)
+    return pts, _orient_positive(pts, tets)
+
+
+def run_pytetwild(vertices, faces, edge_length: float, epsilon: float = 1e-3):
+    """pytetwild (fTetWild, through the project's cached :func:`~._surfaces.tetrahedralize`); positive tets."""
+    m = tetrahedralize((vertices, faces), edge_length=edge_length, epsilon=epsilon, check=False)
+    return m.points, m.tets
+
+
+def _boundary_ok(points, tets, name) -> tuple[TetMesh | None, SurfaceTopology | None, str]:
+    try:
+        mesh = TetMesh(points, tets, name=name)
+    except MeshError as e:
+        return None, None, f"not a valid tet mesh ({e})"
+    topo = surface_topology(mesh.boundary_faces, mesh.n_vertices)
+    if not topo.is_sphere:
+        return mesh, topo, f"boundary not a sphere: {topo.describe()}"
+    return mesh, topo, "boundary is one closed genus-0 manifold"
+
+
+def tetrahedralize_keeping_topology(
+    vertices,
+    faces,
+    edge_length: float = 0.04,
+    *,
+    epsilon: float = 1e-3,
+    meshers=("pytetwild", "tetgen"),
+    name: str = "surface",
+):
+    """A tet mesh of a closed genus-0 surface whose boundary is again one closed genus-0 manifold.
+
+    ``edge_length`` is the target edge length as a fraction of the bounding-box diagonal. Tries the
+    ``meshers`` in order (pytetwild, then TetGen with a tet volume bound for a similar tet count)
+    and returns ``(TetMesh, TetReport)`` from the first whose boundary topology matches. Raises
+    :class:`SurfaceError` if the input surface is not genus 0, and :class:`MeshError` naming every
+    attempt's outcome if none matches.
+    """
+    t0 = time.perf_counter()
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    stopo = check_ball_topology(f, name)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    attempts = []
+    for mesher in meshers:
+        try:
+            if mesher == "pytetwild":
+                pts, tets = run_pytetwild(v, f, edge_length, epsilon)
+            elif mesher == "tetgen":
+                pts, tets = run_tetgen(v, f, edge_length * diag)
+            else:
+                raise MeshError(f"unknown mesher {mesher!r} (use 'pytetwild' or 'tetgen')")
+            mesh, topo, outcome = _boundary_ok(pts, tets, name)
+        except (MeshError, RuntimeError) as e:
+            attempts.append((mesher, f"failed: {e}"))
+            continue
+        attempts.append((mesher, f"{len(tets)} tets, {outcome}"))
+        if mesh is not None and topo is not None and topo.is_sphere:
+            reason = outcome if len(attempts) == 1 else "; ".join(f"{m}: {o}" for m, o in attempts)
+            return mesh, TetReport(
+                mesher, reason, stopo.describe(), topo.describe(), attempts, mesh.n_tets, time.perf_counter() - t0
+            )
+    raise MeshError(
+        f"{name}: no mesher kept the surface's genus-0 topology: " + "; ".join(f"{m}: {o}" for m, o in attempts)
+    )
+
+
+def mesh_surface_keeping_topology(
+    path,
+    edge_length: float = 0.05,
+    repair: bool = True,
+    target_tets: int | None = None,
+    tolerance: float = 0.05,
+    max_tries: int = 5,
+):
+    """The topology-keeping path from a surface file to a tet mesh of its volume.
+
+    1. read the surface; 2. repair it (:func:`repair_surface`: merge by position, drop degenerate
+    and duplicate faces, MeshFix) unless ``repair=False``; 3. check that it is one closed genus-0
+    manifold; 4. tetrahedralize it and check that the volume's boundary has the same topology,
+    falling back from pytetwild to TetGen (:func:`tetrahedralize_keeping_topology`).
+    With ``target_tets``, the edge length is rescaled by (tets / target)^(1/3) and the volume meshed
+    again until the count is within ``tolerance`` of the target (at most ``max_tries`` meshings), so
+    that shapes compared with each other share a resolution. Returns
+    ``(TetMesh, RepairReport | None, TetReport)``.
+    """
+    from pathlib import Path
+
+    from ._surfaces import read_surface
+
+    s = read_surface(path)
+    name = Path(path).name
+    v, f = np.asarray(s.vertices, np.float64), np.asarray(s.faces, np.int64)
+    rep = None
+    if repair:
+        v, f, rep = repair_surface(v, f, name=name)
+    mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, name=name)
+    for _ in range(max_tries - 1):
+        if target_tets is None or abs(mesh.n_tets / target_tets - 1.0) <= tolerance:
+            break
+        edge_length *= (mesh.n_tets / target_tets) ** (1.0 / 3.0)
+        mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, name=name)
+    return mesh, rep, trep

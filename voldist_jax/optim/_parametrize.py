@@ -1,0 +1,206 @@
+"""Injective parametrization of a genus-0 volume onto a ball, and the shape descriptors of Eq. 18–19.
+
+:func:`parametrize` runs the whole job on a tet mesh:
+
+1. **Topology first.** The boundary must be one closed 2-manifold of genus 0
+   (:func:`~voldist_jax.geometry._topology.check_ball_topology`); otherwise no map onto the ball is
+   injective, and the error names the components, non-manifold edges and genus.
+2. **Boundary onto the sphere, bijective by construction.** Conformalized mean-curvature flow,
+   Möbius centring and fold repair (:func:`~voldist_jax.geometry._sphere_map.sphere_map`), with the
+   Garanzha barrier over cone tets (:func:`~._sphere.unfold_surface_on_sphere`) where local repair
+   does not suffice. The sphere has the radius of the source's smallest enclosing sphere, so k = 1
+   (Eq. 21) and C compares across shapes, and its centre at the source's centroid.
+3. **Interior start.** The harmonic extension of that boundary map (cotangent Laplacian, Dirichlet
+   data), or the radial map of Eq. 24 (``start='radial'``) for comparison.
+4. **Untangle and minimize ΣK + λC** (Eq. 28) with :func:`~._driver.optimize_map`, the boundary
+   sliding on the sphere (or held bitwise with ``boundary='fixed'``).
+
+The map is *injective* when no tet has det ≤ 0 (the relative rule of
+:func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's centre.
+:func:`shape_descriptors` turns it into upper estimates of the qc and qi coefficients
+K(D, B³) and C(D, B³) (Eq. 18–19): the maximum and the cell average of K and C.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from .._errors import MapError
+from ..core._mesh import TetMesh
+from ..core._stats import measure, smallest_enclosing_sphere
+from ..geometry._harmonic import harmonic_extension
+from ..geometry._maps import ball_map, resolve_center
+from ..geometry._sphere_map import sphere_map
+from ..geometry._topology import check_ball_topology
+from ._driver import optimize_map
+from ._options import OptimizeOptions, option
+from ._sphere import cone_volumes, unfold_surface_on_sphere
+
+logger = logging.getLogger("voldist_jax")
+
+
+@dataclasses.dataclass(frozen=True)
+class ParametrizeOptions:
+    """Options of the start map of :func:`parametrize` (the optimizer's are an :class:`OptimizeOptions`)."""
+
+    start: str = option("harmonic", "interior start: harmonic extension of the sphere map, or the radial map (Eq. 24)",
+                        ("harmonic", "radial"))  # fmt: skip
+    laplacian: str = option("uniform", "Laplacian of the harmonic extension", ("uniform", "cotan"))
+    flow_steps: int = option(30, "steps of the conformalized mean-curvature flow", check=lambda v: v >= 1, must=">= 1")
+    flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
+
+    def __post_init__(self):
+        OptimizeOptions.__post_init__(self)  # type: ignore[arg-type]  # the same field checks
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+#: The optimizer's defaults for a parametrization: the boundary slides on the sphere, the
+#: all-boundary tets get interior vertices, 300 steps.
+PARAMETRIZE_OPTIMIZE = OptimizeOptions(boundary="sphere", split_boundary_tets=True, max_steps=300, untangle_steps=40)
+
+
+@dataclasses.dataclass
+class ParametrizeResult:
+    """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report."""
+
+    mesh: TetMesh  # the source mesh the map is defined on (refined if all-boundary tets were split)
+    points: np.ndarray  # the image points: an injective map onto the ball if ``injective``
+    start_points: np.ndarray  # the start map on ``mesh``
+    centre: np.ndarray
+    radius: float
+    injective: bool
+    n_inverted_after: int
+    folded_boundary_before: int  # boundary triangles facing the centre in the start map
+    folded_boundary_after: int
+    genus: int
+    boundary_method: str
+    stages: dict  # steps and seconds of each stage
+    summary_start: dict  # measure() summaries of the start map and of the result
+    summary: dict
+    optimize: Any  # the OptimizeResult
+    sphere_report: Any  # the SphereMapReport of the boundary map
+    seconds: float
+
+    def as_dict(self) -> dict:
+        s = self.summary
+        out = {k: s.get(k) for k in ("n_tets", "K_mean", "K_max", "C_mean", "C_max", "K_p50", "C_p50")}
+        out.update(
+            n_inverted_after=self.n_inverted_after,
+            injective=self.injective,
+            seconds=self.seconds,
+            genus=self.genus,
+            boundary_method=self.boundary_method,
+            folded_boundary_before=self.folded_boundary_before,
+            folded_boundary_after=self.folded_boundary_after,
+            stages=self.stages,
+            centre=self.centre.tolist(),
+            radius=self.radius,
+            descriptors=shape_descriptors(s) if self.injective else None,
+            start=self.summary_start,
+            after=self.summary,
+            optimize=self.optimize.as_dict(),
+        )
+        return out
+
+
+def shape_descriptors(summary: dict) -> dict:
+    """Upper estimates of the qc and qi coefficients of Eq. 18–19 from an *injective* map onto the ball.
+
+    K(D, B³) = inf K(f) ≤ K(f) = max_v K(f, v), and likewise C(D, B³) ≤ max_v C(f, v); the cell
+    averages K̄, C̄ (Eq. 26–27) are the paper's descriptors of the same map.
+
+    >>> shape_descriptors({"K_max": 3.0, "K_mean": 1.5, "C_max": 2.0, "C_mean": 1.2})
+    {'K_D_B3_upper': 3.0, 'C_D_B3_upper': 2.0, 'K_mean': 1.5, 'C_mean': 1.2}
+    """
+    return {
+        "K_D_B3_upper": summary["K_max"],
+        "C_D_B3_upper": summary["C_max"],
+        "K_mean": summary["K_mean"],
+        "C_mean": summary["C_mean"],
+    }
+
+
+def folded_boundary(mesh: TetMesh, y, centre) -> int:
+    """Boundary triangles whose image faces the sphere's centre (cone tet volume ≤ 0)."""
+    return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
+
+
+def parametrize(
+    mesh: TetMesh,
+    options: ParametrizeOptions | None = None,
+    optimize: OptimizeOptions | None = None,
+    *,
+    progress: Callable | None = None,
+) -> ParametrizeResult:
+    """Map the volume of ``mesh`` injectively onto a ball and minimize ΣK + λC (see the module docstring).
+
+    ``optimize`` defaults to :data:`PARAMETRIZE_OPTIMIZE`. Raises :class:`~voldist_jax.SurfaceError`
+    if the boundary is not one closed genus-0 manifold. Never raises because the result is not
+    injective: ``injective`` says so.
+    """
+    opt = options or ParametrizeOptions()
+    oopt = optimize or PARAMETRIZE_OPTIMIZE
+    log = progress if progress is not None else logger.info
+    t0 = time.perf_counter()
+    topo = check_ball_topology(mesh.boundary_faces, mesh.name)
+    radius = smallest_enclosing_sphere(mesh.points)[1]  # the ball as large as the source: k = 1 (Eq. 21)
+    centre = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
+    stages: dict = {}
+    bnd = mesh.boundary_vertices
+    local = np.full(mesh.n_vertices, -1)
+    local[bnd] = np.arange(bnd.size)
+    faces = local[mesh.boundary_faces]
+    t = time.perf_counter()
+    u, srep = sphere_map(mesh.points[bnd], faces, flow_steps=opt.flow_steps, dt=opt.flow_dt, check=False,
+                         name=mesh.name, unfold=unfold_surface_on_sphere)  # fmt: skip
+    stages["sphere_map"] = {"seconds": time.perf_counter() - t, "flow_steps": srep.flow_steps,
+                            "mobius_steps": srep.mobius_steps, "repair_passes": srep.repair_passes,
+                            "folded_after_flow": srep.n_folded_flow, "folded_after_mobius": srep.n_folded_mobius,
+                            "folded_after_repair": srep.n_folded_after}  # fmt: skip
+    log(str(srep))
+    t = time.perf_counter()
+    if opt.start == "harmonic":
+        y0 = harmonic_extension(mesh, centre + radius * u, laplacian=opt.laplacian)
+        method = srep.method
+    else:
+        y0 = ball_map(mesh, center="centroid", radius=radius)
+        method = "radial (Eq. 24)"
+    if not np.isfinite(y0).all():
+        raise MapError(f"{mesh.name}: the {opt.start} start map has non-finite points")
+    stages["start"] = {"seconds": time.perf_counter() - t, "kind": opt.start}
+    start = measure(mesh, y0).summary
+    fold0 = folded_boundary(mesh, y0, centre)
+    log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles "
+        "folded")  # fmt: skip
+    res = optimize_map(mesh, y0, oopt, progress=log)
+    stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}
+    after = measure(res.mesh, res.points).summary
+    fold1 = folded_boundary(res.mesh, res.points, centre)
+    injective = res.n_inverted_after == 0 and after["n_inverted"] == 0 and fold1 == 0
+    return ParametrizeResult(
+        mesh=res.mesh,
+        points=res.points,
+        start_points=res.init,
+        centre=np.asarray(centre),
+        radius=float(radius),
+        injective=bool(injective),
+        n_inverted_after=max(res.n_inverted_after, int(after["n_inverted"])),
+        folded_boundary_before=fold0,
+        folded_boundary_after=fold1,
+        genus=int(topo.genus or 0),
+        boundary_method=method,
+        stages=stages,
+        summary_start=start,
+        summary=after,
+        optimize=res,
+        sphere_report=srep,
+        seconds=time.perf_counter() - t0,
+    )

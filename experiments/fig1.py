@@ -64,7 +64,14 @@ def finish(cfg, results, ctx):
         ys[f"K̄ {kind}"] = [m[f"{kind}_N{n}"]["K_mean"] for n in ns]
         ys[f"C̄ {kind}"] = [m[f"{kind}_N{n}"]["C_mean"] for n in ns]
         ys[f"median K {kind}"] = [m[f"{kind}_N{n}"]["K_median"] for n in ns]
-    curves(ctx.run_dir / "refinement.png", ns, ys, xlabel="N (hexes per side)", title="cube maps under refinement")
+    curves(
+        ctx.run_dir / "refinement.png",
+        ns,
+        ys,
+        xlabel="N (hexes per side)",
+        ylabel="dilatation (mean or median over vertices)",
+        title="Cube maps under refinement: K̄, C̄ and median K",
+    )
     return {
         k: {q: v[q] for q in ("K_mean", "C_mean", "K_median", "K_max", "n_inverted")}
         for k, v in m.items()

@@ -60,7 +60,8 @@ def finish(cfg, results, ctx):
             "median C": [m[f"a={v:g}"]["C_median"] for v in a],
             "C̄": [m[f"a={v:g}"]["C_mean"] for v in a],
         },
-        xlabel="a (Eq. 24)",
-        title="ball map of the model vs a",
+        xlabel="radial exponent a (Eq. 24)",
+        ylabel="dilatation over vertices",
+        title="Ball map of the model: distortion against the exponent a",
     )
     return {k: v for k, v in m.items() if k.startswith("a=")}

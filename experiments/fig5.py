@@ -86,16 +86,20 @@ def finish(cfg, results, ctx):
             ctx.run_dir / f"fig5_vs_{label}.png",
             x,
             {"K̄": fits["K_mean"], "C̄": fits["C_mean"], "median K": fits["K_median"], "median C": fits["C_median"]},
-            xlabel=label,
-            title=f"ω = {p.fixed_frequency:g}" if label == "A" else f"A = {p.fixed_amplitude:g}",
+            xlabel="amplitude A (Eq. 25)" if label == "A" else "frequency ω (Eq. 25)",
+            ylabel="dilatation over vertices",
+            title=f"Ball map of the wave domain, ω = {p.fixed_frequency:g}"
+            if label == "A"
+            else f"Ball map of the wave domain, A = {p.fixed_amplitude:g}",
             fits=plotted,
         )
         curves(
             ctx.run_dir / f"fig5_inverted_vs_{label}.png",
             x,
             {"inverted tets": [m["n_inverted"] for m in rows]},
-            xlabel=label,
-            title="inverted tets of the ball map",
+            xlabel="amplitude A (Eq. 25)" if label == "A" else "frequency ω (Eq. 25)",
+            ylabel="number of inverted tets",
+            title="Inverted tets of the ball map",
         )
     lines = ["A,omega,n_tets,K_mean,C_mean,K_median,C_median,n_inverted"]
     lines += [

@@ -76,6 +76,17 @@ def run_point(cfg, ctx):
     return out
 
 
+AXIS_LABELS = {
+    "K_mean": "K̄, cell-averaged qc dilatation (Eq. 26)",
+    "C_mean": "C̄, cell-averaged qi dilatation (Eq. 27)",
+    "K_median": "median K over vertices",
+    "C_median": "median C over vertices",
+    "K_log_mean": "geometric mean of K",
+    "C_log_mean": "geometric mean of C",
+    "K_max": "max K: upper estimate of K(D, B³) (Eq. 18)",
+    "C_max": "max C: upper estimate of C(D, B³) (Eq. 19)",
+}
+
 DESCRIPTORS = {
     "paper means (ball map)": ("ball", "K_mean", "C_mean"),
     "medians (ball map)": ("ball", "K_median", "C_median"),
@@ -120,12 +131,18 @@ def finish(cfg, results, ctx):
         scatter_plane(
             ctx.run_dir / f"plane_{tag}.png",
             dict(zip(names, X)),
-            xlabel=kx,
-            ylabel=ky,
+            xlabel=AXIS_LABELS.get(kx, kx),
+            ylabel=AXIS_LABELS.get(ky, ky),
             title=f"{label}: inter/intra = {sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}",
             groups=dict(zip(names, animals)),
         )
-        matrix_plot(ctx.run_dir / f"distances_{tag}.png", names, D, title=f"distances: {label}")
+        matrix_plot(
+            ctx.run_dir / f"distances_{tag}.png",
+            names,
+            D,
+            title=f"Distances between poses: {label}",
+            label="distance in log coordinates",
+        )
         write_text(
             ctx.run_dir / f"distances_{tag}.csv",
             ",".join(["shape"] + names)

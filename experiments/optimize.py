@@ -100,7 +100,8 @@ def finish(cfg, results, ctx):
                 "C̄ after": [r["metrics"]["after"]["C_mean"] for r in results],
             },
             xlabel=key,
-            title="optimized map vs " + key,
+            ylabel="cell-averaged dilatation after optimizing",
+            title="Optimized map against " + key,
         )
     first = results[0]["metrics"]
     return {

@@ -55,14 +55,15 @@ QUANTITY_LABELS = {
 def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", "H"), unit: str = "vertices"):
     """One histogram panel per quantity; ``series`` maps a label to {quantity: values}.
 
-    Non-finite values (inverted elements) are left out; the legend says how many.
+    Non-finite values (inverted elements) are left out; the figure's legend says how many.
     """
     plt = _plt()
     qs = list(next(iter(series.values())).keys())
-    fig, axes = plt.subplots(1, len(qs), figsize=(3.4 * len(qs), 3.4), layout="constrained")
+    fig, axes = plt.subplots(1, len(qs), figsize=(3.4 * len(qs), 3.6), layout="constrained")
     axes = np.atleast_1d(axes)
+    handles = {}
     for ax, q in zip(axes, qs):
-        for label, d in series.items():
+        for i, (label, d) in enumerate(series.items()):
             v = np.asarray(d[q], dtype=float)
             fin = v[np.isfinite(v)]
             if fin.size == 0:
@@ -74,20 +75,23 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
                 logx = False
             else:
                 bins = np.geomspace(lo, hi, 50) if logx else np.linspace(lo, hi, 51)
-            n_out = v.size - fin.size
-            note = f" ({n_out} inverted {unit} not shown)" if n_out else ""
-            ax.hist(fin, bins=bins, histtype="step", label=f"{label}{note}")
+            *_, patches = ax.hist(fin, bins=bins, histtype="step", color=f"C{i}")
+            if label not in handles:
+                n_out = int(np.sum(~np.isfinite(np.asarray(d[qs[0]], dtype=float))))
+                note = f" ({n_out} inverted {unit} not shown)" if n_out else ""
+                handles[label] = (patches[0], label + note)
             if logx:
                 ax.set_xscale("log")
         ax.set_xlabel(QUANTITY_LABELS.get(q, q) + (" (log scale)" if ax.get_xscale() == "log" else ""))
         ax.set_ylabel(f"number of {unit} (log scale)")
         ax.set_yscale("log")
-        ax.legend(fontsize=7)
+    fig.legend([h for h, _ in handles.values()], [t for _, t in handles.values()], loc="outside lower center",
+               ncol=len(handles), fontsize=8)  # fmt: skip
     fig.suptitle(title)
     return _save(fig, path)
 
 
-def curves(path, x, ys: dict, xlabel: str, ylabel: str = "", title: str = "", fits: dict | None = None):
+def curves(path, x, ys: dict, xlabel: str, ylabel: str, title: str = "", fits: dict | None = None):
     """Lines of ``ys`` (label → values) against ``x``; ``fits`` adds dashed fitted curves (label → (xf, yf))."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
@@ -124,13 +128,15 @@ def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", grou
     return _save(fig, path)
 
 
-def matrix_plot(path, names, mat, title=""):
+def matrix_plot(path, names, mat, title="", label="distance"):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(0.5 * len(names) + 2, 0.5 * len(names) + 1.5))
     im = ax.imshow(mat, cmap="viridis")
     ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
     ax.set_yticks(range(len(names)), names, fontsize=7)
-    fig.colorbar(im, ax=ax)
+    fig.colorbar(im, ax=ax, label=label)
+    ax.set_xlabel("shape")
+    ax.set_ylabel("shape")
     ax.set_title(title)
     return _save(fig, path)
 

@@ -57,6 +57,11 @@ from .core._mesh import OrientationNotice as OrientationNotice
 from .core._mesh import TetMesh as TetMesh
 from .core._mesh import one_tet as one_tet
 from .core._mesh import signed_volumes as signed_volumes
+from .core._scale import batched_energy as batched_energy
+from .core._scale import batched_fields as batched_fields
+from .core._scale import shard_rest_geometry as shard_rest_geometry
+from .core._singular import SIGMA_METHODS as SIGMA_METHODS
+from .core._singular import determinant as determinant
 from .core._singular import sampled_singular_values as sampled_singular_values
 from .core._singular import singular_values as singular_values
 from .core._singular import sphere_directions as sphere_directions
@@ -90,6 +95,10 @@ from .optim._linesearch import max_feasible_step as max_feasible_step
 from .optim._options import SOLVERS as SOLVERS
 from .optim._options import OptimizeOptions as OptimizeOptions
 from .optim._options import OptimizeResult as OptimizeResult
+from .optim._parametrize import ParametrizeOptions as ParametrizeOptions
+from .optim._parametrize import ParametrizeResult as ParametrizeResult
+from .optim._parametrize import parametrize as parametrize
+from .optim._parametrize import shape_descriptors as shape_descriptors
 from .optim._refine import pinned_vertices as pinned_vertices
 from .optim._refine import refine_all_boundary_tets as refine_all_boundary_tets
 from .optim._sphere import SphereRepair as SphereRepair

@@ -8,6 +8,9 @@ Both return σ1 ≥ σ2 ≥ σ3 ≥ 0 with shape ``(..., 3)``; the sign of det i
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -27,6 +30,7 @@ def determinant(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
     return signed_det_3x3(j)
 
 
+@functools.partial(jax.jit, static_argnames=("method",))
 def singular_values(j: Float[Array, "... 3 3"], method: str = "jacobi") -> Float[Array, "... 3"]:
     """Exact singular values σ1 ≥ σ2 ≥ σ3 (``method``: ``"jacobi"`` or ``"lapack"``).
 

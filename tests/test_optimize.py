@@ -4,6 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_core import cube6
 
 import voldist_jax as vj
@@ -44,10 +46,14 @@ def test_every_energy_inf_on_inverted_with_finite_gradient(name):
     assert np.isfinite(np.asarray(g)).all()
 
 
-def test_smooth_max_bounds():
-    a, b = jnp.array(3.0), jnp.array(3.0)
-    assert float(E.smooth_max(a, b, 0.01)) == pytest.approx(3.005)
-    assert float(E.smooth_max(jnp.array(5.0), jnp.array(1.0), 0.01)) == pytest.approx(5.0, abs=1e-5)
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, 1e3), st.floats(0.0, 1e3), st.floats(1e-4, 1.0))
+def test_smooth_max_bounds(a, b, delta):
+    """max(a, b) ≤ smooth_max ≤ max(a, b) + δ/2, symmetric, and equal to max + δ/2 where a = b."""
+    s = float(E.smooth_max(jnp.array(a), jnp.array(b), delta))
+    assert max(a, b) - 1e-12 <= s <= max(a, b) + delta / 2 + 1e-12
+    assert s == pytest.approx(float(E.smooth_max(jnp.array(b), jnp.array(a), delta)), rel=1e-15)
+    assert float(E.smooth_max(jnp.array(a), jnp.array(a), delta)) == pytest.approx(a + delta / 2, rel=1e-12)
 
 
 @pytest.mark.parametrize("name", ["K+lambda*C_smooth", "symmetric_dirichlet", "amips", "C_smooth"])

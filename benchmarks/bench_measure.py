@@ -37,9 +37,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from voldist_jax import cube_mesh  # noqa: E402
-from voldist_jax._energies import vertex_energy  # noqa: E402
-from voldist_jax._jacobian import rest_geometry  # noqa: E402
-from voldist_jax._stats import distortion_fields, summarize  # noqa: E402
+from voldist_jax import vertex_energy  # noqa: E402
+from voldist_jax import rest_geometry  # noqa: E402
+from voldist_jax import distortion_fields, summarize  # noqa: E402
 
 SIZES = {"10k": 12, "100k": 26, "1M": 55}  # 6 n³ tets: 10368, 105456, 998250
 
@@ -195,6 +195,9 @@ def _too_big(e: BaseException) -> bool:
 
 
 # ============================================================================ benchmark
+SIGMA_METHOD = "jacobi"
+
+
 def run_size(label, n, repeats, log):
     row = {"size": label, "n": n}
     t0 = time.perf_counter()
@@ -207,7 +210,9 @@ def run_size(label, n, repeats, log):
     y = jnp.asarray(y_np)
 
     # --- 1. JAX measure
-    meas = jax.jit(lambda rest, y: (lambda f: (f, summarize(rest, f)))(distortion_fields(rest, y)))
+    meas = jax.jit(
+        lambda rest, y: (lambda f: (f, summarize(rest, f)))(distortion_fields(rest, y, sigma_method=SIGMA_METHOD))
+    )
     try:
         t0 = time.perf_counter()
         meas_c = meas.lower(rest, y).compile()
@@ -268,7 +273,11 @@ def run_size(label, n, repeats, log):
     )
 
     # --- 3. JAX value + grad of Eq. 28 (sum over vertices of K + λC, λ = 1)
-    vg = jax.jit(jax.value_and_grad(lambda y, rest: vertex_energy(rest, y, "K+lambda*C", reduction="sum")))
+    vg = jax.jit(
+        jax.value_and_grad(
+            lambda y, rest: vertex_energy(rest, y, "K+lambda*C", reduction="sum", sigma_method=SIGMA_METHOD)
+        )
+    )
     try:
         t0 = time.perf_counter()
         vg_c = vg.lower(y, rest).compile()
@@ -342,7 +351,10 @@ def main(argv=None):
         "--repeats", type=int, default=None, help="timed repeats per measurement (default 3; 2 with --quick)"
     )
     ap.add_argument("--json", help="also write the table as JSON here")
+    ap.add_argument("--sigma-method", default="jacobi", choices=("jacobi", "lapack"), help="3x3 kernel of the JAX side")
     a = ap.parse_args(argv)
+    global SIGMA_METHOD
+    SIGMA_METHOD = a.sigma_method
     sizes = a.sizes or (["10k", "100k"] if a.quick else list(SIZES))
     repeats = a.repeats or (2 if a.quick else 3)
     info = machine_info()

@@ -40,9 +40,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from voldist_jax import cube_mesh  # noqa: E402
-from voldist_jax._maps import cube_ball_map  # noqa: E402
-from voldist_jax._mesh import signed_volumes  # noqa: E402
-from voldist_jax._optimize import optimize_map  # noqa: E402
+from voldist_jax import cube_ball_map  # noqa: E402
+from voldist_jax import signed_volumes  # noqa: E402
+from voldist_jax import optimize_map  # noqa: E402
 
 
 # ============================================================================ common energy (NumPy)

@@ -33,13 +33,16 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax.numpy as jnp
+import numpy as np
 
-from voldist_jax import cube_mesh  # noqa: E402
-from voldist_jax import vertex_energy  # noqa: E402
-from voldist_jax import rest_geometry  # noqa: E402
-from voldist_jax import distortion_fields, summarize  # noqa: E402
+from voldist_jax import (
+    cube_mesh,
+    distortion_fields,
+    rest_geometry,
+    summarize,
+    vertex_energy,
+)
 
 SIZES = {"10k": 12, "100k": 26, "1M": 55}  # 6 n³ tets: 10368, 105456, 998250
 

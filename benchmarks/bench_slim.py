@@ -37,12 +37,14 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from voldist_jax import cube_mesh  # noqa: E402
-from voldist_jax import cube_ball_map  # noqa: E402
-from voldist_jax import signed_volumes  # noqa: E402
-from voldist_jax import optimize_map  # noqa: E402
+from voldist_jax import (
+    cube_ball_map,
+    cube_mesh,
+    optimize_map,
+    signed_volumes,
+)
 
 
 # ============================================================================ common energy (NumPy)

@@ -19,10 +19,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax.numpy as jnp
+import numpy as np
 
-from voldist_jax.core._svd3 import signed_det_3x3, singular_values_3x3  # noqa: E402
+from voldist_jax.core._svd3 import signed_det_3x3, singular_values_3x3
 
 
 def lapack(j):

@@ -94,6 +94,13 @@ class TetMesh:
         rep = (s[:, 1:] == s[:, :-1]).any(axis=1)
         if rep.any():
             raise MeshError(f"{self.name}: {int(rep.sum())} tets repeat a vertex, first tets {first_indices(rep)}")
+        _, inv, counts = np.unique(s, axis=0, return_inverse=True, return_counts=True)
+        if (counts > 1).any():
+            dup = counts[inv.ravel()] > 1
+            raise MeshError(
+                f"{self.name}: {int((counts - 1).sum())} duplicate tets (the same 4 vertices as another tet); "
+                f"tets involved: {first_indices(dup)}"
+            )
         used = np.zeros(n, bool)
         used[tets.ravel()] = True
         if not used.all() and not self.allow_unreferenced:

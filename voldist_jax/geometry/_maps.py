@@ -100,6 +100,41 @@ def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
     return _vector3(center, "center")
 
 
+CENTER_TOL = 1e-6  # a centre this close to the boundary (relative to the bounding-box diagonal) is on it
+
+
+def check_center_inside(mesh: TetMesh, c, kind: str = "radial") -> None:
+    """Raise :class:`MapError` unless ``c`` lies inside the domain, off its boundary.
+
+    Inside: in some tet (barycentric coordinates). On the boundary: within ``CENTER_TOL`` times
+    the bounding-box diagonal of a boundary triangle (exact point-triangle distances).
+    """
+    import trimesh
+
+    c = np.asarray(c, dtype=np.float64)
+    p = mesh.points
+    q = p[mesh.tets]
+    m = np.linalg.inv(np.transpose(q[:, 1:] - q[:, :1], (0, 2, 1)))  # x = q0 + M^-1 lam
+    lam = np.einsum("tij,tj->ti", m, c - q[:, 0])
+    bary = np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
+    inside = bool((bary.min(axis=1) >= -1e-12).any())
+    diag = float(np.linalg.norm(np.ptp(p, axis=0)))
+    tri = p[mesh.boundary_faces]
+    near = trimesh.triangles.closest_point(tri, np.broadcast_to(c, (len(tri), 3)))
+    dist = float(np.linalg.norm(near - c, axis=1).min())
+    where = f"centre ({', '.join(f'{v:.6g}' for v in c)})"
+    if dist <= CENTER_TOL * diag:
+        raise MapError(
+            f"{kind} map: the {where} is on the boundary of {mesh.name} (distance {dist:.3g}); "
+            "choose a centre inside the domain (e.g. center='centroid')"
+        )
+    if not inside:
+        raise MapError(
+            f"{kind} map: the {where} is outside {mesh.name} (distance {dist:.3g} to its boundary); "
+            "choose a centre inside the domain (e.g. center='centroid')"
+        )
+
+
 def _check_a_radius(a, radius):
     if not (np.isfinite(a) and a > 0):
         raise MapError(f"a must be > 0 (Eq. 23–24), got {a!r}")
@@ -153,6 +188,7 @@ def ball_map(
     """
     _check_a_radius(a, radius)
     c = resolve_center(mesh, center)
+    check_center_inside(mesh, c, "ball")
     rel = mesh.points - c
     dist = np.linalg.norm(rel, axis=1)
     scale = float(np.ptp(mesh.points, axis=0).max())
@@ -197,6 +233,7 @@ def cylinder_map(
     e = np.zeros(3)
     e[_AXES[axis]] = 1.0
     c = resolve_center(mesh, center)
+    check_center_inside(mesh, c, "cylinder")
     rel = mesh.points - c
     z = rel @ e
     radial = rel - z[:, None] * e

@@ -40,7 +40,13 @@ logger = logging.getLogger("voldist_jax")
 
 @in_float64  # the flip test, the +inf guard and the bitwise boundary need it
 def optimize_map(
-    source: TetMesh, init, options: OptimizeOptions | None = None, *, progress: Callable | None = None, **kwargs
+    source: TetMesh,
+    init,
+    options: OptimizeOptions | None = None,
+    *,
+    progress: Callable | None = None,
+    fixed=None,
+    **kwargs,
 ) -> OptimizeResult:
     """Minimize ``options.energy`` over the interior vertices of the map ``source → init``.
 
@@ -53,9 +59,11 @@ def optimize_map(
     not see one tet of its ring flattening, so with ``vertex`` alone the descent drives single
     tets towards det = 0, where the flip-free line search can only take tiny steps and the solver
     stalls; the per-tet term is +inf at det = 0 and keeps them open. ``boundary``: ``fixed``
-    (bitwise) or ``sphere`` (boundary vertices slide on the sphere fitted to the start's
-    boundary). ``progress``: a callable that receives each progress line (step, energy, K̄,
-    max K, inverted count); without one they go to the ``voldist_jax`` logger.
+    (bitwise), ``sphere`` (boundary vertices slide on the sphere fitted to the start's
+    boundary) or ``free`` (every vertex moves). ``fixed``: vertex ids held bitwise where ``init``
+    puts them; every other vertex, boundary included, is a variable (positional constraints, as
+    in ABCD; not with ``boundary='sphere'``). ``progress``: a callable that receives each
+    progress line (step, energy, K̄, max K, inverted count); without one they go to the ``voldist_jax`` logger.
 
     Runs in float64 whatever the global JAX setting. Never raises on failure to untangle: the
     result says so (``untangled=False``, ``n_inverted_after``) and holds the best map found.
@@ -66,12 +74,15 @@ def optimize_map(
     t_start = time.perf_counter()
     mesh, y0, n_split, n_allb = _refine(source, y0, opt, log)
     rest = rest_geometry(mesh, dtype=jnp.float64)
-    free = np.flatnonzero(~mesh.is_boundary_vertex)
+    held = _held_vertices(mesh, opt, fixed, source.n_vertices)
+    free = np.flatnonzero(~held)
     bnd = mesh.boundary_vertices
     c, r = (np.zeros(3), 1.0)
     ybase, sphere_repair = y0, None
-    if opt.boundary == "fixed":
+    if opt.boundary == "fixed" and fixed is None:
         report_folded_boundary(mesh, y0, log)
+    elif opt.boundary != "sphere":
+        log(f"{int(held.sum())} vertices held fixed; {free.size} vertices (boundary included) move")
     else:
         c, r, sphere_repair = _unfold_on_sphere(mesh, y0, log)
         ybase = sphere_repair.points
@@ -80,7 +91,7 @@ def optimize_map(
     x = param.variables()
     movable = np.zeros(mesh.n_vertices, bool)
     movable[free] = True
-    movable[bnd] = slide
+    movable[bnd] |= slide
     pinned = pinned_vertices(mesh, movable)
     k_pinned = _pinned_report(rest, ybase, pinned, log)
     scale = mean_scale(rest, jnp.asarray(y0))
@@ -127,8 +138,8 @@ def optimize_map(
                 opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
             )
     y = np.array(param(x), dtype=np.float64)
-    if opt.boundary == "fixed":
-        y[bnd] = y0[bnd]  # already equal bitwise; this makes it explicit
+    if opt.boundary != "sphere":
+        y[held] = y0[held]  # already equal bitwise; this makes it explicit
     e_after = float(value(x))
     # inverted by sign, or flat to working precision (the measure's definition): count both
     n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), monitor(x)["n_inverted"])
@@ -172,6 +183,7 @@ def _signature():
         inspect.Parameter("init", inspect.Parameter.POSITIONAL_OR_KEYWORD),
         inspect.Parameter("options", inspect.Parameter.POSITIONAL_OR_KEYWORD, default=None),
         inspect.Parameter("progress", inspect.Parameter.KEYWORD_ONLY, default=None),
+        inspect.Parameter("fixed", inspect.Parameter.KEYWORD_ONLY, default=None),
     ]
     params += [
         inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=f.type)
@@ -181,6 +193,26 @@ def _signature():
 
 
 optimize_map.__signature__ = _signature()  # type: ignore[attr-defined]
+
+
+def _held_vertices(mesh: TetMesh, opt: OptimizeOptions, fixed, n_source: int) -> np.ndarray:
+    """Mask of the vertices that keep the start's position: ``fixed`` if given, else per ``opt.boundary``."""
+    from .._errors import VoldistError
+
+    held = np.zeros(mesh.n_vertices, bool)
+    if fixed is None:
+        if opt.boundary in ("fixed", "sphere"):
+            held[mesh.boundary_vertices] = True
+        return held
+    if opt.boundary == "sphere":
+        raise VoldistError("fixed vertices go with boundary='fixed' or 'free', not 'sphere'")
+    ids = np.asarray(fixed)
+    if ids.ndim != 1 or not np.issubdtype(ids.dtype, np.integer) or ids.size == 0:
+        raise VoldistError(f"fixed must be a non-empty 1-D array of vertex ids, got {ids.dtype} shape {ids.shape}")
+    if ids.min() < 0 or ids.max() >= n_source:
+        raise VoldistError(f"fixed vertex ids must lie in 0..{n_source - 1}, got range {ids.min()}..{ids.max()}")
+    held[ids] = True
+    return held
 
 
 def _refine(source: TetMesh, y0, opt: OptimizeOptions, log):

@@ -27,7 +27,7 @@ class MapParam(eqx.Module):
     """Full image points from the optimization variable: interior rows (and boundary rows on a sphere)."""
 
     y0: jax.Array
-    free: jax.Array  # indices of interior vertices
+    free: jax.Array  # indices of the movable vertices (interior ones, or all but the fixed); the "interior" rows
     bnd: jax.Array  # indices of boundary vertices
     centre: jax.Array
     radius: jax.Array

@@ -23,7 +23,7 @@ from ..core._singular import SIGMA_METHODS
 
 SOLVERS = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")
-BOUNDARIES = ("fixed", "sphere")
+BOUNDARIES = ("fixed", "sphere", "free")
 
 
 def option(default, help: str, choices=None, check: Callable[[Any], bool] | None = None, must: str = ""):
@@ -73,7 +73,7 @@ class OptimizeOptions:
     boundary: str = option(
         "fixed",
         "fixed: boundary vertices stay bitwise where the start put them; sphere: "
-        "projected onto the start's sphere, unfolded there, sliding on it",
+        "projected onto the start's sphere, unfolded there, sliding on it; free: every vertex moves",
         BOUNDARIES,
     )
     split_boundary_tets: bool = option(

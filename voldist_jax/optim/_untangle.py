@@ -228,7 +228,8 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
         return x, False, 0
     free, bnd = np.asarray(param.free), np.asarray(param.bnd)
     slide = boundary == "sphere"
-    interior = ~mesh.is_boundary_vertex
+    interior = np.zeros(mesh.n_vertices, bool)  # the movable vertices (interior ones, or all but the fixed)
+    interior[free] = True
     slidable = np.zeros(mesh.n_vertices, bool)
     slidable[bnd] = slide
     sphere = (np.asarray(param.centre), float(param.radius))

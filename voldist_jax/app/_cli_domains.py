@@ -12,7 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import MeshFormatError, VoldistError
-from ._paths import refuse_overwrite
+from ._paths import OutputSet
+
+MAX_TETS = 5_000_000  # mesh cube refuses more without --force
+BYTES_PER_TET = 400  # measured order of magnitude of a TetMesh with its adjacency, and the writer's copy
 
 MAP_KINDS = ("ball", "cylinder", "cube-ball", "cube-cylinder", "affine", "mobius")
 
@@ -32,10 +35,20 @@ def _parse_center(text: str):
     return text if text in ("origin", "bbox", "centroid") else _numbers(text, 3, "--center")
 
 
-def _write(out, mesh_points, tets) -> None:
+def _plan(out, *inputs) -> OutputSet:
+    """Check ``--out`` (and that it is no input) before any work."""
+    from ..geometry._io import WRITE_EXTS
+
+    outs = OutputSet(inputs=inputs)
+    outs.plan(out, "--out", exts=WRITE_EXTS)
+    return outs
+
+
+def _write(outs: OutputSet, out, mesh_points, tets) -> None:
     from ..geometry._io import write_mesh
 
-    write_mesh(out, mesh_points, tets)
+    outs.stage(out, lambda tmp: write_mesh(tmp, mesh_points, tets))
+    outs.commit()
 
 
 def _say_mesh(mesh, out) -> None:
@@ -49,8 +62,19 @@ def _say_mesh(mesh, out) -> None:
 def _cmd_mesh_cube(args) -> int:
     from ..geometry._domains import cube_mesh
 
+    if args.n < 1:
+        raise VoldistError(f"mesh cube: --n must be >= 1, got {args.n}")
+    outs = _plan(args.out)
+    n_tets = args.split * args.n**3
+    gib = n_tets * BYTES_PER_TET / 2**30
+    print(f"mesh cube: N={args.n} gives {n_tets:,} tets, {(args.n + 1) ** 3:,} vertices, about {gib:.2g} GiB")
+    if n_tets > MAX_TETS and not args.force:
+        raise VoldistError(
+            f"mesh cube: {n_tets:,} tets (about {gib:.2g} GiB) is over the limit of {MAX_TETS:,}; "
+            "give --force to build it anyway"
+        )
     m = cube_mesh(args.n, split=args.split)
-    _write(args.out, m.points, m.tets)
+    _write(outs, args.out, m.points, m.tets)
     _say_mesh(m, args.out)
     return 0
 
@@ -64,6 +88,7 @@ def _cmd_mesh_wave(args) -> int:
             f"mesh wave: give --amplitude and --frequency in pairs (one each per wave), got "
             f"{len(amps)} amplitudes {amps} and {len(freqs)} frequencies {freqs}"
         )
+    outs = _plan(args.out)
     m = wave_mesh(
         list(zip(amps, freqs)),
         edge_length=args.edge_length,
@@ -72,7 +97,7 @@ def _cmd_mesh_wave(args) -> int:
         pole_cap=np.radians(args.pole_cap),
         cache=not args.no_cache,
     )
-    _write(args.out, m.points, m.tets)
+    _write(outs, args.out, m.points, m.tets)
     _say_mesh(m, args.out)
     return 0
 
@@ -80,9 +105,9 @@ def _cmd_mesh_wave(args) -> int:
 def _cmd_mesh_surface(args) -> int:
     from ..geometry._surfaces import mesh_from_surface_file
 
-    refuse_overwrite(args.out, args.input, what="--out")
+    outs = _plan(args.out, args.input)
     m = mesh_from_surface_file(args.input, edge_length=args.edge_length, cache=not args.no_cache)
-    _write(args.out, m.points, m.tets)
+    _write(outs, args.out, m.points, m.tets)
     _say_mesh(m, args.out)
     return 0
 
@@ -117,9 +142,9 @@ def _map_points(args, mesh):
 
 def _cmd_map(args) -> int:
     from ..core._mesh import TetMesh, signed_volumes
-    from ..geometry._io import read_raw, write_mesh
+    from ..geometry._io import read_raw
 
-    refuse_overwrite(args.out, args.source, what="--out")
+    outs = _plan(args.out, args.source)
     raw = read_raw(args.source)
     if raw.tets is None:
         raise MeshFormatError(f"{args.source}: holds only image points; give a mesh with tets as SOURCE")
@@ -127,7 +152,7 @@ def _cmd_map(args) -> int:
     y, report = _map_points(args, mesh)
     y = mesh.image(y, name=f"map {args.kind}")
     # Same tets as written in SOURCE (before any re-orientation), so `voldist measure SOURCE OUT` pairs them.
-    write_mesh(args.out, y, raw.tets)
+    _write(outs, args.out, y, raw.tets)
     if report is not None:
         print(report)
     else:
@@ -147,6 +172,7 @@ def _add_mesh(sub) -> None:
     c.add_argument("--n", type=int, required=True, help="hexes per side")
     c.add_argument("--split", type=int, choices=(5, 6), default=6, help="tets per hex (default 6)")
     c.add_argument("--out", required=True, help="output mesh file (.vtu .msh .t ...)")
+    c.add_argument("--force", action="store_true", help=f"build meshes over {MAX_TETS:,} tets")
     c.set_defaults(func=_cmd_mesh_cube)
 
     w = verbs.add_parser("wave", help="the volume inside r = r0 + Σ A cos(ωφ) cos(ωθ) (Eq. 25, 29), by pytetwild")

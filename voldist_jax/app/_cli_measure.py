@@ -12,12 +12,15 @@ def _cmd_measure(args) -> int:
 
     from ..core._mesh import OrientationNotice
     from ..core._stats import measure
-    from ..geometry._io import fields_for_vtu, read_pair, write_mesh
-    from ._paths import refuse_overwrite
-    from ._report import print_summary, write_json
+    from ..geometry._io import WRITE_EXTS, fields_for_vtu, read_pair, write_mesh
+    from ._paths import OutputSet
+    from ._report import write_json
 
-    refuse_overwrite(args.json, args.source, args.target)
-    refuse_overwrite(args.vtu, args.source, args.target)
+    outs = OutputSet(inputs=[args.source, args.target])
+    if args.json:
+        outs.plan(args.json, "--json")
+    if args.vtu:
+        outs.plan(args.vtu, "--vtu", exts=WRITE_EXTS)
     console = Console(stderr=False)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", OrientationNotice)
@@ -26,15 +29,19 @@ def _cmd_measure(args) -> int:
         if issubclass(w.category, OrientationNotice):
             console.print(f"[yellow]note:[/yellow] {w.message} (source and image alike)")
     r = measure(mesh, y, weights=args.weights, sigma=args.sigma, directions=args.directions, det_from=args.det_from)
+    from ._report import print_summary
+
     print_summary(r.summary, title=f"{Path(args.source).name} → {Path(args.target).name}", console=console)
     if args.json:
-        write_json(
-            args.json, {**r.summary, "options": r.options, "source": str(args.source), "target": str(args.target)}
-        )
-        console.print(f"wrote {args.json}")
+        report = {**r.summary, "options": r.options, "source": str(args.source), "target": str(args.target)}
+        outs.stage(args.json, lambda tmp: write_json(tmp, report))
     if args.vtu:
         pdata, cdata = fields_for_vtu(r.fields)
-        write_mesh(args.vtu, y, mesh.tets, pdata, cdata)
+        outs.stage(args.vtu, lambda tmp: write_mesh(tmp, y, mesh.tets, pdata, cdata))
+    outs.commit()
+    if args.json:
+        console.print(f"wrote {args.json}")
+    if args.vtu:
         console.print(f"wrote {args.vtu} (image mesh with per-vertex and per-tet fields)")
     return 0
 

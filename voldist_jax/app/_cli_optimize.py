@@ -26,21 +26,37 @@ def result_report(res, before: dict, after: dict, extra: dict | None = None) -> 
     return {"before": before, "after": after, **res.as_dict(), **(extra or {})}
 
 
+def _plan_outputs(args, opts):
+    """Check every output (the derived ones too) before any work; returns (OutputSet, out, src_out, csv)."""
+    from ..geometry._io import WRITE_EXTS
+    from ._paths import OutputSet
+
+    outs = OutputSet(inputs=[args.source, args.init, args.fixed])
+    out = outs.plan(args.out, "--out", exts=WRITE_EXTS)
+    src_out = None
+    if opts.split_boundary_tets:
+        src_out = outs.plan(out.with_name(out.stem + ".source" + out.suffix), "refined source mesh (from --out)")
+    csv_path = outs.plan(Path(args.csv) if args.csv else out.with_name(out.stem + ".history.csv"), "history CSV")
+    if args.json:
+        outs.plan(args.json, "--json")
+    return outs, out, src_out, csv_path
+
+
 def _cmd_optimize(args) -> int:
     from rich.console import Console
 
-    from .._errors import MeshFormatError
+    from .._errors import MeshFormatError, VoldistError
     from ..core._mesh import OrientationNotice, TetMesh
     from ..core._stats import measure
-    from ..geometry._io import read_pair, read_raw, write_mesh, write_text
+    from ..geometry._io import read_pair, read_raw, read_vertex_ids, write_mesh, write_text
     from ..geometry._maps import ball_map
     from ..optim._driver import optimize_map
-    from ._paths import refuse_overwrite
     from ._report import print_summary, write_json
 
     opts = options_from_args(OptimizeOptions, args)
-    for o in (args.out, args.json, args.csv):
-        refuse_overwrite(o, args.source, args.init)
+    if args.fixed_base is not None and args.fixed is None:
+        raise VoldistError("--fixed-base needs --fixed FILE")
+    outs, out, src_out, csv_path = _plan_outputs(args, opts)
     con = Console()
     raw = read_raw(args.source)
     if raw.tets is None:
@@ -50,6 +66,10 @@ def _cmd_optimize(args) -> int:
         mesh = TetMesh(raw.points, raw.tets, name=Path(args.source).name)
     for w in caught:
         con.print(f"[yellow]note:[/yellow] {w.message}")
+    fixed = None
+    if args.fixed:
+        fixed = read_vertex_ids(args.fixed, args.fixed_base, mesh.n_vertices)
+        con.print(f"fixed: {fixed.size} vertices from {args.fixed}; every other vertex moves")
     if args.init:
         _, init = read_pair(args.source, args.init)
         start = f"start map {args.init}"
@@ -57,7 +77,7 @@ def _cmd_optimize(args) -> int:
         init, rep = ball_map(mesh, return_report=True)
         start = "start map: radial ball map (Eq. 24, a=1, centre origin, radius 1)"
         con.print(f"{start}: {rep}")
-    res = optimize_map(mesh, init, opts, progress=None if args.quiet else con.print)
+    res = optimize_map(mesh, init, opts, progress=None if args.quiet else con.print, fixed=fixed)
     before = measure(res.mesh, res.init).summary
     after = measure(res.mesh, res.points).summary
     print_summary(before, title="before (start map)", console=con)
@@ -66,24 +86,24 @@ def _cmd_optimize(args) -> int:
         f"{res.message}: {res.steps} steps ({res.accepted_steps} accepted), {res.seconds:.1f} s, "
         f"energy {res.energy_before:.6g} → {res.energy_after:.6g}"
     )
-    out = Path(args.out)
     if res.n_split:
-        src_out = out.with_name(out.stem + ".source" + out.suffix)
-        write_mesh(src_out, res.mesh.points, res.mesh.tets)
-        write_mesh(out, res.points, res.mesh.tets)
+        assert src_out is not None
+        outs.stage(src_out, lambda tmp: write_mesh(tmp, res.mesh.points, res.mesh.tets))
+        outs.stage(out, lambda tmp: write_mesh(tmp, res.points, res.mesh.tets))
+    else:
+        outs.stage(out, lambda tmp: write_mesh(tmp, res.points, raw.tets))  # the tets exactly as in SOURCE
+    outs.stage(csv_path, lambda tmp: write_text(tmp, history_csv(res.history)))
+    if args.json:
+        rep_json = result_report(res, before, after, {"start": start, "history_csv": str(csv_path)})
+        outs.stage(args.json, lambda tmp: write_json(tmp, rep_json))
+    outs.commit()
+    if res.n_split:
         con.print(
             f"added {res.n_split} interior vertices to the {res.all_boundary_tets} all-boundary tets: "
             f"wrote the refined source mesh to {src_out}"
         )
-    else:
-        write_mesh(out, res.points, raw.tets)  # the tets exactly as in SOURCE
-    con.print(f"wrote {out}")
-    csv_path = Path(args.csv) if args.csv else out.with_name(out.stem + ".history.csv")
-    write_text(csv_path, history_csv(res.history))
-    con.print(f"wrote {csv_path}")
-    if args.json:
-        write_json(args.json, result_report(res, before, after, {"start": start, "history_csv": str(csv_path)}))
-        con.print(f"wrote {args.json}")
+    for p in [out, csv_path] + ([args.json] if args.json else []):
+        con.print(f"wrote {p}")
     return 0 if res.untangled else 1
 
 
@@ -95,5 +115,17 @@ def register(sub):
     p.add_argument("--json", metavar="PATH", help="report with before/after measures")
     p.add_argument("--csv", metavar="PATH", help="history CSV (default: OUT's stem + .history.csv)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument(
+        "--fixed",
+        metavar="FILE",
+        help="vertex ids to hold fixed (ABCD _anchors.mat, .npy or a text list); every other vertex, "
+        "boundary included, moves",
+    )
+    p.add_argument(
+        "--fixed-base",
+        type=int,
+        choices=(0, 1),
+        help="number of the first vertex in --fixed: default 1 for .mat (ABCD), 0 for .npy and text",
+    )
     add_option_arguments(p, OptimizeOptions, "optimizer options")
     p.set_defaults(func=_cmd_optimize)

@@ -12,9 +12,17 @@ import sys
 from . import _cli_domains, _cli_measure, _cli_optimize, _cli_run
 from ._jaxsetup import configure_jax
 
+EXIT_CODES = (
+    "exit codes: 0 ok; 1 the result is not injective (optimize could not untangle); "
+    "2 bad input or an output that cannot be written (one line 'voldist: error: ...'); "
+    "130 interrupted (SIGINT or SIGTERM; no partial output is left)"
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="voldist", description="Volumetric distortion of maps between tet meshes.")
+    ap = argparse.ArgumentParser(
+        prog="voldist", description="Volumetric distortion of maps between tet meshes.", epilog=EXIT_CODES
+    )
     from .. import __version__
 
     ap.add_argument("--version", action="version", version=f"voldist_jax {__version__}")
@@ -26,23 +34,47 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     for register in (_cli_measure.register, _cli_domains.register, _cli_optimize.register, _cli_run.register):
         register(sub)
+    for p in sub.choices.values():
+        p.epilog = p.epilog or EXIT_CODES
     return ap
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    if isinstance(e, OSError) and e.filename and str(e.filename) not in text:
+        text = f"{e.filename}: {text}"
+    return text
+
+
 def main(argv=None) -> int:
+    """Run the CLI; returns the exit code (see :data:`EXIT_CODES`)."""
+    import signal
+
     ap = build_parser()
     args = ap.parse_args(argv)
-    configure_jax(compile_cache=False if args.no_compile_cache else None)
     from .._errors import VoldistError
 
+    old = None
     try:
+        old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        pass
+    try:
+        configure_jax(compile_cache=False if args.no_compile_cache else None)
         return int(args.func(args) or 0)
-    except (VoldistError, FileNotFoundError) as e:
-        print(f"voldist: error: {e}", file=sys.stderr)
+    except (VoldistError, OSError, MemoryError) as e:  # OSError: missing input, unwritable output, full disk
+        print(f"voldist: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("voldist: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":

@@ -7,7 +7,9 @@ Writers are atomic (a temporary file in the target folder, then ``os.replace``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import os
 import tempfile
 import warnings
@@ -19,6 +21,8 @@ from .._errors import MapError, MeshFormatError, first_indices
 from ..core._mesh import TetMesh
 
 MESHIO_TET_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".node", ".ele", ".ply")
+WRITE_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".t")  # formats write_mesh writes tets to
+SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
 
 @dataclasses.dataclass
@@ -40,6 +44,8 @@ def _read_t(path: Path) -> RawMesh:
             try:
                 if kw == "vertex":
                     ids.append(int(s[1]))
+                    if abs(ids[-1]) >= 2**62:
+                        raise ValueError("vertex id out of range")
                     xyz.append([float(v) for v in s[2:5]])
                     attrs.append([float(v.strip("{}")) for v in s[5:] if v.strip("{}")])
                     if len(xyz[-1]) != 3:
@@ -48,6 +54,8 @@ def _read_t(path: Path) -> RawMesh:
                     row = [int(v) for v in s[2:6]]
                     if len(row) != 4:
                         raise ValueError("needs 4 vertex ids")
+                    if any(abs(v) >= 2**62 for v in row):
+                        raise ValueError("vertex id out of range")
                     tet_rows.append(row)
                 else:
                     raise ValueError(f"unknown keyword {s[0]!r}")
@@ -85,7 +93,10 @@ def _read_mat(path: Path) -> RawMesh:
 
     d = scipy.io.loadmat(str(path))
     if "V" in d and "T" in d:
-        t = np.asarray(d["T"]).astype(np.int64)
+        t_raw = np.asarray(d["T"], dtype=np.float64)
+        if not np.isfinite(t_raw).all() or (t_raw != np.round(t_raw)).any() or np.abs(t_raw).max(initial=0) > 2**62:
+            raise MeshFormatError(f"{path}: ABCD 'T' must hold integer vertex ids")
+        t = t_raw.astype(np.int64)
         if t.size and t.min() < 1:
             raise MeshFormatError(f"{path}: ABCD 'T' must be 1-based, found min index {t.min()}")
         return RawMesh(np.asarray(d["V"], dtype=np.float64), t - 1, {}, str(path))
@@ -98,13 +109,23 @@ def _read_mat(path: Path) -> RawMesh:
 def _read_meshio(path: Path) -> RawMesh:
     import meshio
 
+    said = io.StringIO()  # meshio prints its reasons (stdout) and an error (stderr), then calls sys.exit(1)
     try:
-        m = meshio.read(str(path))
-    except Exception as e:  # meshio raises many types; report the file and the cause
-        raise MeshFormatError(f"{path}: meshio could not read it ({type(e).__name__}: {e})") from None
+        with warnings.catch_warnings(), contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            warnings.simplefilter("ignore")
+            m = meshio.read(str(path))
+    except (Exception, SystemExit) as e:
+        first = (said.getvalue().strip().splitlines() or ["not a readable mesh file"])[0]
+        cause = first if isinstance(e, SystemExit) else f"{type(e).__name__}: {e}"
+        raise MeshFormatError(f"{path}: meshio could not read it ({' '.join(cause.split())})") from None
     blocks = [c for c in m.cells if c.type == "tetra"]
     if not blocks:
-        raise MeshFormatError(f"{path}: no 'tetra' cells (found {[c.type for c in m.cells]})")
+        types = sorted({c.type for c in m.cells})
+        if types and set(types) <= {"triangle"}:
+            raise MeshFormatError(
+                f"{path} is a triangle surface, not a tet mesh; tetrahedralize it with `voldist mesh surface`"
+            )
+        raise MeshFormatError(f"{path}: no 'tetra' cells (found {types})")
     tets = np.concatenate([c.data for c in blocks]).astype(np.int64)
     pdata = {k: np.asarray(v) for k, v in m.point_data.items() if np.asarray(v).shape[:1] == (len(m.points),)}
     pts = np.asarray(m.points, dtype=np.float64)
@@ -118,12 +139,29 @@ def read_raw(path) -> RawMesh:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"mesh file not found: {p}")
+    if p.is_dir():
+        raise MeshFormatError(f"{p} is a directory, not a mesh file")
     ext = p.suffix.lower()
-    if ext == ".t":
-        return _read_t(p)
-    if ext == ".mat":
-        return _read_mat(p)
-    return _read_meshio(p)
+    reader = {".t": _read_t, ".mat": _read_mat}.get(ext, _read_meshio)
+    try:
+        raw = reader(p)
+    except MeshFormatError:
+        raise
+    except (Exception, SystemExit) as e:  # scipy.io, numpy overflow, decoding errors, sys.exit in a reader
+        raise MeshFormatError(f"{p}: cannot read it as a {ext or 'mesh'} file ({type(e).__name__}: {e})") from None
+    return _checked_raw(raw)
+
+
+def _checked_raw(raw: RawMesh) -> RawMesh:
+    """Shapes and index ranges a reader must deliver (so that a corrupt file is a format error, not a crash)."""
+    pts = np.asarray(raw.points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise MeshFormatError(f"{raw.path}: points must be (n, 3), got shape {pts.shape}")
+    if raw.tets is not None:
+        t = np.asarray(raw.tets)
+        if t.ndim != 2 or t.shape[1] != 4:
+            raise MeshFormatError(f"{raw.path}: tets must be (m, 4), got shape {t.shape}")
+    return raw
 
 
 def read_mesh(path, name: str | None = None, **kwargs) -> TetMesh:
@@ -163,12 +201,28 @@ def read_pair(source, target) -> tuple[TetMesh, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------- writing
-def atomic_path(path, write_fn):
-    """Call ``write_fn(tmp_path)`` then move the result onto ``path`` (same folder, same suffix)."""
+def _umask() -> int:
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def temp_beside(path) -> str:
+    """A new empty temporary file in ``path``'s folder with its suffix, mode ``0o666 & ~umask`` (not mkstemp's 0600)."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())
+    return tmp
+
+
+def atomic_path(path, write_fn):
+    """Call ``write_fn(tmp_path)`` then move the result onto ``path`` (same folder, same suffix).
+
+    The file's mode follows the umask, as ``open`` would give it."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_beside(p)
     try:
         write_fn(tmp)
         os.replace(tmp, p)
@@ -216,6 +270,9 @@ def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: di
         if v.shape[0] != len(tets):
             raise MapError(f"cell field {k!r} has {v.shape[0]} rows, mesh has {len(tets)} tets")
     ext = Path(path).suffix.lower()
+    if ext not in WRITE_EXTS:
+        known = ", ".join(WRITE_EXTS)
+        raise MeshFormatError(f"{path}: no tet-mesh writer for {ext or 'no extension'!r}; known: {known}")
     if ext == ".t":
         return atomic_path(path, lambda tmp: _write_t(tmp, points, tets, pdata))
     import meshio
@@ -250,3 +307,50 @@ def fields_for_vtu(fields: dict) -> tuple[dict, dict]:
         else:
             tgt[base] = v.astype(np.float64)
     return pdata, cdata
+
+
+def read_vertex_ids(path, base: int | None = None, n_vertices: int | None = None) -> np.ndarray:
+    """Vertex ids from an ABCD ``_anchors.mat`` (its one variable), a ``.npy`` or a text list.
+
+    ``base``: the number of the first vertex, 0 or 1 (default: 1 for ``.mat``, as in ABCD; 0
+    otherwise). Returns sorted unique 0-based ids; out of range ids are an error naming them.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"vertex id file not found: {p}")
+    ext = p.suffix.lower()
+    if base is None:
+        base = 1 if ext == ".mat" else 0
+    if base not in (0, 1):
+        raise MeshFormatError(f"vertex id base must be 0 or 1, got {base!r}")
+    try:
+        if ext == ".mat":
+            import scipy.io
+
+            d = {k: v for k, v in scipy.io.loadmat(str(p)).items() if not k.startswith("__")}
+            if len(d) != 1:
+                raise MeshFormatError(f"{p}: expected one variable of vertex ids, found {sorted(d)}")
+            a = np.asarray(next(iter(d.values())))
+        elif ext == ".npy":
+            a = np.load(p, allow_pickle=False)
+        else:
+            words = " ".join(ln.split("#", 1)[0] for ln in p.read_text().splitlines()).replace(",", " ").split()
+            a = np.array([float(w) for w in words])
+        a = np.asarray(a, dtype=np.float64).ravel()
+    except MeshFormatError:
+        raise
+    except (Exception, SystemExit) as e:
+        raise MeshFormatError(f"{p}: cannot read vertex ids ({type(e).__name__}: {e})") from None
+    if a.size == 0:
+        raise MeshFormatError(f"{p}: holds no vertex ids")
+    if not np.isfinite(a).all() or (a != np.round(a)).any():
+        raise MeshFormatError(f"{p}: vertex ids must be integers")
+    ids = a.astype(np.int64) - base
+    hi = n_vertices if n_vertices is not None else np.iinfo(np.int64).max
+    bad = (ids < 0) | (ids >= hi)
+    if bad.any():
+        raise MeshFormatError(
+            f"{p}: {int(bad.sum())} vertex ids out of range for base {base} and {n_vertices} vertices, "
+            f"first {(a[bad][:5]).astype(np.int64).tolist()}"
+        )
+    return np.unique(ids)

@@ -4,13 +4,17 @@ distributions of K, C and σ1..σ3, and how K̄ and the inverted count behave as
 import dataclasses
 
 from voldist_jax.app import (
+    MAP_KINDS,
     DomainConfig,
     MapConfig,
     curves,
     distribution_plots,
+    is_int,
     make_domain,
     make_map,
     measure_cfg,
+    need,
+    one_of,
     robust_stats,
     write_fields_vtu,
 )
@@ -21,6 +25,18 @@ class Params:
     n: list = dataclasses.field(default_factory=lambda: [4, 8, 16])
     maps: list = dataclasses.field(default_factory=lambda: ["cube-ball", "cube-cylinder"])
     split: int = 6
+
+    def __post_init__(self):
+        need(
+            isinstance(self.n, list) and self.n and all(is_int(v) and v >= 1 for v in self.n),
+            "n",
+            "a non-empty list of integers >= 1",
+            self.n,
+        )
+        need(isinstance(self.maps, list) and bool(self.maps), "maps", "a non-empty list", self.maps)
+        for m in self.maps:
+            one_of(m, "maps", MAP_KINDS)
+        one_of(self.split, "split", (5, 6))
 
 
 def run_point(cfg, ctx):

@@ -7,9 +7,12 @@ from voldist_jax.app import (
     MapConfig,
     cross_section,
     curves,
+    is_number,
     make_domain,
     make_map,
     measure_cfg,
+    need,
+    one_of,
     robust_stats,
     write_fields_vtu,
 )
@@ -19,6 +22,15 @@ from voldist_jax.app import (
 class Params:
     a: list = dataclasses.field(default_factory=lambda: [0.5, 1.0, 2.0])
     section_axis: str = "x"  # the plane x = median(x) is the paper's yz section
+
+    def __post_init__(self):
+        need(
+            isinstance(self.a, list) and self.a and all(is_number(v) and v > 0 for v in self.a),
+            "a",
+            "a non-empty list of finite numbers > 0",
+            self.a,
+        )
+        one_of(self.section_axis, "section_axis", ("x", "y", "z"))
 
 
 def run_point(cfg, ctx):

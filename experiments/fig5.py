@@ -5,7 +5,17 @@ import dataclasses
 
 import numpy as np
 
-from voldist_jax.app import curves, make_domain, make_map, measure_cfg, robust_stats, write_text
+from voldist_jax.app import (
+    curves,
+    is_int,
+    is_number,
+    make_domain,
+    make_map,
+    measure_cfg,
+    need,
+    robust_stats,
+    write_text,
+)
 
 
 @dataclasses.dataclass
@@ -14,6 +24,23 @@ class Params:
     fixed_frequency: int = 10
     frequencies: list = dataclasses.field(default_factory=lambda: [2, 4, 6, 8, 10, 12, 14])
     fixed_amplitude: float = 0.1
+
+    def __post_init__(self):
+        for key in ("amplitudes", "frequencies"):
+            v = getattr(self, key)
+            need(isinstance(v, list) and all(is_number(x) and x >= 0 for x in v), key, "a list of numbers >= 0", v)
+        need(
+            is_int(self.fixed_frequency) and self.fixed_frequency >= 0,
+            "fixed_frequency",
+            "an integer >= 0",
+            self.fixed_frequency,
+        )
+        need(
+            is_number(self.fixed_amplitude) and self.fixed_amplitude >= 0,
+            "fixed_amplitude",
+            "finite and >= 0",
+            self.fixed_amplitude,
+        )
 
 
 def points(cfg):

@@ -9,10 +9,12 @@ import numpy as np
 
 from voldist_jax.app import (
     DomainConfig,
+    is_number,
     make_domain,
     make_map,
     matrix_plot,
     measure_cfg,
+    need,
     normalize_to_unit_sphere,
     optimize_cfg,
     robust_stats,
@@ -33,6 +35,15 @@ class Params:
     )
     edge_length: float = 0.04
     optimize: bool = True
+
+    def __post_init__(self):
+        ok = (
+            isinstance(self.shapes, dict)
+            and self.shapes
+            and all(isinstance(k, str) and isinstance(v, str) for k, v in self.shapes.items())
+        )
+        need(ok, "shapes", "a non-empty mapping name → surface file", self.shapes)
+        need(is_number(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
 
 
 def points(cfg):

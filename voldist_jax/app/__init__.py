@@ -6,8 +6,13 @@ The only layer that prints. Experiments (``experiments/*.py``, installed as
 
 from ..geometry._io import write_text as write_text
 from ._cli_optimize import history_csv as history_csv
+from ._config import MAP_KINDS as MAP_KINDS
 from ._config import DomainConfig as DomainConfig
 from ._config import MapConfig as MapConfig
+from ._config import is_int as is_int
+from ._config import is_number as is_number
+from ._config import need as need
+from ._config import one_of as one_of
 from ._pipeline import make_domain as make_domain
 from ._pipeline import make_map as make_map
 from ._pipeline import measure_cfg as measure_cfg

@@ -11,6 +11,7 @@ import copy
 import dataclasses
 import difflib
 import itertools
+import math
 import os
 import typing
 from pathlib import Path
@@ -19,6 +20,32 @@ import yaml
 
 from .._errors import ConfigError, VoldistError
 from ..optim._options import OptimizeOptions
+
+DOMAIN_KINDS = ("wave", "cube", "surface", "tets")
+MAP_KINDS = ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity")
+
+
+def is_number(v) -> bool:
+    """A finite int or float (not a bool)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def is_int(v) -> bool:
+    """An int (not a bool)."""
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+_num = is_number
+
+
+def need(ok: bool, key: str, must: str, value) -> None:
+    """Raise ``ConfigError('key: must be ..., got value')`` unless ``ok`` (the sections' checks)."""
+    if not ok:
+        raise ConfigError(f"{key}: must be {must}, got {value!r}")
+
+
+def one_of(value, key: str, choices) -> None:
+    need(value in choices, key, f"one of {list(choices)}", value)
 
 
 @dataclasses.dataclass
@@ -35,6 +62,23 @@ class DomainConfig:
     split: int = 6
     path: str | None = None
 
+    def __post_init__(self):
+        one_of(self.kind, "kind", DOMAIN_KINDS)
+        need(
+            isinstance(self.amplitude, list) and all(map(_num, self.amplitude)), "amplitude", "numbers", self.amplitude
+        )
+        need(
+            isinstance(self.frequency, list) and all(map(_num, self.frequency)), "frequency", "numbers", self.frequency
+        )
+        if self.kind == "wave":
+            need(len(self.amplitude) == len(self.frequency) > 0, "amplitude", "as many as frequency", self.amplitude)
+        need(isinstance(self.resolution, int) and 0 <= self.resolution <= 8, "resolution", "in [0, 8]", self.resolution)
+        need(_num(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
+        need(isinstance(self.n, int) and self.n >= 1, "n", "an integer >= 1", self.n)
+        one_of(self.split, "split", (5, 6))
+        if self.kind in ("surface", "tets"):
+            need(isinstance(self.path, str) and self.path != "", "path", f"a file (domain.kind={self.kind})", self.path)
+
 
 @dataclasses.dataclass
 class MapConfig:
@@ -46,12 +90,28 @@ class MapConfig:
     radius: float = 1.0
     axis: str = "z"
 
+    def __post_init__(self):
+        one_of(self.kind, "kind", MAP_KINDS)
+        need(_num(self.a) and self.a > 0, "a", "finite and > 0", self.a)
+        need(_num(self.radius) and self.radius > 0, "radius", "finite and > 0", self.radius)
+        one_of(self.axis, "axis", ("x", "y", "z"))
+        c = self.center
+        ok = c in ("origin", "bbox", "centroid") or (isinstance(c, list) and len(c) == 3 and all(map(_num, c)))
+        need(ok, "center", "origin, bbox, centroid or [x, y, z]", c)
+
 
 @dataclasses.dataclass
 class MeasureConfig:
     weights: str = "volume"
     sigma: str = "exact"
     directions: int = 64
+
+    def __post_init__(self):
+        one_of(self.weights, "weights", ("volume", "uniform"))
+        one_of(self.sigma, "sigma", ("exact", "sampled"))
+        need(
+            isinstance(self.directions, int) and self.directions >= 3, "directions", "an integer >= 3", self.directions
+        )
 
 
 @dataclasses.dataclass
@@ -67,15 +127,36 @@ class Config:
     params: typing.Any = None
     sweep: dict = dataclasses.field(default_factory=dict)
 
+    def __post_init__(self):
+        n = self.name
+        ok = isinstance(n, str) and n not in ("", ".", "..") and not any(ch in n for ch in "/\\\0:")
+        need(ok, "name", "a plain folder name (no path separators, not . or ..)", n)
 
-CHOICES = {
-    "domain.kind": ("wave", "cube", "surface", "tets"),
-    "map.kind": ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity"),
-    "measure.weights": ("volume", "uniform"),
-    "measure.sigma": ("exact", "sampled"),
-    "map.axis": ("x", "y", "z"),
-    "domain.split": (5, 6),
-}
+
+class _StrictLoader(yaml.SafeLoader):
+    """YAML's safe loader, but a key given twice in one mapping is an error (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                raise ConfigError(
+                    f"duplicate key {key!r} at line {key_node.start_mark.line + 1} (first at line {seen[key]})"
+                )
+            seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep=deep)
+
+
+def safe_load(text: str, where: str):
+    """Parse YAML text strictly; any syntax error or duplicate key is a :class:`ConfigError` naming ``where``."""
+    try:
+        return yaml.load(text, Loader=_StrictLoader)  # a SafeLoader subclass
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    except (yaml.YAMLError, ValueError, TypeError, RecursionError) as e:
+        msg = " ".join(str(e).split())
+        raise ConfigError(f"{where}: not valid YAML ({msg})") from None
 
 
 def _unknown(key, valid, where):
@@ -139,20 +220,20 @@ def build(cls, data, where: str = ""):
             kwargs[name] = _coerce(data[name], hints[name], f"{where}{name}")
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"missing required key {where}{name!r}")
+    return construct(cls, kwargs, where)
+
+
+def construct(cls, kwargs: dict, where: str = ""):
+    """``cls(**kwargs)``; any error of its checks (``__post_init__``) becomes a :class:`ConfigError` naming the key."""
     try:
-        obj = cls(**kwargs)
-    except VoldistError as e:  # the options' own checks (OptimizeOptions)
+        return cls(**kwargs)
+    except (VoldistError, ValueError, TypeError) as e:  # the sections' own checks, and experiments' Params
         raise ConfigError(f"{where}{e}") from None
-    for key, allowed in CHOICES.items():
-        sect, _, leaf = key.partition(".")
-        if where == f"{sect}." and leaf in fields and getattr(obj, leaf) not in allowed:
-            raise ConfigError(f"{key}: must be one of {list(allowed)}, got {getattr(obj, leaf)!r}")
-    return obj
 
 
 def parse_value(text: str):
     """A ``--set`` value: YAML scalar/list syntax (``0.5``, ``true``, ``[1, 2]``, ``lbfgs``)."""
-    return yaml.safe_load(text)
+    return safe_load(text, f"--set value {text!r}")
 
 
 def apply_override(raw: dict, dotted: str, value):
@@ -170,10 +251,15 @@ def apply_override(raw: dict, dotted: str, value):
 
 def load_raw(path) -> dict:
     p = Path(path)
-    if not p.exists():
+    if not p.is_file():
         raise FileNotFoundError(f"config not found: {p}")
-    with open(p) as fh:
-        raw = yaml.safe_load(fh) or {}
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (UTF-8) YAML file") from None
+    if "\0" in text:
+        raise ConfigError(f"{p}: not a text YAML file (it holds NUL bytes)")
+    raw = safe_load(text, str(p)) or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: the top level must be a mapping, got {type(raw).__name__}")
     return raw
@@ -196,11 +282,13 @@ def resolve(raw: dict, params_cls=None, overrides=()) -> Config:
         if not isinstance(values, list) or not values:
             raise ConfigError(f"sweep.{key}: expected a non-empty list of values, got {values!r}")
         section, _, leaf = key.partition(".")
-        test = copy.deepcopy(raw)
-        apply_override(test, key, values[0])
-        build(Config, {k: v for k, v in test.items() if k != "params"} | {"params": None})
-        if section == "params" and params_cls is not None:
-            build(params_cls, test.get("params"), "params.")
+        for value in values:
+            test = copy.deepcopy(raw)
+            test.pop("sweep", None)
+            apply_override(test, key, value)
+            build(Config, {k: v for k, v in test.items() if k != "params"} | {"params": None})
+            if section == "params" and params_cls is not None:
+                build(params_cls, test.get("params"), "params.")
     return cfg
 
 
@@ -220,11 +308,16 @@ def with_point(cfg: Config, point: dict) -> Config:
     return c
 
 
-def _replace_at(obj, parts: list, value):
-    """``obj`` with the dotted attribute ``parts`` set to ``value`` (frozen sections are rebuilt)."""
+def _replace_at(obj, parts: list, value, where: str = ""):
+    """``obj`` with the dotted attribute ``parts`` set to ``value``; every section is rebuilt (and checked)."""
     if len(parts) == 1:
-        return dataclasses.replace(obj, **{parts[0]: value})
-    return dataclasses.replace(obj, **{parts[0]: _replace_at(getattr(obj, parts[0]), parts[1:], value)})
+        return construct(type(obj), {**_fields(obj), parts[0]: value}, where)
+    inner = _replace_at(getattr(obj, parts[0]), parts[1:], value, f"{where}{parts[0]}.")
+    return construct(type(obj), {**_fields(obj), parts[0]: inner}, where)
+
+
+def _fields(obj) -> dict:
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}
 
 
 def to_dict(cfg: Config) -> dict:

@@ -84,7 +84,19 @@ def load_config(path, overrides=()) -> tuple[Config, Any]:
         if ov.startswith("experiment="):
             raw["experiment"] = ov.split("=", 1)[1]
     mod = load_experiment(str(raw["experiment"]))
-    return resolve(raw, getattr(mod, "Params", None), overrides), mod
+    cfg = resolve(raw, getattr(mod, "Params", None), overrides)
+    for point in run_points(cfg, mod):
+        with_point(cfg, point)  # every run point passes the checks `run` meets
+    return cfg, mod
+
+
+def run_points(cfg: Config, mod) -> list[dict]:
+    """The experiment's run points (its ``points(cfg)``, else the config's sweep)."""
+    try:
+        pts = mod.points(cfg) if hasattr(mod, "points") else sweep_points(cfg)
+    except (ValueError, TypeError, KeyError) as e:
+        raise ConfigError(f"{cfg.experiment}: cannot make the run points ({type(e).__name__}: {e})") from None
+    return pts
 
 
 def point_key(cfg: Config) -> str:
@@ -97,22 +109,61 @@ def point_key(cfg: Config) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+INCOMPLETE = ".incomplete"  # in a run folder until its metrics.json is written
+
+
+def incomplete_runs(root: Path) -> list[Path]:
+    """Run folders under ``root`` (one config's) that never finished: they still hold the marker."""
+    if not root.is_dir():
+        return []
+    return sorted(p.parent for p in root.glob(f"*/{INCOMPLETE}") if p.parent.name != "points")
+
+
 def run_experiment(config_path, overrides=(), out=None, progress: bool = True, quick: bool = False) -> Path:
-    """Run a config; return the run folder."""
+    """Run a config; return the run folder.
+
+    The folder holds ``.incomplete`` until ``metrics.json`` is written; if the run fails or is
+    interrupted, the run folder and the point folders it created (without their metrics) are removed.
+    """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ._jaxsetup import configure_jax
+    from ._paths import check_folder, make_folders
 
     configure_jax()
     cfg, mod = load_config(config_path, overrides)
     con = Console(stderr=True, quiet=not progress)
     root = Path(out or "runs") / cfg.name
+    check_folder(root, "run folder")
+    for old in incomplete_runs(root):
+        con.print(f"[yellow]note:[/yellow] incomplete earlier run of {cfg.name}: {old} (no metrics.json)")
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
     run_dir = root / stamp
-    run_dir.mkdir(parents=True, exist_ok=False)
+    created = make_folders(run_dir.parent)
+    run_dir.mkdir(exist_ok=False)
+    (run_dir / INCOMPLETE).write_text("this run did not finish: no metrics.json\n")
+    new_points: list[Path] = []
+    try:
+        _run_points(cfg, mod, root, run_dir, con, progress, quick, new_points)
+    except BaseException:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        for pdir in new_points:
+            if not (pdir / "metrics.json").exists():
+                shutil.rmtree(pdir, ignore_errors=True)
+        for d in [root / "points", *reversed(created)]:
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
+        raise
+    (run_dir / INCOMPLETE).unlink()
+    con.print(f"wrote {run_dir}")
+    return run_dir
+
+
+def _run_points(cfg, mod, root: Path, run_dir: Path, con, progress: bool, quick: bool, new_points: list) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     write_text(run_dir / "config.yaml", yaml.safe_dump(_clean(to_dict(cfg)), sort_keys=False))
-    points = mod.points(cfg) if hasattr(mod, "points") else sweep_points(cfg)
+    points = run_points(cfg, mod)
     results = []
     con.print(f"[bold]{cfg.name}[/bold] ({cfg.experiment}): {len(points)} point(s) → {run_dir}")
     with Progress(
@@ -134,6 +185,8 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
                 metrics = json.loads(done.read_text())
                 con.print(f"  {label}: cached ({pdir})")
             else:
+                if not pdir.exists():
+                    new_points.append(pdir)
                 pdir.mkdir(parents=True, exist_ok=True)
                 bar.update(task, description=f"{cfg.name}: {label}")
                 metrics = mod.run_point(pcfg, Context(run_dir, pdir, con.print, quick))
@@ -160,8 +213,6 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
         },
     )
     print_headline(cfg.name, headline)
-    con.print(f"wrote {run_dir}")
-    return run_dir
 
 
 def print_headline(name: str, headline: dict, console=None) -> None:

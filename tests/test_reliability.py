@@ -260,3 +260,47 @@ def test_free_boundary_untangle_with_fixed_corners(tmp_path, capsys):
     assert int((vj.signed_volumes(out, m.tets) <= 0).sum()) == 0
     np.testing.assert_array_equal(out[corners], y[corners])
     assert np.abs(out[m.boundary_vertices] - y[m.boundary_vertices]).max() > 1e-3  # the boundary moved
+
+
+# --------------------------------------------------------------------------- 5: run folders
+def test_failed_run_leaves_no_folder_and_incomplete_runs_are_reported(tmp_path, monkeypatch, capsys):
+    import voldist_jax.experiments.optimize as exp
+    from voldist_jax.app._runner import INCOMPLETE, incomplete_runs, run_experiment
+
+    def fail(cfg, ctx):
+        (ctx.point_dir / "half.vtu").write_text("partial")
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(exp, "run_point", fail)
+    cfg = REPO / "configs" / "optimize.yaml"
+    sets = ["domain.kind=cube", "domain.n=2", "map.kind=cube-ball"]
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        run_experiment(cfg, sets, out=tmp_path / "runs", progress=False)
+    assert not (tmp_path / "runs").exists()  # nothing it created is left, not even empty folders
+    old = tmp_path / "runs" / "optimize" / "20200101-000000-000000"
+    old.mkdir(parents=True)
+    (old / INCOMPLETE).write_text("")
+    assert incomplete_runs(tmp_path / "runs" / "optimize") == [old]
+    with pytest.raises(RuntimeError):
+        run_experiment(cfg, sets, out=tmp_path / "runs", progress=True)
+    assert "incomplete earlier run of optimize" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "runs" / "optimize").iterdir()) == [old.name]
+
+
+def test_run_out_under_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "f").write_text("x")
+    assert main(["run", str(REPO / "configs" / "fig1.yaml"), "--out", str(tmp_path / "f" / "runs")]) == 2
+    assert "is a file, not a folder" in _err_line(capsys)
+
+
+# --------------------------------------------------------------------------- 7: the shipped main-job mesh
+def test_default_wave_is_the_shipped_mesh():
+    from importlib.resources import files
+
+    from voldist_jax.geometry._domains import wave_mesh
+
+    m = wave_mesh([(0.1, 10)], edge_length=0.08, resolution=4)
+    with files("voldist_jax").joinpath("data/default_wave.npz").open("rb") as fh, np.load(fh) as z:
+        np.testing.assert_array_equal(m.points, z["points"])
+        np.testing.assert_array_equal(m.tets, z["tets"])
+    assert "shipped" in m.name and m.n_tets == 11689

@@ -8,7 +8,9 @@ renames them only once every one of them was written.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -111,8 +113,9 @@ class OutputSet:
                 tmp = temp_beside(o)
                 temps.append((tmp, o))
                 fn(tmp)
-            for tmp, o in temps:
-                os.replace(tmp, o)
+            with _signals_held():  # SIGINT/SIGTERM wait until every rename is done: no half-published set
+                for tmp, o in temps:
+                    os.replace(tmp, o)
         except BaseException as e:
             for tmp, _ in temps:
                 if os.path.exists(tmp):
@@ -126,6 +129,21 @@ class OutputSet:
                 raise VoldistError(f"cannot write {e.filename or 'an output'}: {e.strerror or e}") from None
             raise
         return [o for o, _ in self._staged]
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Block SIGINT and SIGTERM (delivered on exit) where the platform allows it."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    except (AttributeError, ValueError, OSError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def make_folders(folder: Path) -> list[Path]:

@@ -211,8 +211,40 @@ def wave_mesh(
     """The volume D_{A,ω} enclosed by :func:`wave_surface` (Eq. 25/29), tetrahedralized and cached.
 
     ``edge_length`` is pytetwild's target edge length as a fraction of the bounding-box diagonal.
+    pytetwild is not deterministic; for the main job's parameters (:data:`BUILTIN_WAVE`: A=0.1,
+    ω=10, resolution 4, edge length 0.08, r0=1, the default pole cap, no other pytetwild options)
+    the mesh shipped with the package (``voldist_jax/data/default_wave.npz``) is returned instead,
+    so that job is reproducible. ``builtin=False`` always runs pytetwild.
     """
     pairs = _normalize_waves(waves)
+    if tetwild_kwargs.pop("builtin", True) and not (set(tetwild_kwargs) - {"cache"}):
+        shipped = builtin_wave(pairs, edge_length, resolution, r0, pole_cap)
+        if shipped is not None:
+            return shipped
     surf = wave_surface(pairs, resolution=resolution, r0=r0, pole_cap=pole_cap)
     label = "+".join(f"A{a:g}w{w:g}" for a, w in pairs) or "sphere"
     return tetrahedralize(surf, edge_length=edge_length, name=f"wave_{label}", **tetwild_kwargs)
+
+
+BUILTIN_WAVE: dict = {
+    "waves": [(0.1, 10.0)],
+    "edge_length": 0.08,
+    "resolution": 4,
+    "r0": 1.0,
+    "pole_cap": DEFAULT_POLE_CAP,
+}
+
+
+def builtin_wave(pairs, edge_length, resolution, r0, pole_cap) -> TetMesh | None:
+    """The shipped tet mesh of the main job's wave domain if the parameters are exactly its own, else None."""
+    b = BUILTIN_WAVE
+    given = (float(edge_length), float(r0), float(pole_cap))
+    want = (b["edge_length"], b["r0"], b["pole_cap"])
+    same = [tuple(map(float, p)) for p in pairs] == b["waves"] and resolution == b["resolution"]
+    same = same and bool(np.allclose(given, want, rtol=1e-12, atol=0))
+    if not same:
+        return None
+    from importlib.resources import files
+
+    with files("voldist_jax").joinpath("data/default_wave.npz").open("rb") as fh, np.load(fh) as z:
+        return TetMesh(z["points"], z["tets"].astype(np.int64), name="wave_A0.1w10 (shipped)")

@@ -66,6 +66,9 @@ def run_case(label, stem, anchors, max_steps, level):
 
 
 def main(argv=None) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the measures in float64, like the optimizer
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-steps", type=int, default=100)
     ap.add_argument("--level", default="both", choices=("vertex", "tet", "both"))

@@ -304,3 +304,22 @@ def test_default_wave_is_the_shipped_mesh():
         np.testing.assert_array_equal(m.points, z["points"])
         np.testing.assert_array_equal(m.tets, z["tets"])
     assert "shipped" in m.name and m.n_tets == 11689
+
+
+def test_sigterm_is_an_interrupt_with_no_output(tmp_path, monkeypatch, capsys):
+    import signal
+    import time
+
+    import voldist_jax.geometry._domains as dom
+
+    def killed(*a, **k):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises KeyboardInterrupt here
+        pytest.fail("SIGTERM did not interrupt")
+
+    monkeypatch.setattr(dom, "cube_mesh", killed)
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["mesh", "cube", "--n", "2", "--out", str(tmp_path / "c.vtu")]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) == before  # restored

@@ -54,6 +54,8 @@ OPT_REFUSALS = [
     ("s.vtu", ["--out", "o.vtu", "--json", "file/r.json"], "file is a file, not a folder"),
     ("s.vtu", ["--out", "o.vtu", "--json", "o.vtu"], "give different paths"),
     ("s.vtu", ["--out", "o.vtu", "--fixed-base", "1"], "--fixed-base needs --fixed"),
+    ("s.vtu", ["--out", "o.vtu", "--fixed", "file", "--boundary", "sphere"], "not sphere"),
+    ("s.vtu", ["--out", "o.vtu", "--fixed", "nofile.txt"], "vertex id file not found"),
 ]
 
 

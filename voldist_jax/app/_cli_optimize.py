@@ -56,6 +56,8 @@ def _cmd_optimize(args) -> int:
     opts = options_from_args(OptimizeOptions, args)
     if args.fixed_base is not None and args.fixed is None:
         raise VoldistError("--fixed-base needs --fixed FILE")
+    if args.fixed is not None and opts.boundary == "sphere":
+        raise VoldistError("--fixed goes with --boundary fixed or free, not sphere")
     outs, out, src_out, csv_path = _plan_outputs(args, opts)
     con = Console()
     raw = read_raw(args.source)

@@ -48,7 +48,7 @@ def optimize_map(
     fixed=None,
     **kwargs,
 ) -> OptimizeResult:
-    """Minimize ``options.energy`` over the interior vertices of the map ``source → init``.
+    """Minimize ``options.energy`` over the movable vertices (by default the interior ones) of ``source → init``.
 
     Options are an :class:`OptimizeOptions`, or its fields as keywords (``lam=2.0``), which
     replace those of ``options``. ``energy``: a name from :data:`voldist_jax.ENERGIES`; default

@@ -1,6 +1,6 @@
 """The optimizer's objective, in optimistix's ``fn(y, args)`` form, and its variables.
 
-:class:`MapParam` turns the optimization variables (interior rows, and boundary rows on a sphere)
+:class:`MapParam` turns the optimization variables (movable rows, and boundary rows on a sphere)
 into image points. :class:`Objective` holds only static choices (the energy's name and level);
 the mesh, the map parametrization, the energy's parameters and the masks travel in
 :class:`ObjectiveArgs`. A compiled step is therefore reused by every call on a mesh of the same
@@ -24,24 +24,25 @@ TRACES: collections.Counter = collections.Counter()  # how often each jitted pie
 
 
 class MapParam(eqx.Module):
-    """Full image points from the optimization variable: interior rows (and boundary rows on a sphere)."""
+    """Full image points from the optimization variable: the movable rows (``x["movable"]``: the interior
+    vertices, or every vertex but the fixed ones) and, on a sphere, the boundary rows (``x["boundary"]``)."""
 
     y0: jax.Array
-    free: jax.Array  # indices of the movable vertices (interior ones, or all but the fixed); the "interior" rows
+    free: jax.Array  # indices of the movable vertices (interior ones, or all but the fixed); the "movable" rows
     bnd: jax.Array  # indices of boundary vertices
     centre: jax.Array
     radius: jax.Array
     slide: bool = eqx.field(static=True)
 
     def __call__(self, x):
-        y = self.y0.at[self.free].set(x["interior"])
+        y = self.y0.at[self.free].set(x["movable"])
         if self.slide:
             u = x["boundary"]
             y = y.at[self.bnd].set(self.centre + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
         return y
 
     def variables(self):
-        x = {"interior": self.y0[self.free]}
+        x = {"movable": self.y0[self.free]}
         if self.slide:
             x["boundary"] = self.y0[self.bnd] - self.centre
         return x

@@ -228,8 +228,8 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
         return x, False, 0
     free, bnd = np.asarray(param.free), np.asarray(param.bnd)
     slide = boundary == "sphere"
-    interior = np.zeros(mesh.n_vertices, bool)  # the movable vertices (interior ones, or all but the fixed)
-    interior[free] = True
+    movable = np.zeros(mesh.n_vertices, bool)  # the interior vertices, or every vertex but the fixed ones
+    movable[free] = True
     slidable = np.zeros(mesh.n_vertices, bool)
     slidable[bnd] = slide
     sphere = (np.asarray(param.centre), float(param.radius))
@@ -237,11 +237,11 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
     def repair(xx):
         """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
         yl = np.array(param(xx))
-        yl, n = local_untangle(mesh, yl, interior, log=log)
+        yl, n = local_untangle(mesh, yl, movable, log=log)
         if n and slide:
-            yl, n = local_untangle(mesh, yl, interior, log=log, sphere=sphere, passes=10, slidable=slidable)
-            yl, n = local_untangle(mesh, yl, interior, log=log)
-        out = {"interior": jnp.asarray(yl[free])}
+            yl, n = local_untangle(mesh, yl, movable, log=log, sphere=sphere, passes=10, slidable=slidable)
+            yl, n = local_untangle(mesh, yl, movable, log=log)
+        out = {"movable": jnp.asarray(yl[free])}
         if slide:
             out["boundary"] = jnp.asarray(yl[bnd]) - param.centre
         return out, n
@@ -253,14 +253,14 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
         xi, n_left, k = untangle(
             rest,
             pfix,
-            {"interior": x["interior"]},
+            {"movable": x["movable"]},
             scale,
             max_outer=untangle_steps if rnd == 0 else 10,
             log=log,
             eps0=untangle_eps0,
         )
         it += k
-        x = {**x, "interior": xi["interior"]}
+        x = {**x, "movable": xi["movable"]}
         if n_left == 0:
             break
         x, n_left = repair(x)

@@ -32,7 +32,7 @@ CASES = [  # (label, stem, anchors file or None)
 ]
 
 
-def run_case(label, stem, anchors, max_steps, level):
+def run_case(label, stem, anchors, max_steps, level, untangle_steps=20, untangle_eps0=0.01):
     import voldist_jax as vj
     from voldist_jax.geometry._io import read_vertex_ids
 
@@ -41,7 +41,15 @@ def run_case(label, stem, anchors, max_steps, level):
     start = vj.measure(mesh, y0).summary
     t = time.perf_counter()
     res = vj.optimize_map(
-        mesh, y0, boundary="free", fixed=fixed, max_steps=max_steps, level=level, progress=lambda s: None
+        mesh,
+        y0,
+        boundary="free",
+        fixed=fixed,
+        max_steps=max_steps,
+        level=level,
+        untangle_steps=untangle_steps,
+        untangle_eps0=untangle_eps0,
+        progress=lambda s: None,
     )
     wall = time.perf_counter() - t
     after = vj.measure(res.mesh, res.points).summary
@@ -73,6 +81,10 @@ def main(argv=None) -> int:
     ap.add_argument("--max-steps", type=int, default=100)
     ap.add_argument("--level", default="both", choices=("vertex", "tet", "both"))
     ap.add_argument("--only", help="run the cases whose label contains this text")
+    ap.add_argument("--untangle-steps", type=int, default=20, help="outer Garanzha rounds (the option's default 20)")
+    ap.add_argument(
+        "--untangle-eps0", type=float, default=0.01, help="first ε (default 0.01; a badly tangled start needs ~10)"
+    )
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"ABCD data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
@@ -81,7 +93,7 @@ def main(argv=None) -> int:
     for label, stem, anchors in CASES:
         if args.only and args.only not in label:
             continue
-        r = run_case(label, stem, anchors, args.max_steps, args.level)
+        r = run_case(label, stem, anchors, args.max_steps, args.level, args.untangle_steps, args.untangle_eps0)
         rows.append(r)
         print(r, flush=True)
     keys = list(rows[0])

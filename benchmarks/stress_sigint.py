@@ -51,6 +51,13 @@ def check_folder(d: Path) -> str | None:
     return None
 
 
+def _default_signals():
+    """Default SIGINT/SIGTERM in the child: a shell starts background jobs with SIGINT ignored, and
+    an ignored disposition survives exec (Python then installs no KeyboardInterrupt handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=50)
@@ -75,7 +82,7 @@ def main(argv=None) -> int:
 
     t = time.perf_counter()
     d = fresh(999)
-    full = subprocess.run(exe + cmd, cwd=d, capture_output=True, text=True)
+    full = subprocess.run(exe + cmd, cwd=d, capture_output=True, text=True, preexec_fn=_default_signals)
     t_full = time.perf_counter() - t
     assert full.returncode in (0, 1), full.stderr
     assert check_folder(d) is None and (d / "o.vtu").exists()
@@ -86,11 +93,15 @@ def main(argv=None) -> int:
     for i in range(args.runs):
         d = fresh(i)
         delay = rng.uniform(0, max_delay)
-        p = subprocess.Popen(exe + cmd, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            exe + cmd, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, preexec_fn=_default_signals
+        )
+        sent = False
         try:
             p.wait(timeout=delay)
         except subprocess.TimeoutExpired:
             p.send_signal(sig)
+            sent = True
         try:
             _, err = p.communicate(timeout=120)
         except subprocess.TimeoutExpired:
@@ -99,14 +110,19 @@ def main(argv=None) -> int:
             bad.append((i, delay, "hung after the signal"))
             continue
         rc = p.returncode
-        counts[rc] = counts.get(rc, 0) + 1
-        problem = check_folder(d)
+        counts[(rc, sent)] = counts.get((rc, sent), 0) + 1
+        if sent and rc != 130 and rc in (0, 1):
+            problem_sig = "signal sent but the run finished normally"
+        else:
+            problem_sig = None
+        problem = check_folder(d) or problem_sig
         if rc not in (0, 1, 130):
             problem = f"exit {rc}: {err.strip().splitlines()[-1:] if err else ''}"
         if problem:
             bad.append((i, round(delay, 2), problem))
-        print(f"run {i:2d}: signal after {delay:5.2f} s → exit {rc}{'  ' + problem if problem else ''}", flush=True)
-    print(f"exit codes: {dict(sorted(counts.items()))}; problems: {len(bad)}")
+        when = f"signal after {delay:5.2f} s" if sent else f"finished before the signal at {delay:5.2f} s"
+        print(f"run {i:2d}: {when} → exit {rc}{'  ' + problem if problem else ''}", flush=True)
+    print(f"(exit code, signal sent): count = {dict(sorted(counts.items()))}; problems: {len(bad)}")
     for b in bad:
         print("  ", b)
     return 1 if bad else 0

@@ -325,3 +325,30 @@ def test_sigterm_is_an_interrupt_with_no_output(tmp_path, monkeypatch, capsys):
     assert "interrupted" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
     assert signal.getsignal(signal.SIGTERM) == before  # restored
+
+
+def test_swallowed_interrupt_still_writes_nothing(tmp_path, monkeypatch, capsys):
+    """A library that catches the KeyboardInterrupt cannot make the CLI publish outputs after a signal."""
+    import signal
+
+    import voldist_jax.geometry._domains as dom
+
+    real = dom.cube_mesh
+
+    def swallowing(*a, **k):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100):
+                time.sleep(0.01)
+        except KeyboardInterrupt:
+            pass  # swallowed, as a library might
+        return real(*a, **k)
+
+    import time
+
+    monkeypatch.setattr(dom, "cube_mesh", swallowing)
+    assert main(["mesh", "cube", "--n", "2", "--out", str(tmp_path / "c.vtu")]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(dom, "cube_mesh", real)
+    assert main(["mesh", "cube", "--n", "1", "--out", str(tmp_path / "c.vtu")]) == 0  # the flag is per call

@@ -26,6 +26,19 @@ def _same(a: Path, b: Path) -> bool:
         return False
 
 
+_INTERRUPTED: list[int] = []  # signals the CLI's handlers received (see request_interrupt)
+
+
+def request_interrupt(signum: int) -> None:
+    """Note that SIGINT/SIGTERM arrived: :meth:`OutputSet.commit` then writes nothing, even if a
+    library swallowed the ``KeyboardInterrupt`` the handler raised."""
+    _INTERRUPTED.append(signum)
+
+
+def clear_interrupt() -> None:
+    _INTERRUPTED.clear()
+
+
 def refuse_overwrite(out, *inputs, what: str = "output") -> None:
     """Raise unless ``out`` differs from every input path (by path, and by ``os.path.samefile`` for links)."""
     if out is None:
@@ -107,6 +120,8 @@ class OutputSet:
 
         created: list[Path] = []
         temps: list[tuple[str, Path]] = []
+        if _INTERRUPTED:
+            raise KeyboardInterrupt
         try:
             for o, fn in self._staged:
                 created += make_folders(o.parent)
@@ -114,6 +129,8 @@ class OutputSet:
                 temps.append((tmp, o))
                 fn(tmp)
             with _signals_held():  # SIGINT/SIGTERM wait until every rename is done: no half-published set
+                if _INTERRUPTED:
+                    raise KeyboardInterrupt
                 for tmp, o in temps:
                     os.replace(tmp, o)
         except BaseException as e:

@@ -40,7 +40,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _raise_interrupt(signum, frame):
+    from ._paths import request_interrupt
+
+    request_interrupt(signum)
     raise KeyboardInterrupt
+
+
+def _install_handlers() -> dict:
+    """SIGINT (unless ignored, as in a shell's background job) and SIGTERM raise KeyboardInterrupt and
+    are remembered; returns the previous handlers."""
+    import signal
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            if signal.getsignal(sig) is signal.SIG_IGN:
+                continue
+            old[sig] = signal.signal(sig, _raise_interrupt)
+        except ValueError:  # not the main thread: leave the signals alone
+            pass
+    return old
 
 
 def _one_line(e: BaseException) -> str:
@@ -57,15 +76,16 @@ def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     from .._errors import VoldistError
+    from ._paths import _INTERRUPTED, clear_interrupt
 
-    old = None
-    try:
-        old = signal.signal(signal.SIGTERM, _raise_interrupt)
-    except ValueError:  # not the main thread: leave SIGTERM alone
-        pass
+    clear_interrupt()
+    old = _install_handlers()
     try:
         configure_jax(compile_cache=False if args.no_compile_cache else None)
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        if _INTERRUPTED:  # a library swallowed the KeyboardInterrupt; OutputSet wrote nothing after it
+            raise KeyboardInterrupt
+        return rc
     except (VoldistError, OSError, MemoryError) as e:  # OSError: missing input, unwritable output, full disk
         print(f"voldist: error: {_one_line(e)}", file=sys.stderr)
         return 2
@@ -73,8 +93,8 @@ def main(argv=None) -> int:
         print("voldist: interrupted", file=sys.stderr)
         return 130
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

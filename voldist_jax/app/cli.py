@@ -97,5 +97,24 @@ def main(argv=None) -> int:
             signal.signal(sig, handler)
 
 
+def entry() -> None:
+    """The ``voldist`` console script: :func:`main`, then exit with its code.
+
+    After ``main`` returns, SIGINT and SIGTERM are ignored, so a signal during interpreter
+    shutdown cannot turn a finished run into a death by signal (exit -2) instead of 0/1/2/130.
+    """
+    import signal
+
+    rc = 130
+    try:
+        rc = main()
+    except KeyboardInterrupt:  # arrived between main's handlers being restored and here
+        rc = 130
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -10,10 +10,12 @@ import numpy as np
 
 from voldist_jax.app import (
     DomainConfig,
+    is_number,
     make_domain,
     make_map,
     matrix_plot,
     measure_cfg,
+    need,
     normalize_to_unit_sphere,
     parametrize_cfg,
     robust_stats,
@@ -35,6 +37,15 @@ class Params:
     edge_length: float = 0.04  # first try; the volume is meshed again until it has target_tets (±5%)
     target_tets: int | None = 20000  # null: keep the first mesh
     optimize: bool = True  # parametrize: injective map onto the ball, then ΣK + λC
+
+    def __post_init__(self):
+        ok = (
+            isinstance(self.shapes, dict)
+            and self.shapes
+            and all(isinstance(k, str) and isinstance(v, str) for k, v in self.shapes.items())
+        )
+        need(ok, "shapes", "a non-empty mapping name → surface file", self.shapes)
+        need(is_number(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
 
 
 def points(cfg):

@@ -15,12 +15,17 @@ QUICK = vj.OptimizeOptions.from_kwargs(PARAMETRIZE_OPTIMIZE, max_steps=15)
 
 
 def _radial_folded(mesh) -> int:
-    """Boundary triangles that the radial ball map about the centroid folds (faces towards the centre)."""
+    """Boundary triangles that a radial projection from the centroid folds (faces towards the centre).
+
+    For these shapes the centroid lies outside the volume, so the radial ball map itself is refused.
+    """
     from voldist_jax.geometry._maps import resolve_center
     from voldist_jax.optim._sphere import cone_volumes
 
-    y = vj.ball_map(mesh, center="centroid")
-    return int(np.sum(cone_volumes(y - resolve_center(mesh, "centroid"), mesh.boundary_faces) <= 0))
+    with pytest.raises(vj.MapError, match="outside"):
+        vj.ball_map(mesh, center="centroid")
+    c = resolve_center(mesh, "centroid")
+    return int(np.sum(cone_volumes(mesh.points - c, mesh.boundary_faces) <= 0))
 
 
 def _check_injective_result(r):
@@ -30,8 +35,22 @@ def _check_injective_result(r):
     rad = np.linalg.norm(r.points[r.mesh.boundary_vertices] - r.centre, axis=1)
     assert np.allclose(rad, r.radius, rtol=1e-9)  # the boundary lies on the sphere
     d = r.as_dict()
-    for key in ("n_tets", "n_inverted_after", "K_mean", "K_max", "C_mean", "C_max", "K_p50", "C_p50", "seconds",
-                "genus", "boundary_method", "folded_boundary_before", "folded_boundary_after", "stages"):  # fmt: skip
+    for key in (
+        "n_tets",
+        "n_inverted_after",
+        "K_mean",
+        "K_max",
+        "C_mean",
+        "C_max",
+        "K_p50",
+        "C_p50",
+        "seconds",
+        "genus",
+        "boundary_method",
+        "folded_boundary_before",
+        "folded_boundary_after",
+        "stages",
+    ):
         assert key in d
     assert d["descriptors"]["K_D_B3_upper"] == d["K_max"] >= d["K_mean"] >= 1.0
 
@@ -61,8 +80,21 @@ def test_cli_u_bend_surface_goes_through_pytetwild_and_comes_out_injective(tmp_p
     src = tmp_path / "ubend.obj"
     bent_tube(np.pi, size=0.15).export(src)
     out, js = tmp_path / "o.vtu", tmp_path / "o.json"
-    rc = main(["parametrize", str(src), "--out", str(out), "--json", str(js), "--edge-length", "0.15",
-               "--max-steps", "10", "--quiet"])  # fmt: skip
+    rc = main(
+        [
+            "parametrize",
+            str(src),
+            "--out",
+            str(out),
+            "--json",
+            str(js),
+            "--edge-length",
+            "0.15",
+            "--max-steps",
+            "10",
+            "--quiet",
+        ]
+    )
     d = json.loads(js.read_text())
     assert rc == 0 and d["injective"] and d["n_inverted_after"] == 0 and d["folded_boundary_after"] == 0
     assert d["source_mesh"]["tetrahedralization"]["mesher"] == "pytetwild" and d["genus"] == 0

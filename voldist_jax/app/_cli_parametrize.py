@@ -35,15 +35,16 @@ def load_volume(source, edge_length: float, log) -> tuple:
 def _cmd_parametrize(args) -> int:
     from rich.console import Console
 
-    from ..geometry._io import write_mesh
+    from ..geometry._io import WRITE_EXTS, write_mesh
     from ..optim._parametrize import parametrize
-    from ._paths import refuse_overwrite
+    from ._paths import OutputSet
     from ._report import print_summary, write_json
 
-    out = Path(args.out)
-    src_out = out.with_name(out.stem + ".source" + out.suffix)
-    for o in (args.out, args.json, src_out):
-        refuse_overwrite(o, args.source)
+    outs = OutputSet(inputs=[args.source])  # every output checked before any work
+    out = outs.plan(args.out, "--out", exts=WRITE_EXTS)
+    src_out = outs.plan(out.with_name(out.stem + ".source" + out.suffix), "source mesh (from --out)")
+    if args.json:
+        outs.plan(args.json, "--json")
     popt = options_from_args(ParametrizeOptions, args)
     oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
     con = Console()
@@ -54,13 +55,14 @@ def _cmd_parametrize(args) -> int:
     print_summary(res.summary, title="parametrization", console=con)
     wrote_source = made is not None or res.mesh is not mesh
     if wrote_source:  # a mesh we made or refined: write the source the map is defined on
-        write_mesh(src_out, res.mesh.points, res.mesh.tets)
-    write_mesh(out, res.points, res.mesh.tets)
+        outs.stage(src_out, lambda tmp: write_mesh(tmp, res.mesh.points, res.mesh.tets))
+    outs.stage(out, lambda tmp: write_mesh(tmp, res.points, res.mesh.tets))
     verdict = "injective" if res.injective else "NOT injective"
-    con.print(f"{verdict}: {res.n_inverted_after} inverted tets, {res.folded_boundary_after} folded boundary "
-              f"triangles; K̄ {res.summary['K_mean']:.4g}, max K {res.summary['K_max']:.4g}, "
-              f"C̄ {res.summary['C_mean']:.4g}; {res.seconds:.1f} s")  # fmt: skip
-    con.print(f"wrote {out}" + (f" and its source mesh {src_out}" if wrote_source else ""))
+    con.print(
+        f"{verdict}: {res.n_inverted_after} inverted tets, {res.folded_boundary_after} folded boundary "
+        f"triangles; K̄ {res.summary['K_mean']:.4g}, max K {res.summary['K_max']:.4g}, "
+        f"C̄ {res.summary['C_mean']:.4g}; {res.seconds:.1f} s"
+    )
     if args.json:
         report = res.as_dict() | {
             "source": str(args.source),
@@ -68,8 +70,13 @@ def _cmd_parametrize(args) -> int:
             "options": popt.as_dict(),
             "source_out": str(src_out) if wrote_source else None,
         }
-        write_json(args.json, report)
-        con.print(f"wrote {args.json}")
+        outs.stage(args.json, lambda tmp: write_json(tmp, report))
+    outs.commit()  # all files or none
+    con.print(
+        f"wrote {out}"
+        + (f" and its source mesh {src_out}" if wrote_source else "")
+        + (f" and {args.json}" if args.json else "")
+    )
     return 0 if res.injective else 1
 
 

@@ -85,8 +85,13 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
         ax.set_xlabel(QUANTITY_LABELS.get(q, q) + (" (log scale)" if ax.get_xscale() == "log" else ""))
         ax.set_ylabel(f"number of {unit} (log scale)")
         ax.set_yscale("log")
-    fig.legend([h for h, _ in handles.values()], [t for _, t in handles.values()], loc="outside lower center",
-               ncol=len(handles), fontsize=8)  # fmt: skip
+    fig.legend(
+        [h for h, _ in handles.values()],
+        [t for _, t in handles.values()],
+        loc="outside lower center",
+        ncol=len(handles),
+        fontsize=8,
+    )
     fig.suptitle(title)
     return _save(fig, path)
 

@@ -45,8 +45,13 @@ def shard_rest_geometry(rest: RestGeometry, devices=None) -> RestGeometry:
     n = len(devices)
     m = rest.n_tets
     pad = (-m) % n
-    fields = {"tets": rest.tets, "grads": rest.grads, "volumes": rest.volumes, "w_volume": rest.w_volume,
-              "w_uniform": rest.w_uniform}  # fmt: skip
+    fields = {
+        "tets": rest.tets,
+        "grads": rest.grads,
+        "volumes": rest.volumes,
+        "w_volume": rest.w_volume,
+        "w_uniform": rest.w_uniform,
+    }
     if pad:
         idx = np.zeros(pad, np.int64)
         zero = ("volumes", "w_volume", "w_uniform")  # the padding tets weigh nothing

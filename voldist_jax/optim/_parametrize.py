@@ -49,8 +49,11 @@ logger = logging.getLogger("voldist_jax")
 class ParametrizeOptions:
     """Options of the start map of :func:`parametrize` (the optimizer's are an :class:`OptimizeOptions`)."""
 
-    start: str = option("harmonic", "interior start: harmonic extension of the sphere map, or the radial map (Eq. 24)",
-                        ("harmonic", "radial"))  # fmt: skip
+    start: str = option(
+        "harmonic",
+        "interior start: harmonic extension of the sphere map, or the radial map (Eq. 24)",
+        ("harmonic", "radial"),
+    )
     laplacian: str = option("uniform", "Laplacian of the harmonic extension", ("uniform", "cotan"))
     flow_steps: int = option(30, "steps of the conformalized mean-curvature flow", check=lambda v: v >= 1, must=">= 1")
     flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
@@ -159,12 +162,24 @@ def parametrize(
     local[bnd] = np.arange(bnd.size)
     faces = local[mesh.boundary_faces]
     t = time.perf_counter()
-    u, srep = sphere_map(mesh.points[bnd], faces, flow_steps=opt.flow_steps, dt=opt.flow_dt, check=False,
-                         name=mesh.name, unfold=unfold_surface_on_sphere)  # fmt: skip
-    stages["sphere_map"] = {"seconds": time.perf_counter() - t, "flow_steps": srep.flow_steps,
-                            "mobius_steps": srep.mobius_steps, "repair_passes": srep.repair_passes,
-                            "folded_after_flow": srep.n_folded_flow, "folded_after_mobius": srep.n_folded_mobius,
-                            "folded_after_repair": srep.n_folded_after}  # fmt: skip
+    u, srep = sphere_map(
+        mesh.points[bnd],
+        faces,
+        flow_steps=opt.flow_steps,
+        dt=opt.flow_dt,
+        check=False,
+        name=mesh.name,
+        unfold=unfold_surface_on_sphere,
+    )
+    stages["sphere_map"] = {
+        "seconds": time.perf_counter() - t,
+        "flow_steps": srep.flow_steps,
+        "mobius_steps": srep.mobius_steps,
+        "repair_passes": srep.repair_passes,
+        "folded_after_flow": srep.n_folded_flow,
+        "folded_after_mobius": srep.n_folded_mobius,
+        "folded_after_repair": srep.n_folded_after,
+    }
     log(str(srep))
     t = time.perf_counter()
     if opt.start == "harmonic":
@@ -178,8 +193,7 @@ def parametrize(
     stages["start"] = {"seconds": time.perf_counter() - t, "kind": opt.start}
     start = measure(mesh, y0).summary
     fold0 = folded_boundary(mesh, y0, centre)
-    log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles "
-        "folded")  # fmt: skip
+    log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
     res = optimize_map(mesh, y0, oopt, progress=log)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}
     after = measure(res.mesh, res.points).summary

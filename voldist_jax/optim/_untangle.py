@@ -257,7 +257,9 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
             scale,
             max_outer=untangle_steps if rnd == 0 else 10,
             log=log,
-            eps0=untangle_eps0,
+            # later rounds start from Garanzha's rule on the current min det (small when nearly
+            # untangled), not from untangle_eps0 again, which would undo the previous round's progress
+            eps0=untangle_eps0 if rnd == 0 else None,
         )
         it += k
         x = {**x, "movable": xi["movable"]}

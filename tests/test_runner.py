@@ -153,3 +153,31 @@ def test_notebook_executes():
 
     nb = nbformat.read(REPO / "experiments" / "differentiable_loss.ipynb", as_version=4)
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3").execute()
+
+
+def test_two_shards_and_a_merge_equal_one_run(tmp_path):
+    sets = [
+        "domain.kind=cube",
+        "domain.n=2",
+        "map.kind=cube-ball",
+        "optimize.max_steps=3",
+        "sweep={optimize.lam: [0.5, 1.0, 2.0]}",
+    ]
+    cfg = REPO / "configs" / "optimize.yaml"
+    one = _metrics(run_experiment(cfg, sets, out=tmp_path / "one", progress=False))
+    shared = tmp_path / "shared"
+    s1 = _metrics(run_experiment(cfg, sets, out=shared, progress=False, shard=(1, 2)))
+    s2 = _metrics(run_experiment(cfg, sets, out=shared, progress=False, shard=(2, 2)))
+    assert [p["point"]["optimize.lam"] for p in s1["points"]] == [0.5, 2.0]
+    assert [p["point"]["optimize.lam"] for p in s2["points"]] == [1.0]
+    merged = _metrics(run_experiment(cfg, sets, out=shared, progress=False))  # every point cached
+
+    def strip(m):  # timings differ between runs; everything else must match
+        drop = {"seconds"}
+        return json.loads(
+            json.dumps(m["headline"]["table"], default=str),
+            object_hook=lambda d: {k: v for k, v in d.items() if k not in drop},
+        )
+
+    assert strip(merged) == strip(one)
+    assert [p["after"] for p in merged["points"]] == [p["after"] for p in one["points"]]

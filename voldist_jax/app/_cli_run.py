@@ -4,9 +4,9 @@ from __future__ import annotations
 
 
 def _cmd_run(args) -> int:
-    from ._runner import run_experiment
+    from ._runner import parse_shard, run_experiment
 
-    run_experiment(args.config, args.set or (), out=args.out, progress=not args.quiet)
+    run_experiment(args.config, args.set or (), out=args.out, progress=not args.quiet, shard=parse_shard(args.shard))
     return 0
 
 
@@ -26,6 +26,11 @@ def register(sub):
     p.add_argument("config")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (dotted key)")
     p.add_argument("--out", default="runs", help="output root (default: runs/)")
+    p.add_argument(
+        "--shard",
+        metavar="I/N",
+        help="run only every N-th sweep point from the I-th into the point cache (job arrays); a plain run then merges",
+    )
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
     c = sub.add_parser("check-config", help="validate configs without running them")

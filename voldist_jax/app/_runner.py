@@ -119,8 +119,31 @@ def incomplete_runs(root: Path) -> list[Path]:
     return sorted(p.parent for p in root.glob(f"*/{INCOMPLETE}") if p.parent.name != "points")
 
 
-def run_experiment(config_path, overrides=(), out=None, progress: bool = True, quick: bool = False) -> Path:
+def parse_shard(text: str | None) -> tuple[int, int] | None:
+    """``"I/N"`` (1 ≤ I ≤ N) → (I, N); None stays None.
+
+    >>> parse_shard("2/3")
+    (2, 3)
+    """
+    if text is None:
+        return None
+    try:
+        i, n = (int(v) for v in str(text).split("/"))
+    except ValueError:
+        raise ConfigError(f"--shard expects I/N (e.g. 1/4), got {text!r}") from None
+    if not 1 <= i <= n:
+        raise ConfigError(f"--shard I/N needs 1 <= I <= N, got {text!r}")
+    return i, n
+
+
+def run_experiment(
+    config_path, overrides=(), out=None, progress: bool = True, quick: bool = False, shard: tuple | None = None
+) -> Path:
     """Run a config; return the run folder.
+
+    ``shard=(I, N)`` runs only the points I, I+N, I+2N, ... (counted from 1) into the shared point
+    cache and skips the experiment's ``finish``: a job array runs ``--shard 1/N`` … ``--shard N/N``
+    with ``--out`` on a shared filesystem, then one plain run merges (every point is then cached).
 
     The folder holds ``.incomplete`` until ``metrics.json`` is written; if the run fails or is
     interrupted, the run folder and the point folders it created (without their metrics) are removed.
@@ -144,7 +167,7 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
     (run_dir / INCOMPLETE).write_text("this run did not finish: no metrics.json\n")
     new_points: list[Path] = []
     try:
-        _run_points(cfg, mod, root, run_dir, con, progress, quick, new_points)
+        _run_points(cfg, mod, root, run_dir, con, progress, quick, new_points, shard)
     except BaseException:
         shutil.rmtree(run_dir, ignore_errors=True)
         for pdir in new_points:
@@ -159,11 +182,15 @@ def run_experiment(config_path, overrides=(), out=None, progress: bool = True, q
     return run_dir
 
 
-def _run_points(cfg, mod, root: Path, run_dir: Path, con, progress: bool, quick: bool, new_points: list) -> None:
+def _run_points(
+    cfg, mod, root: Path, run_dir: Path, con, progress: bool, quick: bool, new_points: list, shard=None
+) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     write_text(run_dir / "config.yaml", yaml.safe_dump(_clean(to_dict(cfg)), sort_keys=False))
     points = run_points(cfg, mod)
+    if shard is not None:
+        points = points[shard[0] - 1 :: shard[1]]
     results = []
     con.print(f"[bold]{cfg.name}[/bold] ({cfg.experiment}): {len(points)} point(s) → {run_dir}")
     with Progress(
@@ -202,7 +229,12 @@ def _run_points(cfg, mod, root: Path, run_dir: Path, con, progress: bool, quick:
         {**r["point"], **{k: v for k, v in r["metrics"].items() if not isinstance(v, (dict, list))}} for r in results
     ]
     write_text(run_dir / "points.csv", rows_csv(rows))
-    headline = mod.finish(cfg, results, Context(run_dir, None, con.print, quick)) if hasattr(mod, "finish") else {}
+    if shard is not None:  # a shard only fills the point cache; a plain run merges
+        headline = {"shard": f"{shard[0]}/{shard[1]}", "n_points": len(results)}
+    elif hasattr(mod, "finish"):
+        headline = mod.finish(cfg, results, Context(run_dir, None, con.print, quick))
+    else:
+        headline = {}
     write_json(
         run_dir / "metrics.json",
         {

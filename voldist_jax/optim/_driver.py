@@ -275,7 +275,8 @@ def _pinned_report(rest: RestGeometry, y, pinned, log) -> float:
     w = np.asarray(rest.cell_volumes)
     ok = np.isfinite(k)
     kp = float(np.max(k[pinned & ok])) if (pinned & ok).any() else float("inf")
-    share = float(np.sum((w * np.where(ok, k, 0))[pinned]) / np.sum(w[ok]))
+    total = float(np.sum(w[ok]))
+    share = float(np.sum((w * np.where(ok, k, 0))[pinned]) / total) if total > 0 else float("nan")
     log(
         f"{int(pinned.sum())} vertices are pinned: all their neighbours are fixed, so their Eq. 15 Jacobian "
         f"cannot change; their largest K is {kp:.4g} and they contribute {share:.4g} to K̄ "

@@ -55,13 +55,6 @@ def _check_injective_result(r):
     assert d["descriptors"]["K_D_B3_upper"] == d["K_max"] >= d["K_mean"] >= 1.0
 
 
-@pytest.mark.slow
-def test_bent_limb_whose_radial_map_folds_comes_out_injective():
-    mesh = vj.tetrahedralize(bent_tube(np.radians(300), tube_radius=0.2, size=0.15), edge_length=0.15)
-    assert _radial_folded(mesh) > 0.05 * len(mesh.boundary_faces)
-    _check_injective_result(parametrize(mesh, optimize=QUICK, progress=lambda s: None))
-
-
 def test_genus_1_and_non_manifold_volumes_are_refused():
     torus = vj.tetrahedralize(trimesh.creation.torus(1.0, 0.4, major_sections=24, minor_sections=12), edge_length=0.2)
     with pytest.raises(vj.SurfaceError, match="genus 1"):

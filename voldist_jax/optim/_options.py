@@ -39,6 +39,23 @@ def _finite_pos(v) -> bool:
     return math.isfinite(v) and v > 0
 
 
+def check_fields(obj) -> None:
+    """Check (and coerce int → float) every field of a frozen options dataclass built with :func:`option`."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        want = f.type if isinstance(f.type, type) else {"int": int, "float": float, "bool": bool, "str": str}[f.type]
+        if want is float and isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+            object.__setattr__(obj, f.name, float(v))
+            v = float(v)
+        if not isinstance(v, want) or (want is int and isinstance(v, bool)):
+            raise VoldistError(f"{f.name} must be {want.__name__}, got {v!r}")
+        choices, check = f.metadata["choices"], f.metadata["check"]
+        if choices is not None and v not in choices:
+            raise VoldistError(f"{f.name} must be one of {list(choices)}, got {v!r}")
+        if check is not None and not check(v):
+            raise VoldistError(f"{f.name} must be {f.metadata['must']}, got {v!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class OptimizeOptions:
     """Options of :func:`~voldist_jax.optimize_map` (all validated on construction).
@@ -88,21 +105,7 @@ class OptimizeOptions:
     report_every: int = option(10, "record a history row every N steps", check=lambda v: v >= 1, must=">= 1")
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            want = (
-                f.type if isinstance(f.type, type) else {"int": int, "float": float, "bool": bool, "str": str}[f.type]
-            )
-            if want is float and isinstance(v, (int, np.integer)) and not isinstance(v, bool):
-                object.__setattr__(self, f.name, float(v))
-                v = float(v)
-            if not isinstance(v, want) or (want is int and isinstance(v, bool)):
-                raise VoldistError(f"{f.name} must be {want.__name__}, got {v!r}")
-            choices, check = f.metadata["choices"], f.metadata["check"]
-            if choices is not None and v not in choices:
-                raise VoldistError(f"{f.name} must be one of {list(choices)}, got {v!r}")
-            if check is not None and not check(v):
-                raise VoldistError(f"{f.name} must be {f.metadata['must']}, got {v!r}")
+        check_fields(self)
 
     @classmethod
     def from_kwargs(cls, base: OptimizeOptions | None = None, **kwargs) -> OptimizeOptions:

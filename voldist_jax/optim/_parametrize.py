@@ -39,7 +39,7 @@ from ..geometry._maps import ball_map, resolve_center
 from ..geometry._sphere_map import sphere_map
 from ..geometry._topology import check_ball_topology
 from ._driver import optimize_map
-from ._options import OptimizeOptions, option
+from ._options import OptimizeOptions, check_fields, option
 from ._sphere import cone_volumes, unfold_surface_on_sphere
 
 logger = logging.getLogger("voldist_jax")
@@ -59,7 +59,7 @@ class ParametrizeOptions:
     flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
 
     def __post_init__(self):
-        OptimizeOptions.__post_init__(self)  # type: ignore[arg-type]  # the same field checks
+        check_fields(self)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -109,16 +109,25 @@ def optimize_map(
     steps = accepted = 0
     converged = False
     keep_t = None
-    if not untangled and free.size:
-        # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
+    if free.size:
         f = distortion_fields(rest, param(x))
         frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
-        log(
-            f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
-            "vertices are left out of the energy"
-        )
-        keep_t = ~frozen_t
-        args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, ~frozen_v)
+        if not untangled:
+            # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
+            log(
+                f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
+                "vertices are left out of the energy"
+            )
+            keep_t = ~frozen_t
+            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, ~frozen_v)
+        elif bool(frozen_v.any()) and opt.level != "tet":
+            # every tet is positive, but a ring average (Eq. 15) of positive Jacobians can still be
+            # inverted; its vertex energy is +inf and would stop every step
+            log(
+                f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
+                "is inverted: they are left out of the vertex energy"
+            )
+            args = make_args(rest, param, opt.lam, opt.delta, scale, None, ~frozen_v)
     history: list = []
 
     def value(xx):

@@ -10,8 +10,10 @@
    Garanzha barrier over cone tets (:func:`~._sphere.unfold_surface_on_sphere`) where local repair
    does not suffice. The sphere has the radius of the source's smallest enclosing sphere, so k = 1
    (Eq. 21) and C compares across shapes, and its centre at the source's centroid.
-3. **Interior start.** The harmonic extension of that boundary map (cotangent Laplacian, Dirichlet
-   data), or the radial map of Eq. 24 (``start='radial'``) for comparison.
+3. **Interior start.** Every interior edge between two boundary vertices is split first
+   (:func:`~._refine.split_boundary_chords`: with the boundary on the sphere such a chord is fixed,
+   and the tets around it may have no untangled position). Then the harmonic extension of that
+   boundary map (Dirichlet data), or the radial map of Eq. 24 (``start='radial'``) for comparison.
 4. **Untangle and minimize ΣK + λC** (Eq. 28) with :func:`~._driver.optimize_map`, the boundary
    sliding on the sphere (or held bitwise with ``boundary='fixed'``).
 
@@ -40,6 +42,7 @@ from ..geometry._sphere_map import sphere_map
 from ..geometry._topology import check_ball_topology
 from ._driver import optimize_map
 from ._options import OptimizeOptions, check_fields, option
+from ._refine import split_boundary_chords
 from ._sphere import cone_volumes, unfold_surface_on_sphere
 
 logger = logging.getLogger("voldist_jax")
@@ -57,6 +60,11 @@ class ParametrizeOptions:
     laplacian: str = option("uniform", "Laplacian of the harmonic extension", ("uniform", "cotan"))
     flow_steps: int = option(30, "steps of the conformalized mean-curvature flow", check=lambda v: v >= 1, must=">= 1")
     flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
+    split_chords: bool = option(
+        True,
+        "split every interior edge between two boundary vertices first (with the boundary on the sphere "
+        "such an edge is a fixed chord, and the tets around it may have no untangled position)",
+    )
 
     def __post_init__(self):
         check_fields(self)
@@ -74,7 +82,7 @@ PARAMETRIZE_OPTIMIZE = OptimizeOptions(boundary="sphere", split_boundary_tets=Tr
 class ParametrizeResult:
     """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report."""
 
-    mesh: TetMesh  # the source mesh the map is defined on (refined if all-boundary tets were split)
+    mesh: TetMesh  # the source mesh the map is defined on (refined if chords or all-boundary tets were split)
     points: np.ndarray  # the image points: an injective map onto the ball if ``injective``
     start_points: np.ndarray  # the start map on ``mesh``
     centre: np.ndarray
@@ -157,6 +165,13 @@ def parametrize(
     radius = smallest_enclosing_sphere(mesh.points)[1]  # the ball as large as the source: k = 1 (Eq. 21)
     centre = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
     stages: dict = {}
+    if opt.split_chords:
+        t = time.perf_counter()
+        n_tets0 = mesh.n_tets
+        mesh, _, n_new = split_boundary_chords(mesh, mesh.points)
+        stages["refine"] = {"seconds": time.perf_counter() - t, "new_vertices": n_new, "tets": [n_tets0, mesh.n_tets]}
+        if n_new:
+            log(f"split {n_new} interior edges between boundary vertices: {n_tets0} → {mesh.n_tets} tets")
     bnd = mesh.boundary_vertices
     local = np.full(mesh.n_vertices, -1)
     local[bnd] = np.arange(bnd.size)

@@ -76,6 +76,97 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     return out, yy, len(edges) + k
 
 
+_PAIRS = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def _surface_edges(mesh: TetMesh) -> set:
+    f = mesh.boundary_faces
+    return {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
+
+
+def boundary_chords(mesh: TetMesh) -> np.ndarray:
+    """Interior edges whose two endpoints are boundary vertices, shape (k, 2), sorted.
+
+    Such an edge runs through the interior; with the boundary held on a convex surface it is a fixed
+    chord, and the tets around it have fewer ways to untangle.
+
+    An octahedron cut into four tets around its axis 4–5 (both poles on the surface):
+
+    >>> import numpy as np
+    >>> pts = np.array([[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+    >>> octa = TetMesh(pts, np.array([[5, 4, i, (i + 1) % 4] for i in range(4)]))
+    >>> boundary_chords(octa)
+    array([[4, 5]])
+    """
+    e = np.unique(np.sort(mesh.tets[:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
+    isb = mesh.is_boundary_vertex
+    e = e[isb[e].all(axis=1)]
+    surf = _surface_edges(mesh)
+    keep = np.array([tuple(x) not in surf for x in e.tolist()], dtype=bool)
+    return e[keep] if e.size else e.reshape(0, 2).astype(np.int64)
+
+
+def split_boundary_chords(mesh: TetMesh, init: np.ndarray, max_rounds: int = 20):
+    """Split every :func:`boundary_chords` edge at its midpoint, so every interior edge has an interior end.
+
+    Each round splits a set of chords no two of which share a tet (each tet around a chord becomes
+    two, orientation kept); the new vertex is interior, so the new edges are not chords. Midpoints sit
+    at the edge midpoints in the source and in the map, so the map is unchanged. Tets whose six edges
+    are all on the surface are split at their centroids. Returns (mesh, init, number of new vertices).
+
+    The octahedron of :func:`boundary_chords`: its axis gets a midpoint, each tet becomes two.
+
+    >>> import numpy as np
+    >>> pts = np.array([[1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+    >>> octa = TetMesh(pts, np.array([[5, 4, i, (i + 1) % 4] for i in range(4)]))
+    >>> m, y, k = split_boundary_chords(octa, pts)
+    >>> k, m.n_tets, len(boundary_chords(m)), m.points[6].tolist()
+    (1, 8, 0, [0.0, 0.0, 0.0])
+    """
+    tets = np.asarray(mesh.tets).copy()
+    pts = np.asarray(mesh.points, dtype=np.float64)
+    y = np.asarray(init, dtype=np.float64)
+    added = 0
+    for _ in range(max_rounds):
+        chords = boundary_chords(TetMesh(pts, tets, name=mesh.name))
+        if chords.size == 0:
+            break
+        te = np.sort(tets[:, _PAIRS], axis=2)  # (T, 6, 2)
+        key = te[..., 0].astype(np.int64) * (pts.shape[0] + 1) + te[..., 1]
+        ckey = chords[:, 0].astype(np.int64) * (pts.shape[0] + 1) + chords[:, 1]
+        hit = np.isin(key, ckey)  # (T, 6)
+        taken = np.zeros(tets.shape[0], bool)
+        chosen = []
+        order = np.argsort(key[hit])
+        t_idx, e_idx = np.nonzero(hit)
+        t_idx, kk = t_idx[order], key[hit][order]
+        starts = np.r_[0, np.flatnonzero(np.diff(kk)) + 1, kk.size]
+        for s, e in zip(starts[:-1], starts[1:]):
+            around = t_idx[s:e]
+            if not taken[around].any():
+                taken[around] = True
+                chosen.append((kk[s], around))
+        n0 = pts.shape[0]
+        new_pts, new_y, halves, drop = [], [], [], np.zeros(tets.shape[0], bool)
+        for i, (k, around) in enumerate(chosen):
+            a, b = divmod(int(k), pts.shape[0] + 1)
+            m = n0 + i
+            t = tets[around]
+            t1, t2 = t.copy(), t.copy()
+            t1[t1 == a] = m  # the half next to b, and the half next to a: orientation is kept
+            t2[t2 == b] = m
+            halves += [t1, t2]
+            drop[around] = True
+            new_pts.append(0.5 * (pts[a] + pts[b]))
+            new_y.append(0.5 * (y[a] + y[b]))
+        tets = np.concatenate([tets[~drop], *halves])
+        pts = np.concatenate([pts, np.array(new_pts)])
+        y = np.concatenate([y, np.array(new_y)])
+        added += len(chosen)
+    out, yy, k = _split_at_centroids(TetMesh(pts, tets, name=mesh.name), y)
+    return out, yy, added + k
+
+
 def pinned_vertices(mesh: TetMesh, movable: np.ndarray) -> np.ndarray:
     """Vertices whose Eq. 15 Jacobian (volume weights) no move of the ``movable`` vertices can change.
 

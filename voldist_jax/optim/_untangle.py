@@ -22,10 +22,15 @@ from ..core._mesh import TetMesh, signed_volumes
 from ..core._singular import determinant, singular_values
 from ..core._stats import is_inverted
 from ._objective import TRACES, MapParam
+from ._patch import patch_untangle, polish_flat_tets
 
 
 def _chi(d, eps):
-    return 0.5 * (d + jnp.sqrt(eps**2 + d**2))
+    """χ(D, ε) = (D + √(ε² + D²))/2, written as ε²/(2(√(ε² + D²) − D)) for D < 0: the sum cancels to 0
+    in floating point once |D| ≫ ε (float64: D = −100, ε = 10⁻⁶), which made the energy infinite."""
+    r = jnp.sqrt(eps**2 + d**2)
+    neg = d < 0
+    return jnp.where(neg, 0.5 * eps**2 / jnp.where(neg, r - d, 1.0), 0.5 * (d + r))
 
 
 def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
@@ -219,7 +224,8 @@ def local_untangle(
 
 
 def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log):
-    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha rounds.
+    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha rounds,
+    then Garanzha on growing patches around what is left (:func:`~._patch.patch_untangle`).
 
     The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
     the boundary); there the boundary only moves by local slides. Returns (x, untangled, rounds).
@@ -268,6 +274,13 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
         x, n_left = repair(x)
         if n_left == 0:
             break
+        yp, n_left = patch_untangle(mesh, np.array(param(x)), movable, rest.grads, rest.volumes, float(scale), log=log)
+        x = {**x, "movable": jnp.asarray(yp[free])}
+        if n_left == 0:
+            break
     if n_left:
         log(f"could not untangle: {n_left} tets still inverted after {it} rounds")
+    else:  # lift what the single-vertex moves left nearly flat
+        yp = polish_flat_tets(mesh, np.array(param(x)), movable, rest.grads, rest.volumes, float(scale), log=log)
+        x = {**x, "movable": jnp.asarray(yp[free])}
     return x, n_left == 0, it

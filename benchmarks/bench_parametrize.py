@@ -1,0 +1,120 @@
+"""``parametrize`` on the real shapes of issue 10: injective or not, distortion, time (not a timed test).
+
+For each shape: tets (after chord splitting), the radial start (Eq. 24 from the centroid:
+K̄ / max K / C̄ and inverted tets), the harmonic start's inverted tets, and the result of
+:func:`voldist_jax.parametrize` (inverted tets, folded boundary triangles, K̄ / max K / C̄) with the
+whole job's time (sphere map, start, untangling, optimization; compilation included).
+Surfaces go through the topology-keeping path (repair, genus check, pytetwild or TetGen).
+
+    python benchmarks/bench_parametrize.py [--max-steps 100] [--target-tets 20000] [--only hippo cat-02]
+
+Data: ``$VOLDIST_DATA`` or ``../shared/data``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
+TETS = ["qc_tool/bunny_attributes.t", "qc_tool/lion_volume.t", "qc_tool/hippo.t"]
+SURFACES = (
+    [f"sumner-cat/cat-{k}.obj" for k in ("reference", "01", "02", "03")]
+    + [f"sumner-lion/lion-{k}.obj" for k in ("reference", "01", "02", "03")]
+    + ["misc/spot.obj", "misc/bunny_oded.obj"]
+    + [f"camel-gallop/camel-gallop-{k}.off" for k in ("01", "02", "03")]
+)
+
+
+def _fmt(s) -> str:
+    return f"{s['K_mean']:.3g} / {s['K_max']:.3g} / {s['C_mean']:.3g}"
+
+
+def row(name: str, max_steps: int, target_tets: int | None, edge: float) -> dict:
+    import voldist_jax as vj
+    from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
+    from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, parametrize
+
+    t0 = time.perf_counter()
+    try:
+        if name.endswith(".t"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                mesh = vj.read_mesh(DATA / "tets" / name)
+            mesher = "given"
+        else:
+            mesh, _, trep = mesh_surface_keeping_topology(DATA / "surfaces" / name, edge, target_tets=target_tets)
+            mesher = trep.mesher
+    except vj.VoldistError as e:
+        return {"shape": name, "error": str(e).splitlines()[0][:160]}
+    t_mesh = time.perf_counter() - t0
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yr = vj.ball_map(mesh, center="centroid", radius=vj.smallest_enclosing_sphere(mesh.points)[1])
+        radial = vj.measure(mesh, yr).summary
+        radial_s = f"{_fmt(radial)} ({radial['n_inverted']} inv)"
+    except vj.VoldistError as e:
+        radial_s = f"none: {str(e).splitlines()[0][:60]}"
+    t1 = time.perf_counter()
+    try:
+        res = parametrize(
+            mesh, optimize=dataclasses.replace(PARAMETRIZE_OPTIMIZE, max_steps=max_steps), progress=lambda s: None
+        )
+    except vj.VoldistError as e:
+        return {"shape": name, "error": str(e).splitlines()[0][:160]}
+    return {
+        "shape": name,
+        "mesher": mesher,
+        "tets": res.mesh.n_tets,
+        "radial start K̄/maxK/C̄": radial_s,
+        "harmonic start inv": res.summary_start["n_inverted"],
+        "inv after": res.n_inverted_after,
+        "folded after": res.folded_boundary_after,
+        "injective": res.injective,
+        "K̄/maxK/C̄": _fmt(res.summary),
+        "untangle rounds": res.optimize.untangle_iterations,
+        "steps": res.optimize.steps,
+        "mesh s": round(t_mesh, 1),
+        "parametrize s": round(time.perf_counter() - t1, 1),
+    }
+
+
+def main(argv=None) -> int:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--max-steps", type=int, default=100, help="optimizer steps after untangling")
+    ap.add_argument("--target-tets", type=int, default=20000, help="surfaces: tets of the volume mesh (±5%%)")
+    ap.add_argument("--edge", type=float, default=0.04, help="surfaces: first edge length / bbox diagonal")
+    ap.add_argument("--only", nargs="*", help="substrings of the shape names to run")
+    args = ap.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
+        return 2
+    names = [n for n in TETS + SURFACES if not args.only or any(o in n for o in args.only)]
+    rows = []
+    for n in names:
+        r = row(n, args.max_steps, args.target_tets, args.edge)
+        rows.append(r)
+        print(r, flush=True)
+    keys = [k for k in next((r for r in rows if "error" not in r), {"shape": 0})]
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in rows:
+        if "error" in r:
+            print(f"| {r['shape']} | error: {r['error']} |" + " |" * (len(keys) - 2))
+        else:
+            print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+    ok = [r for r in rows if "error" not in r]
+    return 0 if all(r["injective"] for r in ok) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Chord splitting, the stable χ of the Garanzha barrier, and patch untangling (projected Newton)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_core import cube6
+
+import voldist_jax as vj
+from voldist_jax.optim import _patch
+from voldist_jax.optim._refine import boundary_chords, split_boundary_chords
+from voldist_jax.optim._untangle import _chi, untangle_energy
+
+
+def _edges(m):
+    pairs = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]
+    return np.unique(np.sort(m.tets[:, pairs].reshape(-1, 2), axis=1), axis=0)
+
+
+@pytest.mark.parametrize("split", [5, 6])
+def test_split_boundary_chords_removes_every_chord_and_keeps_the_map(split):
+    m = vj.cube_mesh(3, split=split)
+    a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
+    assert len(boundary_chords(m)) > 0
+    m2, y2, n = split_boundary_chords(m, m.points @ a.T)
+    assert n > 0 and m2.n_vertices == m.n_vertices + n
+    assert len(boundary_chords(m2)) == 0 and m2.all_boundary_tets.size == 0
+    e = _edges(m2)
+    isb = m2.is_boundary_vertex
+    assert isb[e].all(axis=1).sum() == _n_surface_edges(m2)  # the only boundary-boundary edges: the surface's
+    assert not isb[m2.n_vertices - n :].any()  # every new vertex is interior
+    np.testing.assert_allclose(m2.volumes.sum(), m.volumes.sum(), rtol=1e-12)
+    assert (vj.signed_volumes(m2.points, m2.tets) > 0).all()
+    np.testing.assert_allclose(y2, m2.points @ a.T, atol=1e-14)  # the (linear) map is unchanged
+    # the boundary surface is the same set of triangles
+    f1 = {tuple(sorted(map(tuple, m.points[f].round(12)))) for f in m.boundary_faces}
+    f2 = {tuple(sorted(map(tuple, m2.points[f].round(12)))) for f in m2.boundary_faces}
+    assert f1 == f2
+
+
+def _n_surface_edges(m):
+    f = m.boundary_faces
+    return len(np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1), axis=0))
+
+
+@pytest.mark.parametrize("d,eps", [(-100.0, 1e-6), (-1.0, 1e-9), (-1e-3, 1e-2), (0.0, 1e-3), (2.0, 1e-6)])
+def test_chi_is_stable_and_matches_its_closed_form(d, eps):
+    """χ = (D + √(ε² + D²))/2 = ε²/(2(√(ε² + D²) − D)): positive and accurate also for D ≪ −ε."""
+    with jax.enable_x64(True):
+        c = float(_chi(jnp.float64(d), eps))
+    cn = float(_patch._chi(d, eps))
+    r = np.sqrt(eps**2 + d**2)
+    want = eps**2 / (2 * (r - d)) if d < 0 else (d + r) / 2
+    assert c > 0 and cn > 0
+    assert c == pytest.approx(want, rel=1e-14) and cn == pytest.approx(want, rel=1e-14)
+
+
+@pytest.mark.parametrize("eps", [1.0, 1e-2, 1e-5])
+def test_numpy_garanzha_energy_and_gradient_match_jax(eps):
+    m = cube6(2)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    rng = np.random.default_rng(1)
+    y = m.points + 0.8 * rng.normal(size=m.points.shape)  # some tets inverted
+    assert (vj.signed_volumes(y, m.tets) <= 0).any()
+    t, g, w = np.asarray(rest.tets), np.asarray(rest.grads), np.asarray(rest.volumes)
+    e, gq = _patch.garanzha_energy_grad(y[t], g, w, eps)
+    gy = np.zeros_like(y)
+    np.add.at(gy, t.reshape(-1), gq.reshape(-1, 3))
+    with jax.enable_x64(True):
+        ej = float(untangle_energy(rest, jnp.asarray(y), eps))
+        gj = np.asarray(jax.grad(lambda yy: untangle_energy(rest, yy, eps))(jnp.asarray(y)))
+    assert e == pytest.approx(ej, rel=1e-10)
+    np.testing.assert_allclose(gy, gj, rtol=1e-8, atol=1e-10 * np.abs(gj).max())
+
+
+def test_psd_hessians_are_psd_and_match_the_gradient():
+    m = cube6(2)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    rng = np.random.default_rng(2)
+    y = m.points + 0.05 * rng.normal(size=m.points.shape)  # near the identity: Hessians already PSD
+    t, g = np.asarray(rest.tets), np.asarray(rest.grads)
+    h = _patch._psd_hessians(y[t], g, 1e-3)
+    assert h.shape == (m.n_tets, 12, 12)
+    assert (np.linalg.eigvalsh(h).min(axis=1) >= -1e-9 * np.abs(h).max()).all()
+    # at the identity (a minimum: PSD already, so the projection changes nothing) the Hessian is the
+    # derivative of the (unweighted) gradient, by central differences
+    q = m.points[t[:1]]
+    h = _patch._psd_hessians(q, g[:1], 1e-3)
+    w1 = np.ones(1)
+    k = 5
+    step = np.zeros((1, 4, 3))
+    step.flat[k] = 1e-6
+    gp = _patch.garanzha_energy_grad(q + step, g[:1], w1, 1e-3)[1].ravel()
+    gm = _patch.garanzha_energy_grad(q - step, g[:1], w1, 1e-3)[1].ravel()
+    np.testing.assert_allclose(h[0][:, k], (gp - gm) / 2e-6, rtol=1e-5, atol=1e-6)
+
+
+def test_patch_untangle_fixes_a_fold_with_the_rest_held():
+    m = cube6(4)
+    y = m.points.copy()
+    inner = np.flatnonzero(~m.is_boundary_vertex)
+    v = inner[len(inner) // 2]
+    nb = np.unique(m.tets[(m.tets == v).any(axis=1)])
+    y[v] += 1.6 * (y[nb].mean(axis=0) - y[v]) + np.array([0.45, 0.3, -0.2])  # pushed through its ring
+    n0 = int((vj.signed_volumes(y, m.tets) <= 0).sum())
+    assert n0 > 0
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    movable = ~m.is_boundary_vertex
+    y2, n = _patch.patch_untangle(m, y, movable, np.asarray(rest.grads), np.asarray(rest.volumes), 1.0)
+    assert n == 0 and (vj.signed_volumes(y2, m.tets) > 0).all()
+    np.testing.assert_array_equal(y2[~movable], y[~movable])  # held vertices untouched, bitwise

@@ -1,0 +1,281 @@
+"""Patch untangling: the Garanzha barrier on a few rings around the tets that stay inverted.
+
+The global rounds of :func:`~._untangle.untangle` can stall on a handful of tets, typically where a
+too small ε let an inverted region collapse onto a flat one (an edge shrunk to a point): with a
+small ε the barrier is steep and L-BFGS over the whole mesh cannot climb out. On a patch (the
+movable vertices within k rings of those tets, everything else held) the same energy is cheap to
+minimize to convergence, so the ε schedule can restart from a moderate ε that re-inflates the
+collapsed tets, and the patch grows until the tets untangle.
+
+Each ε is solved by projected Newton (per-tet Hessians by ``jax.hessian``, clamped to PSD, assembled
+into a SciPy sparse matrix and solved by SuperLU; Armijo backtracking), with the energy and gradient
+in NumPy: a patch has a different size every time, and a compiled solve would be traced again for each.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from ..core._mesh import TetMesh, signed_volumes
+
+THETA = 1.0 / 128
+
+
+def _cofactor(j):
+    """Cofactor matrices of (m, 3, 3) ``j``: d det / d J."""
+    r0, r1, r2 = j[:, 0], j[:, 1], j[:, 2]
+    return np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=1)
+
+
+def garanzha_energy_grad(q, grads, weights, eps, theta: float = THETA):
+    """Σ w·f(J) / Σ w and its gradient with respect to the tets' corner points ``q`` (m, 4, 3).
+
+    f = (1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ), χ = (det + √(ε² + det²))/2 (Garanzha et al. 2021),
+    J = Σ_i q_i ⊗ ∇λ_i. At the identity f = 1:
+
+    >>> import numpy as np
+    >>> q = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]])
+    >>> g = np.array([[[-1, -1, -1], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]])
+    >>> e, _ = garanzha_energy_grad(q, g, np.ones(1), 1e-9)
+    >>> round(float(e), 9)
+    1.0
+    """
+    j = np.einsum("mia,mib->mab", q, grads)
+    cof = _cofactor(j)
+    d = np.einsum("mab,mab->m", j, cof) / 3.0
+    root = np.sqrt(eps**2 + d**2)
+    c = _chi(d, eps)
+    dc = c / root
+    fro = np.einsum("mab,mab->m", j, j)
+    c23 = c ** (2.0 / 3.0)
+    f = (1 - theta) * fro / (3.0 * c23) + theta * (d**2 + 1.0) / (2.0 * c)
+    df_dd = (1 - theta) * (-2.0 / 9.0) * fro / (c23 * c) * dc + theta * (d / c - (d**2 + 1.0) * dc / (2.0 * c**2))
+    df_dj = (1 - theta) * 2.0 * j / (3.0 * c23[:, None, None]) + df_dd[:, None, None] * cof
+    w = weights / weights.sum()
+    gq = np.einsum("mab,mib->mia", df_dj * w[:, None, None], grads)
+    return float(np.sum(w * f)), gq
+
+
+def _chi(d, eps):
+    """χ(D, ε), without the cancellation of D + √(ε² + D²) for D ≪ 0 (see ``_untangle._chi``)."""
+    d = np.asarray(d, dtype=np.float64)
+    r = np.sqrt(eps**2 + d**2)
+    neg = d < 0
+    return np.where(neg, 0.5 * eps**2 / np.where(neg, r - d, 1.0), 0.5 * (d + r))
+
+
+def _rings(tets, seed_verts, movable, k):
+    """Movable vertices within ``k`` rings (through tets) of ``seed_verts``."""
+    n = movable.size
+    inside = np.zeros(n, bool)
+    inside[seed_verts] = True
+    for _ in range(k):
+        touch = inside[tets].any(axis=1)
+        inside[np.unique(tets[touch])] = True
+    return np.flatnonzero(inside & movable)
+
+
+def _elem_energy(q, g, eps, theta):
+    import jax.numpy as jnp
+
+    j = q.T @ g  # J_ab = Σ_i q_ia ∂λ_i/∂x_b
+    d = jnp.linalg.det(j)
+    r = jnp.sqrt(eps**2 + d**2)
+    neg = d < 0
+    c = jnp.where(neg, 0.5 * eps**2 / jnp.where(neg, r - d, 1.0), 0.5 * (d + r))
+    return (1 - theta) * jnp.sum(j * j) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+
+
+_HESS: dict = {}
+
+
+def _psd_hessians(q, g, eps, theta=THETA):
+    """Per-tet 12×12 Hessians of the Garanzha energy, projected onto the PSD cone (eigenvalues clamped
+    at 0), by ``jax.hessian`` under ``vmap``. Tets are padded to a power of two so that few sizes compile."""
+    import jax
+    import jax.numpy as jnp
+
+    if "fn" not in _HESS:
+
+        def one(qf, gg, e):
+            h = jax.hessian(lambda z: _elem_energy(z.reshape(4, 3), gg, e, theta))(qf)
+            w, v = jnp.linalg.eigh(h)
+            return (v * jnp.maximum(w, 0.0)) @ v.T
+
+        _HESS["fn"] = jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+    m = q.shape[0]
+    size = 1 << max(int(np.ceil(np.log2(max(m, 1)))), 6)
+    qp = np.zeros((size, 12))
+    gp = np.zeros((size, 4, 3))
+    qp[:m] = q.reshape(m, 12)
+    gp[:m] = g
+    gp[m:] = g[0]
+    qp[m:] = q[0].reshape(12)
+    with jax.enable_x64(True):
+        h = np.asarray(_HESS["fn"](jnp.asarray(qp), jnp.asarray(gp), jnp.asarray(eps, jnp.float64)))
+    return h[:m]
+
+
+def _newton(fun, hess_blocks, dof, x, max_iter=30, tol=1e-9):
+    """Projected Newton with Armijo backtracking: ``fun(x) -> (E, grad)``, ``hess_blocks(x) -> (m, 12, 12)``
+    PSD blocks whose 12 DOFs are ``dof`` (m, 12) (−1: held). Returns (x, iterations)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    n = x.size
+    keep = dof >= 0
+    rows = np.broadcast_to(dof[:, :, None], (dof.shape[0], 12, 12))
+    cols = np.broadcast_to(dof[:, None, :], (dof.shape[0], 12, 12))
+    mask = keep[:, :, None] & keep[:, None, :]
+    r, c = rows[mask], cols[mask]
+    e, gr = fun(x)
+    it = 0
+    for it in range(1, max_iter + 1):
+        hb = hess_blocks(x)
+        h = sp.coo_matrix((hb[mask], (r, c)), shape=(n, n)).tocsc()
+        reg = 1e-10 * max(float(np.abs(h.diagonal()).mean()), 1e-30)
+        p = spsolve(h + reg * sp.identity(n, format="csc"), -gr)
+        slope = float(gr @ p)
+        if not np.isfinite(slope) or slope >= 0:
+            p, slope = -gr, -float(gr @ gr)
+        a = 1.0
+        for _ in range(40):
+            e1, g1 = fun(x + a * p)
+            if np.isfinite(e1) and e1 <= e + 1e-4 * a * slope:
+                break
+            a *= 0.5
+        else:
+            break
+        x = x + a * p
+        done = e - e1 < tol * max(abs(e), 1.0)
+        e, gr = e1, g1
+        if done:
+            break
+    return x, it
+
+
+def untangle_patch(
+    tets, y, grads, volumes, patch, scale, eps0=None, max_outer=10, log=None, newton_steps=20, polish=False
+):
+    """Garanzha's ε loop over the vertices ``patch`` (the rest held), each ε solved by projected Newton.
+
+    ``polish``: the patch is untangled already; one Newton solve at ε = 10⁻¹² (a barrier) whose
+    line search rejects any step that makes a det ≤ 0, to lift nearly flat tets. Returns (y, inverted patch tets).
+    """
+    y = np.array(y, dtype=np.float64)
+    touch = np.flatnonzero(np.isin(tets, patch).any(axis=1))
+    t = tets[touch]
+    g = np.asarray(grads, dtype=np.float64)[touch]
+    w = np.asarray(volumes, dtype=np.float64)[touch]
+    local = np.full(y.shape[0], -1)
+    local[patch] = np.arange(patch.size)
+    lt = local[t]  # (m, 4): -1 where the corner is held
+    mov = lt >= 0
+
+    def corners(x):
+        q = y[t] / scale
+        q[mov] = x.reshape(-1, 3)[lt[mov]]
+        return q
+
+    def dets(x):
+        j = np.einsum("mia,mib->mab", corners(x), g)
+        return np.linalg.det(j)
+
+    def fun(x, eps):
+        if polish and dets(x).min() <= 0:
+            return np.inf, np.zeros_like(x)
+        e, gq = garanzha_energy_grad(corners(x), g, w, eps)
+        gx = np.zeros((patch.size, 3))
+        np.add.at(gx, lt[mov], gq[mov])
+        return e, gx.ravel()
+
+    dof = np.where(mov[:, :, None], 3 * lt[:, :, None] + np.arange(3), -1).reshape(-1, 12)
+    wn = w / w.sum()
+
+    def hess(x, eps):
+        return _psd_hessians(corners(x), g, eps) * wn[:, None, None]
+
+    x = (y[patch] / scale).ravel()
+    if polish:
+        x, _ = _newton(lambda z: fun(z, 1e-12), lambda z: hess(z, 1e-12), dof, x, max_iter=newton_steps)
+        y[patch] = x.reshape(-1, 3) * scale
+        return y, int((signed_volumes(y, t) <= 0).sum())
+    d = dets(x)
+    dmin = float(d.min())
+    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2)) if eps0 is None else eps0
+    best, stall = int((d <= 0).sum()), 0
+    for _ in range(max_outer):
+        if (d > 0).all() or stall >= 4:  # done, or stuck: a larger patch has more room
+            break
+        e_prev = fun(x, eps)[0]
+        fe, he = functools.partial(fun, eps=eps), functools.partial(hess, eps=eps)
+        x, nit = _newton(fe, he, dof, x, max_iter=newton_steps)
+        d = dets(x)
+        dmin = float(d.min())
+        e = fun(x, eps)[0]
+        n_bad = int((d <= 0).sum())
+        best, stall = (n_bad, 0) if n_bad < best else (best, stall + 1)
+        if log:
+            log(f"  patch round: ε={eps:.3g} energy={e:.6g} inverted={n_bad} min det={dmin:.3g} ({nit} Newton steps)")
+        sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
+        mu = (1.0 - sigma) * float(_chi(dmin, eps))
+        eps = max(2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12, 1e-12)
+    y[patch] = x.reshape(-1, 3) * scale
+    return y, int((signed_volumes(y, t) <= 0).sum())
+
+
+def patch_untangle(
+    mesh: TetMesh, y, movable, grads, volumes, scale, rings=(2, 6, 12, 24), log=None, eps0=0.1, max_outer=12
+):
+    """Untangle the tets that stay inverted by :func:`untangle_patch` on growing patches around them.
+
+    ``grads``/``volumes``: the rest geometry's barycentric gradients and volumes. The patch's ε loop
+    starts at ``eps0`` (in units of det of the map divided by ``scale``), large enough to re-inflate
+    collapsed tets. A patch's result is kept only if the mesh then has fewer inverted tets.
+    Returns (points, n_inverted).
+    """
+    tets = np.asarray(mesh.tets)
+    y = np.array(y, dtype=np.float64)
+    n = int((signed_volumes(y, tets) <= 0).sum())
+    for k in rings:
+        if n == 0:
+            break
+        bad = np.flatnonzero(signed_volumes(y, tets) <= 0)
+        patch = _rings(tets, np.unique(tets[bad]), movable, k)
+        if patch.size == 0:
+            break
+        y_try, _ = untangle_patch(tets, y, grads, volumes, patch, scale, eps0=eps0, max_outer=max_outer, log=log)
+        n_try = int((signed_volumes(y_try, tets) <= 0).sum())
+        if log:
+            log(f"patch untangle ({k} rings, {patch.size} vertices): inverted {n} → {n_try}")
+        if n_try < n:
+            y, n = y_try, n_try
+    return y, n
+
+
+def polish_flat_tets(mesh: TetMesh, y, movable, grads, volumes, scale, threshold=1e-2, rings=1, log=None):
+    """Lift nearly flat tets of an untangled map: :func:`untangle_patch` in ``polish`` mode on the
+    ``rings`` around the tets whose det (of the map divided by ``scale``) is below ``threshold``.
+
+    Single-vertex LP moves leave such tets (a det of 10⁻⁹ is still positive, with K near 10⁹); every
+    det stays positive. Returns the points.
+    """
+    tets = np.asarray(mesh.tets)
+    y = np.array(y, dtype=np.float64)
+    g = np.asarray(grads, dtype=np.float64)
+    det = np.linalg.det(np.einsum("mia,mib->mab", y[tets] / scale, g))
+    flat = np.flatnonzero(det < threshold)
+    if flat.size == 0 or (det <= 0).any():
+        return y
+    patch = _rings(tets, np.unique(tets[flat]), movable, rings)
+    if patch.size == 0:
+        return y
+    y2, n = untangle_patch(tets, y, grads, volumes, patch, scale, polish=True)
+    if n:
+        return y
+    det2 = np.linalg.det(np.einsum("mia,mib->mab", y2[tets] / scale, g))
+    if log:
+        log(f"polish: {flat.size} nearly flat tets ({patch.size} vertices): min det {det.min():.3g} → {det2.min():.3g}")
+    return y2

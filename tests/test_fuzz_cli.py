@@ -29,7 +29,7 @@ MESH = vj.cube_mesh(1)
 
 @st.composite
 def corrupt_mesh(draw):
-    """(file name, bytes) of a small mesh file that is certainly invalid."""
+    """(file name, bytes, kind) of a small mesh file that is certainly invalid as a source mesh."""
     pts = [list(map(float, p)) for p in MESH.points]
     tets = [list(map(int, t)) for t in MESH.tets]
     i = draw(st.integers(0, len(tets) - 1))
@@ -63,8 +63,8 @@ def corrupt_mesh(draw):
         text = "\n".join(ln for ln in text.splitlines() if not ln.startswith("Tet")) + "\n"
     elif kind == "garbage":
         ext = draw(st.sampled_from([".vtu", ".msh", ".mat", ".vtk", ".t", ".off"]))
-        return f"g{ext}", draw(st.binary(min_size=0, max_size=200))
-    return "c.t", text.encode()
+        return f"g{ext}", draw(st.binary(min_size=0, max_size=200)), kind
+    return "c.t", text.encode(), kind
 
 
 def _run(args, inputs) -> tuple[int, str]:
@@ -87,7 +87,7 @@ def _assert_one_error(rc, err):
 @FUZZ
 @given(corrupt_mesh(), st.sampled_from(["measure-source", "measure-target", "optimize"]))
 def test_corrupt_mesh_files(case, verb):
-    name, content = case
+    name, content, kind = case
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         bad = d / name
@@ -101,6 +101,13 @@ def test_corrupt_mesh_files(case, verb):
         else:
             args = ["optimize", bad, "--out", d / "o.vtu", "--max-steps", "2", "--quiet"]
         rc, err = _run(args, [bad, good])
+        if kind == "flat" and verb == "measure-target":
+            # a flattened *image* is a valid map to measure: its flat tets are counted, not refused
+            assert rc == 0, err
+            import json
+
+            assert json.loads((d / "r.json").read_text())["n_inverted"] > 0
+            return
         _assert_one_error(rc, err)
         assert not (d / "r.json").exists() and not (d / "o.vtu").exists()
 

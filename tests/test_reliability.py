@@ -183,6 +183,19 @@ def test_config_checks_shared_by_check_and_run(tmp_path, capsys, verb, text, set
     assert not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize("verb", ["check-config", "run"])
+def test_missing_data_file_is_found_before_the_work(tmp_path, capsys, monkeypatch, verb):
+    """A ``data:`` path that does not exist fails check-config and run alike, naming the file."""
+    monkeypatch.setenv("VOLDIST_DATA", str(tmp_path / "data"))
+    (tmp_path / "data").mkdir()
+    (tmp_path / "c.yaml").write_text("name: x\nexperiment: fig2\ndomain:\n  kind: tets\n  path: data:tets/nosuch.t\n")
+    extra = ["--out", str(tmp_path / "runs")] if verb == "run" else []
+    assert main([verb, str(tmp_path / "c.yaml"), *extra]) == 2
+    line = _err_line(capsys)
+    assert "data:tets/nosuch.t" in line and "not found" in line, line
+    assert not (tmp_path / "runs").exists()
+
+
 # --------------------------------------------------------------------------- 4: one error contract
 BAD_INPUTS = [
     ("bad.vtu", b"<VTKFile garbage", "bad.vtu"),
@@ -251,6 +264,8 @@ def test_free_boundary_untangle_with_fixed_corners(tmp_path, capsys):
     y[interior[-1]] -= [0.9, 0.0, 0.9]
     assert int((vj.signed_volumes(y, m.tets) <= 0).sum()) == 8
     corners = np.flatnonzero((np.abs(m.points) == 1).all(axis=1))[:4]
+    face = np.flatnonzero((np.abs(m.points[:, 2]) == 1) & (np.abs(m.points[:, :2]) < 1).all(axis=1))[0]
+    y[face, :2] += 0.12  # a boundary vertex off its place: a free boundary lets the optimizer move it
     vj.write_mesh(tmp_path / "s.vtu", m.points, m.tets)
     vj.write_mesh(tmp_path / "t.vtu", y, m.tets)
     (tmp_path / "fixed.txt").write_text(" ".join(str(i + 1) for i in corners) + "\n")
@@ -261,7 +276,7 @@ def test_free_boundary_untangle_with_fixed_corners(tmp_path, capsys):
     _, out = vj.read_pair(tmp_path / "s.vtu", tmp_path / "o.vtu")
     assert int((vj.signed_volumes(out, m.tets) <= 0).sum()) == 0
     np.testing.assert_array_equal(out[corners], y[corners])
-    assert np.abs(out[m.boundary_vertices] - y[m.boundary_vertices]).max() > 1e-3  # the boundary moved
+    assert np.abs(out[face] - y[face]).max() > 1e-3  # the boundary moved
 
 
 # --------------------------------------------------------------------------- 5: run folders

@@ -11,12 +11,14 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from ._runner import load_config
+    from ._runner import check_data_files, load_config
 
     for c in args.configs:
-        cfg, _ = load_config(c, args.set or ())
+        cfg, mod = load_config(c, args.set or ())
+        n_data = len(check_data_files(cfg, mod))
         print(
-            f"{c}: ok ({cfg.experiment}, {len(cfg.sweep) and 'sweep over ' + ', '.join(cfg.sweep) or 'single point'})"
+            f"{c}: ok ({cfg.experiment}, {len(cfg.sweep) and 'sweep over ' + ', '.join(cfg.sweep) or 'single point'}"
+            + (f", {n_data} data files found)" if n_data else ")")
         )
     return 0
 

@@ -30,7 +30,7 @@ import yaml
 
 from .._errors import ConfigError
 from ..geometry._io import write_text
-from ._config import Config, load_raw, resolve, sweep_points, to_dict, with_point
+from ._config import Config, load_raw, resolve, resolve_path, sweep_points, to_dict, with_point
 from ._report import _clean, rows_csv, write_json
 
 
@@ -88,6 +88,27 @@ def load_config(path, overrides=()) -> tuple[Config, Any]:
     for point in run_points(cfg, mod):
         with_point(cfg, point)  # every run point passes the checks `run` meets
     return cfg, mod
+
+
+def check_data_files(cfg: Config, mod) -> list[Path]:
+    """Every ``data:`` path of every run point, resolved; a missing one is an error naming it and where
+    it was looked for (so ``check-config`` and ``run`` fail before the work, not at the point)."""
+    found: list[Path] = []
+
+    def walk(v):
+        if isinstance(v, str) and v.startswith("data:"):
+            found.append(resolve_path(v))
+        elif isinstance(v, dict):
+            for x in v.values():
+                walk(x)
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                walk(x)
+
+    walk(to_dict(cfg))
+    for point in run_points(cfg, mod):
+        walk(point)
+    return sorted(set(found))
 
 
 def run_points(cfg: Config, mod) -> list[dict]:
@@ -155,6 +176,7 @@ def run_experiment(
 
     configure_jax()
     cfg, mod = load_config(config_path, overrides)
+    check_data_files(cfg, mod)
     con = Console(stderr=True, quiet=not progress)
     root = Path(out or "runs") / cfg.name
     check_folder(root, "run folder")

@@ -4,8 +4,8 @@ The global rounds of :func:`~._untangle.untangle` can stall on a handful of tets
 too small ε let an inverted region collapse onto a flat one (an edge shrunk to a point): with a
 small ε the barrier is steep and L-BFGS over the whole mesh cannot climb out. On a patch (the
 movable vertices within k rings of those tets, everything else held) the same energy is cheap to
-minimize to convergence, so the ε schedule can restart from a moderate ε that re-inflates the
-collapsed tets, and the patch grows until the tets untangle.
+minimize to convergence, so the ε schedule can restart, and the patch grows until the tets untangle
+(or the largest patch fails).
 
 Each ε is solved by projected Newton (per-tet Hessians by ``jax.hessian``, clamped to PSD, assembled
 into a SciPy sparse matrix and solved by SuperLU; Armijo backtracking), with the energy and gradient
@@ -204,7 +204,8 @@ def untangle_patch(
         return y, int((signed_volumes(y, t) <= 0).sum())
     d = dets(x)
     dmin = float(d.min())
-    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2)) if eps0 is None else eps0
+    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2))  # Garanzha's first ε, at most eps0
+    eps = eps if eps0 is None else min(eps, eps0)
     best, stall = int((d <= 0).sum()), 0
     for _ in range(max_outer):
         if (d > 0).all() or stall >= 4:  # done, or stuck: a larger patch has more room
@@ -227,13 +228,15 @@ def untangle_patch(
 
 
 def patch_untangle(
-    mesh: TetMesh, y, movable, grads, volumes, scale, rings=(2, 6, 12, 24), log=None, eps0=0.1, max_outer=12
+    mesh: TetMesh, y, movable, grads, volumes, scale, rings=(2, 6, 12, 24), log=None, eps0=2e-3, max_outer=12
 ):
     """Untangle the tets that stay inverted by :func:`untangle_patch` on growing patches around them.
 
     ``grads``/``volumes``: the rest geometry's barycentric gradients and volumes. The patch's ε loop
-    starts at ``eps0`` (in units of det of the map divided by ``scale``), large enough to re-inflate
-    collapsed tets. A patch's result is kept only if the mesh then has fewer inverted tets.
+    starts at ``eps0`` (in units of det of the map divided by ``scale``). Keep it well below θ = 1/128:
+    a tet collapsed to a point costs about θ/ε, so for ε near θ or above, collapsing is cheaper than
+    the identity's cost 1 (on the wrench, ε₀ = 0.1 on 24 rings turned 4 inverted tets into 215).
+    A patch's result is kept only if the mesh then has fewer inverted tets.
     Returns (points, n_inverted).
     """
     tets = np.asarray(mesh.tets)

@@ -1,5 +1,5 @@
 # Paper Fig. 6: shape similarity in the (K̄, C̄) plane — Sumner cat and lion poses.
-# Each surface is repaired and meshed keeping its genus-0 topology, to 20,000 tets (±5%), scaled to its
+# Each surface is repaired and meshed keeping its genus-0 topology, to 8,000 tets (±5% where the mesher allows), scaled to its
 # unit bounding sphere (k = 1), then (a) ball-mapped radially about its centroid (the paper's map) and
 # (b) parametrized injectively (sphere map of the boundary, harmonic interior, ΣK + λC).
 name: fig6
@@ -8,10 +8,10 @@ map:
   kind: ball
   center: centroid
 optimize:
-  max_steps: 200
+  max_steps: 100
   boundary: sphere
   split_boundary_tets: true
 params:
   edge_length: 0.04
-  target_tets: 20000
+  target_tets: 8000
   optimize: true

@@ -100,7 +100,14 @@ class OptimizeOptions:
         "change",
     )
     untangle_steps: int = option(20, "outer rounds of the Garanzha untangling", check=lambda v: v >= 0, must=">= 0")
-    untangle_eps0: float = option(0.01, "first ε of the volume untangling", check=_finite_pos, must="finite and > 0")
+    untangle_eps0: float = option(
+        3e-3,
+        "largest first ε of the volume untangling (it starts at Garanzha's rule 0.2·|min det| if that is smaller; "
+        "keep it below θ/2 = 0.0039 unless the start is badly tangled: above, a collapsed tet costs less than a "
+        "healthy one)",
+        check=_finite_pos,
+        must="finite and > 0",
+    )
     sigma_method: str = option("jacobi", "3×3 singular-value kernel: jacobi (pure JAX) or lapack", SIGMA_METHODS)
     report_every: int = option(10, "record a history row every N steps", check=lambda v: v >= 1, must=">= 1")
 

@@ -73,9 +73,10 @@ def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300,
     """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations).
 
     ``param`` maps the variables ``x`` to image points (an ``eqx.Module``, so the compiled inner
-    solve is reused across calls). ``eps0``: the first ε; by default Garanzha et al.'s rule
-    ε₀ = √(10⁻¹² + 0.04 min(det, 0)²), which is small when the start is nearly untangled, so the
-    first round cannot undo it.
+    solve is reused across calls). The first ε is Garanzha et al.'s rule ε₀ = √(10⁻¹² + 0.04 min(det, 0)²)
+    (small when the start is nearly untangled, so the first round cannot undo it), at most ``eps0``.
+    Keep ``eps0`` well below θ: a tet collapsed to a point costs θ/ε, less than the identity's 1 for
+    ε > θ, so a large ε flattens thousands of tets (a Sumner cat, ε₀ = 0.01: 462 → 9,644 inverted).
     """
     args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64))
 
@@ -85,7 +86,8 @@ def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300,
 
     solver: Any = optx.LBFGS(rtol=1e-8, atol=1e-10)
     n, dmin = n_inv(x)
-    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2)) if eps0 is None else eps0
+    eps = float(np.sqrt(1e-12 + 0.04 * min(dmin, 0.0) ** 2))  # Garanzha's first ε, at most eps0
+    eps = eps if eps0 is None else min(eps, eps0)
     it = 0
     for it in range(1, max_outer + 1):
         if n == 0:
@@ -224,8 +226,9 @@ def local_untangle(
 
 
 def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log):
-    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha rounds,
-    then Garanzha on growing patches around what is left (:func:`~._patch.patch_untangle`).
+    """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha on
+    growing patches around what is inverted (:func:`~._patch.patch_untangle`), then, if tets are
+    left, global Garanzha rounds (L-BFGS), LP moves and patches again.
 
     The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
     the boundary); there the boundary only moves by local slides. Returns (x, untangled, rounds).
@@ -252,8 +255,15 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
             out["boundary"] = jnp.asarray(yl[bnd]) - param.centre
         return out, n
 
+    def patches(xx):
+        """Garanzha by projected Newton on growing patches around what is inverted (stable, local)."""
+        yp, n = patch_untangle(mesh, np.array(param(xx)), movable, rest.grads, rest.volumes, float(scale), log=log)
+        return {**xx, "movable": jnp.asarray(yp[free])}, n
+
     x, n_left = repair(x)
     it = 0
+    if n_left:  # first the patches: L-BFGS over the whole mesh can scatter a few hundred inverted
+        x, n_left = patches(x)  # tets into thousands (a Sumner cat: 462 → 4,544 in its first round)
     for rnd in range(3 if n_left else 0):
         pfix = param.held(x)
         xi, n_left, k = untangle(
@@ -274,8 +284,7 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
         x, n_left = repair(x)
         if n_left == 0:
             break
-        yp, n_left = patch_untangle(mesh, np.array(param(x)), movable, rest.grads, rest.volumes, float(scale), log=log)
-        x = {**x, "movable": jnp.asarray(yp[free])}
+        x, n_left = patches(x)
         if n_left == 0:
             break
     if n_left:

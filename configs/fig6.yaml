@@ -1,5 +1,5 @@
 # Paper Fig. 6: shape similarity in the (K̄, C̄) plane — Sumner cat and lion poses.
-# Each surface is repaired and meshed keeping its genus-0 topology, to 8,000 tets (±5% where the mesher allows), scaled to its
+# Each surface is repaired and meshed keeping its genus-0 topology, to 8,000 tets (±5%; TetGen keeps the repaired surface, so it cannot go coarser than that), scaled to its
 # unit bounding sphere (k = 1), then (a) ball-mapped radially about its centroid (the paper's map) and
 # (b) parametrized injectively (sphere map of the boundary, harmonic interior, ΣK + λC).
 name: fig6

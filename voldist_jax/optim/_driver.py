@@ -109,7 +109,7 @@ def optimize_map(
     steps = accepted = 0
     converged = False
     keep_t = None
-    if free.size:
+    if free.size and (not untangled or opt.level != "tet"):  # the fields decide what is left out
         f = distortion_fields(rest, param(x))
         frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
         if not untangled:

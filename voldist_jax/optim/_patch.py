@@ -78,14 +78,10 @@ def _rings(tets, seed_verts, movable, k):
 
 
 def _elem_energy(q, g, eps, theta):
-    import jax.numpy as jnp
+    """:func:`~._untangle.garanzha_density` of one tet with corners ``q`` (4, 3), J_ab = Σ_i q_ia ∂λ_i/∂x_b."""
+    from ._untangle import garanzha_density  # _untangle imports this module
 
-    j = q.T @ g  # J_ab = Σ_i q_ia ∂λ_i/∂x_b
-    d = jnp.linalg.det(j)
-    r = jnp.sqrt(eps**2 + d**2)
-    neg = d < 0
-    c = jnp.where(neg, 0.5 * eps**2 / jnp.where(neg, r - d, 1.0), 0.5 * (d + r))
-    return (1 - theta) * jnp.sum(j * j) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+    return garanzha_density(q.T @ g, eps, theta)
 
 
 _HESS: dict = {}
@@ -241,21 +237,20 @@ def patch_untangle(
     """
     tets = np.asarray(mesh.tets)
     y = np.array(y, dtype=np.float64)
-    n = int((signed_volumes(y, tets) <= 0).sum())
+    bad = np.flatnonzero(signed_volumes(y, tets) <= 0)
     for k in rings:
-        if n == 0:
+        if bad.size == 0:
             break
-        bad = np.flatnonzero(signed_volumes(y, tets) <= 0)
         patch = _rings(tets, np.unique(tets[bad]), movable, k)
         if patch.size == 0:
             break
         y_try, _ = untangle_patch(tets, y, grads, volumes, patch, scale, eps0=eps0, max_outer=max_outer, log=log)
-        n_try = int((signed_volumes(y_try, tets) <= 0).sum())
+        bad_try = np.flatnonzero(signed_volumes(y_try, tets) <= 0)
         if log:
-            log(f"patch untangle ({k} rings, {patch.size} vertices): inverted {n} → {n_try}")
-        if n_try < n:
-            y, n = y_try, n_try
-    return y, n
+            log(f"patch untangle ({k} rings, {patch.size} vertices): inverted {bad.size} → {bad_try.size}")
+        if bad_try.size < bad.size:
+            y, bad = y_try, bad_try
+    return y, int(bad.size)
 
 
 def polish_flat_tets(mesh: TetMesh, y, movable, grads, volumes, scale, threshold=1e-2, rings=1, log=None):

@@ -1,4 +1,5 @@
-"""Refinement of tets whose four vertices are all on the boundary, and the vertices no move can change.
+"""Refinement of tets whose four vertices are all on the boundary and of interior edges between two
+boundary vertices (:func:`split_boundary_chords`), and the vertices no move can change.
 
 With a fixed boundary, such a tet cannot change, and neither can the Eq. 15 Jacobian of a vertex
 whose neighbours are all fixed (:func:`pinned_vertices`). :func:`refine_all_boundary_tets` gives
@@ -35,6 +36,14 @@ def _split_at_centroids(mesh: TetMesh, init: np.ndarray, tet_ids=None):
     return TetMesh(pts, tets, name=mesh.name), y, int(ids.size)
 
 
+_PAIRS = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
+
+
+def _surface_edges(mesh: TetMesh) -> set:
+    f = mesh.boundary_faces
+    return {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
+
+
 def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     """Give every tet whose four vertices are on the boundary an interior vertex: split its interior edges.
 
@@ -53,10 +62,8 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     ids = mesh.all_boundary_tets
     if ids.size == 0:
         return mesh, init, 0
-    pairs = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
-    f = mesh.boundary_faces
-    surf = {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
-    cand = np.unique(np.sort(mesh.tets[ids][:, pairs].reshape(-1, 2), axis=1), axis=0)
+    surf = _surface_edges(mesh)
+    cand = np.unique(np.sort(mesh.tets[ids][:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
     edges = [e for e in cand.tolist() if tuple(e) not in surf]
     tets, pts, y = mesh.tets.copy(), [mesh.points], [np.asarray(init, dtype=np.float64)]
     n = mesh.n_vertices
@@ -76,14 +83,6 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     return out, yy, len(edges) + k
 
 
-_PAIRS = np.array([[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]])
-
-
-def _surface_edges(mesh: TetMesh) -> set:
-    f = mesh.boundary_faces
-    return {tuple(e) for e in np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [0, 2]]]), axis=1).tolist()}
-
-
 def boundary_chords(mesh: TetMesh) -> np.ndarray:
     """Interior edges whose two endpoints are boundary vertices, shape (k, 2), sorted.
 
@@ -98,11 +97,13 @@ def boundary_chords(mesh: TetMesh) -> np.ndarray:
     >>> boundary_chords(octa)
     array([[4, 5]])
     """
-    e = np.unique(np.sort(mesh.tets[:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
-    isb = mesh.is_boundary_vertex
-    e = e[isb[e].all(axis=1)]
-    surf = _surface_edges(mesh)
-    keep = np.array([tuple(x) not in surf for x in e.tolist()], dtype=bool)
+    return _chords(mesh.tets, mesh.is_boundary_vertex, _surface_edges(mesh))
+
+
+def _chords(tets, is_boundary, surface_edges: set) -> np.ndarray:
+    e = np.unique(np.sort(tets[:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
+    e = e[is_boundary[e].all(axis=1)]
+    keep = np.array([tuple(x) not in surface_edges for x in e.tolist()], dtype=bool)
     return e[keep] if e.size else e.reshape(0, 2).astype(np.int64)
 
 
@@ -127,8 +128,10 @@ def split_boundary_chords(mesh: TetMesh, init: np.ndarray, max_rounds: int = 20)
     pts = np.asarray(mesh.points, dtype=np.float64)
     y = np.asarray(init, dtype=np.float64)
     added = 0
+    surf = _surface_edges(mesh)  # midpoints are interior: the surface and its vertices stay the same
+    isb = mesh.is_boundary_vertex
     for _ in range(max_rounds):
-        chords = boundary_chords(TetMesh(pts, tets, name=mesh.name))
+        chords = _chords(tets, np.concatenate([isb, np.zeros(pts.shape[0] - isb.size, bool)]), surf)
         if chords.size == 0:
             break
         te = np.sort(tets[:, _PAIRS], axis=2)  # (T, 6, 2)

@@ -33,15 +33,20 @@ def _chi(d, eps):
     return jnp.where(neg, 0.5 * eps**2 / jnp.where(neg, r - d, 1.0), 0.5 * (d + r))
 
 
-def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
-    """Garanzha et al. 2021: Σ vol·[(1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ)], χ(D,ε) = (D + √(ε² + D²))/2.
+def garanzha_density(j, eps, theta: float = 1.0 / 128):
+    """Garanzha et al. 2021, per element: (1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ) for ``j`` (..., 3, 3).
 
-    χ > 0 for every D, so the energy is finite on inverted tets; as ε → 0 it becomes a barrier.
+    χ > 0 for every det, so it is finite on inverted elements; as ε → 0 it becomes a barrier.
+    At the identity it is 1.
     """
-    jt = mapped_jacobians(rest, y)
-    d = determinant(jt)
+    d = determinant(j)
     c = _chi(d, eps)
-    f = (1 - theta) * jnp.sum(jt**2, axis=(1, 2)) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+    return (1 - theta) * jnp.sum(j**2, axis=(-2, -1)) / (3.0 * c ** (2.0 / 3.0)) + theta * (d**2 + 1.0) / (2.0 * c)
+
+
+def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
+    """Σ vol · :func:`garanzha_density` / Σ vol over the tets of the map ``y``."""
+    f = garanzha_density(mapped_jacobians(rest, y), eps, theta)
     w = rest.volumes.astype(f.dtype)
     return jnp.sum(w * f) / jnp.sum(w)
 

@@ -19,6 +19,7 @@ import functools
 import numpy as np
 
 from ..core._mesh import TetMesh, signed_volumes
+from ._garanzha import garanzha_density
 
 THETA = 1.0 / 128
 
@@ -59,7 +60,7 @@ def garanzha_energy_grad(q, grads, weights, eps, theta: float = THETA):
 
 
 def _chi(d, eps):
-    """χ(D, ε), without the cancellation of D + √(ε² + D²) for D ≪ 0 (see ``_untangle._chi``)."""
+    """χ(D, ε), without the cancellation of D + √(ε² + D²) for D ≪ 0 (see ``_garanzha._chi``)."""
     d = np.asarray(d, dtype=np.float64)
     r = np.sqrt(eps**2 + d**2)
     neg = d < 0
@@ -78,9 +79,7 @@ def _rings(tets, seed_verts, movable, k):
 
 
 def _elem_energy(q, g, eps, theta):
-    """:func:`~._untangle.garanzha_density` of one tet with corners ``q`` (4, 3), J_ab = Σ_i q_ia ∂λ_i/∂x_b."""
-    from ._untangle import garanzha_density  # _untangle imports this module
-
+    """:func:`~._garanzha.garanzha_density` of one tet with corners ``q`` (4, 3), J_ab = Σ_i q_ia ∂λ_i/∂x_b."""
     return garanzha_density(q.T @ g, eps, theta)
 
 

@@ -7,13 +7,15 @@ smooth map y_i = x_i + 0.1 sin(π x_{i+1}) (det df = 1 + Π(0.1π cos) > 0: no t
    summary statistics, exactly what :func:`voldist_jax.measure` computes inside JAX;
 2. NumPy measure: the same fields and statistics written below with np.linalg (Ds·Dm⁻¹,
    np.add.at ring averages, np.linalg.svd(compute_uv=False)), checked against (1) to ~1e-9;
-3. JAX value+grad of Eq. 28, Σ_v K(f,v) + λ C(f,v), w.r.t. all mapped points.
+3. JAX value+grad of Eq. 28, Σ_v K(f,v) + λ C(f,v), w.r.t. all mapped points;
+4. the same value+grad written naively (:func:`naive_eq28`: ``jnp.linalg.svd`` and a scatter-add).
 
 Timings are after warm-up (compile excluded and reported separately), block_until_ready,
 best of ``--repeats``. Rest-mesh precomputation (JAX ``rest_geometry``, NumPy Dm⁻¹ and ring
 weights) is done once outside the timed region for both.
 
-    .venv/bin/python benchmarks/bench_measure.py            # 10k, 100k, 1M tets (~5 min on 2 cores)
+    .venv/bin/python benchmarks/bench_measure.py            # 10k, 100k, 400k, 1M tets (~10 min on 2 cores)
+    .venv/bin/python benchmarks/bench_measure.py --linearity   # JAX only, 1M to 10M tets
     .venv/bin/python benchmarks/bench_measure.py --quick    # 10k and 100k only, 2 repeats (< 1 min)
     .venv/bin/python benchmarks/bench_measure.py --json /tmp/bench_measure.json
 """
@@ -44,7 +46,21 @@ from voldist_jax import (
     vertex_energy,
 )
 
-SIZES = {"10k": 12, "100k": 26, "1M": 55}  # 6 n³ tets: 10368, 105456, 998250
+SIZES = {"10k": 12, "100k": 26, "400k": 41, "1M": 55}  # 6 n³ tets: 10368, 105456, 413526, 998250
+LINEAR = {"1M": 55, "2M": 70, "5M": 94, "10M": 119}  # --linearity: 998250, 2058000, 4983504, 10110654 tets
+
+
+def naive_eq28(y, rest):
+    """The naive JAX formulation of Eq. 28 (issue 11's baseline): per-tet Jacobians by einsum, the Eq. 15
+    ring average by scatter-add, ``jnp.linalg.svd`` (LAPACK) and ``jnp.linalg.det``; Σ_v K + C."""
+    jt = jnp.einsum("tja,tjb->tab", y[rest.tets], rest.grads)
+    contrib = (rest.w_volume[:, :, None, None] * jt[:, None]).reshape(-1, 3, 3)
+    jv = jax.ops.segment_sum(contrib, rest.tets.reshape(-1), num_segments=rest.n_vertices)
+    s = jnp.linalg.svd(jv, compute_uv=False)
+    d = jnp.linalg.det(jv)
+    k = jnp.maximum(d / s[:, 2] ** 3, s[:, 0] ** 3 / d)
+    c = jnp.maximum(1.0 / s[:, 2], s[:, 0])
+    return jnp.sum(k + c)
 
 
 def smooth_map(x: np.ndarray) -> np.ndarray:
@@ -299,6 +315,26 @@ def run_size(label, n, repeats, log):
     log(
         f"[{label}] JAX value+grad: {row.get('jax_vg_s', float('nan')):.4f}s  (compile {row.get('jax_vg_compile_s', float('nan')):.1f}s)"
     )
+    # --- 4. the naive JAX value + grad of the same sum (LAPACK SVD, scatter-add), same run
+    nv = jax.jit(jax.value_and_grad(naive_eq28))
+    try:
+        val_n, _ = jax.block_until_ready(nv(y, rest))
+        if "eq28_value" in row:
+            row["naive_rel_diff"] = abs(float(val_n) - row["eq28_value"]) / abs(row["eq28_value"])
+        t = best_time(lambda: jax.block_until_ready(nv(y, rest)), repeats)
+        row["naive_vg_s"] = t
+        row["naive_vg_tets_per_s"] = mesh.n_tets / t
+        if "jax_vg_s" in row:
+            row["ratio_vg_over_naive"] = t / row["jax_vg_s"]
+    except Exception as e:
+        if not _too_big(e):
+            raise
+        row["naive_vg_error"] = f"did not fit in memory: {type(e).__name__}: {str(e)[:200]}"
+    log(
+        f"[{label}] naive JAX value+grad: {row.get('naive_vg_s', float('nan')):.4f}s "
+        f"(ours is {row.get('ratio_vg_over_naive', float('nan')):.2f}x faster; values differ by "
+        f"{row.get('naive_rel_diff', float('nan')):.1e} rel)"
+    )
     row["peak_rss_gib"] = peak_rss_gib()
     jax.clear_caches()
     gc.collect()
@@ -318,7 +354,8 @@ def print_table(rows, info):
     print("map: y_i = x_i + 0.1 sin(pi x_{i+1}) on cube_mesh(n, split=6); times after warm-up, best of repeats")
     hdr = (
         f"{'size':>5} {'tets':>8} | {'JAX meas tets/s':>15} {'NumPy meas tets/s':>17} {'JAX/NumPy':>9} | "
-        f"{'JAX val+grad tets/s':>19} {'NumPy grad':>10} | {'compile s (meas, v+g)':>21} | {'max rel diff':>12} | "
+        f"{'JAX val+grad tets/s':>19} {'naive v+g':>10} {'ours/naive':>10} | {'compile s (meas, v+g)':>21} | "
+        f"{'max rel diff':>12} | "
         f"{'SVD share JAX, NumPy':>20}"
     )
     print(hdr)
@@ -331,14 +368,15 @@ def print_table(rows, info):
         print(
             f"{r['size']:>5} {r['n_tets']:>8} | {_fmt(r.get('jax_measure_tets_per_s'), '15.3e')} "
             f"{_fmt(r.get('numpy_measure_tets_per_s'), '17.3e')} {_fmt(r.get('ratio_jax_over_numpy'), '9.2f')} | "
-            f"{_fmt(r.get('jax_vg_tets_per_s'), '19.3e')} {'n/a':>10} | {comp:>21} | {_fmt(r.get('max_rel_diff'), '12.1e')} | {svd:>20}"
+            f"{_fmt(r.get('jax_vg_tets_per_s'), '19.3e')} {_fmt(r.get('naive_vg_tets_per_s'), '10.3e')} "
+            f"{_fmt(r.get('ratio_vg_over_naive'), '10.2f')} | {comp:>21} | {_fmt(r.get('max_rel_diff'), '12.1e')} | {svd:>20}"
         )
         for k in ("jax_measure_error", "numpy_measure_error", "jax_vg_error", "error"):
             if k in r:
                 print(f"      {r['size']}: {k}: {r[k]}")
     print(
-        "NumPy grad: n/a (no autodiff; a central finite-difference gradient would cost 2·3·n_vertices "
-        "energy evaluations, i.e. ~6·n_vertices× the NumPy measure time)"
+        "naive v+g: jax.value_and_grad of Σ_v K + C with jnp.linalg.svd and a scatter-add ring average "
+        "(naive_eq28); ours/naive: its time over ours"
     )
     print(
         "SVD share: time of the batched SVD of (tets + vertices) random 3x3 matrices alone / measure time (LAPACK per matrix in both)"
@@ -346,8 +384,48 @@ def print_table(rows, info):
     print(f"peak RSS of this process: {max(r.get('peak_rss_gib', 0) for r in rows):.2f} GiB")
 
 
+def run_linearity(log):
+    """Time per tet of the JAX measure and of value+grad of Eq. 28 from 1M to 10M tets (one process, one
+    warm-up and one timed run each); the peak RSS after each size (it only grows)."""
+    rows = []
+    for label, n in LINEAR.items():
+        mesh = cube_mesh(n, split=6)
+        rest = rest_geometry(mesh, dtype=jnp.float64)
+        y = jnp.asarray(smooth_map(mesh.points))
+        row = {"size": label, "n_tets": mesh.n_tets}
+        meas = jax.jit(lambda rest, y: summarize(rest, distortion_fields(rest, y, sigma_method=SIGMA_METHOD)))
+        vg = jax.jit(
+            jax.value_and_grad(
+                lambda y, rest: vertex_energy(rest, y, "K+lambda*C", reduction="sum", sigma_method=SIGMA_METHOD)
+            )
+        )
+        for key, fn, args in (("measure", meas, (rest, y)), ("vg", vg, (y, rest))):
+            try:
+                jax.block_until_ready(fn(*args))
+                row[f"{key}_s"] = best_time(lambda fn=fn, args=args: jax.block_until_ready(fn(*args)), 1)
+                row[f"{key}_ns_per_tet"] = row[f"{key}_s"] / mesh.n_tets * 1e9
+            except Exception as e:
+                if not _too_big(e):
+                    raise
+                row[f"{key}_error"] = f"did not fit in memory: {type(e).__name__}"
+        row["peak_rss_gib"] = peak_rss_gib()
+        log(f"[{label}] {row}")
+        rows.append(row)
+        del mesh, rest, y, meas, vg
+        jax.clear_caches()
+        gc.collect()
+    print("\n| tets | measure: s, ns/tet | value+grad of Eq. 28: s, ns/tet | peak RSS (GiB) |")
+    print("|---|---|---|---|")
+    for r in rows:
+        m = f"{r['measure_s']:.2f}, {r['measure_ns_per_tet']:.0f}" if "measure_s" in r else r.get("measure_error")
+        v = f"{r['vg_s']:.2f}, {r['vg_ns_per_tet']:.0f}" if "vg_s" in r else r.get("vg_error")
+        print(f"| {r['n_tets']:,} | {m} | {v} | {r['peak_rss_gib']:.1f} |")
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--linearity", action="store_true", help="only the 1M-10M tets scaling (JAX measure and v+g)")
     ap.add_argument("--quick", action="store_true", help="10k and 100k tets only, 2 repeats (< 1 min)")
     ap.add_argument("--sizes", nargs="+", choices=list(SIZES), help="subset of sizes")
     ap.add_argument(
@@ -362,6 +440,10 @@ def main(argv=None):
     repeats = a.repeats or (2 if a.quick else 3)
     info = machine_info()
     log = lambda s: print(s, file=sys.stderr, flush=True)
+    if a.linearity:
+        print(f"machine: {info['cpu']}, {info['cpu_count']} CPUs, {info['mem_gib']} GiB; sigma_method {SIGMA_METHOD}")
+        run_linearity(log)
+        return
     rows = []
     for label in sizes:
         try:

@@ -24,6 +24,7 @@ def configure_jax(compile_cache: bool | None = None) -> Path | None:
         return None
     path = cache_dir() / "jax"
     jax.config.update("jax_compilation_cache_dir", str(path))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    # every program: the many small ones (0.02-0.5 s each) add up to seconds per process
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

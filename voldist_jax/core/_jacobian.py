@@ -48,6 +48,9 @@ def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 
     return -s / (3.0 * vol[:, None, None])
 
 
+_barycentric_gradients_jit = jax.jit(barycentric_gradients)  # one compiled program, not op-by-op dispatch
+
+
 def tet_jacobians_from_gradients(
     yt: Float[Array, "tets 4 3"], grads: Float[Array, "tets 4 3"]
 ) -> Float[Array, "tets 3 3"]:
@@ -104,7 +107,7 @@ def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
     """
     t = mesh.tets
     with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
-        grads = np.asarray(barycentric_gradients(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
+        grads = np.asarray(_barycentric_gradients_jit(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
     vol = mesh.volumes
     n = mesh.n_vertices
     flat = t.ravel()

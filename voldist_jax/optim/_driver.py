@@ -18,6 +18,7 @@ import logging
 import time
 from collections.abc import Callable
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,6 +29,7 @@ from ..core._precision import in_float64
 from ..core._singular import determinant, singular_values
 from ..core._stats import distortion_fields, is_inverted
 from ._linesearch import FlipAvoidingBacktracking
+from ._newton import hessian_blocks, linear_solver_name, newton_parts, run_newton
 from ._objective import MapParam, Objective, make_args, mean_scale, objective_value, start_energy
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets
@@ -93,7 +95,7 @@ def optimize_map(
     movable[free] = True
     movable[bnd] |= slide
     pinned = pinned_vertices(mesh, movable)
-    k_pinned = _pinned_report(rest, ybase, pinned, log)
+    k_pinned = _pinned_report(rest, ybase, pinned, log) if opt.level != "tet" else float("nan")
     scale = mean_scale(rest, jnp.asarray(y0))
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
@@ -140,7 +142,9 @@ def optimize_map(
     record(0, 0, x, True)
     if free.size:
         search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t)
-        if opt.solver == "jaxopt_lbfgs":
+        if opt.solver == "newton":
+            x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
+        elif opt.solver == "jaxopt_lbfgs":
             x, steps, accepted, converged = run_jaxopt(value, x, search, opt.max_steps, opt.rtol, record)
         else:
             x, steps, accepted, converged = run_optimistix(
@@ -181,6 +185,36 @@ def optimize_map(
         history=history,
         message=msg,
     )
+
+
+def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
+    """Projected Newton (:mod:`._newton`) on ``fn``'s energy and level."""
+    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, free)
+    log(
+        f"newton: {3 * system.n_free} unknowns, {system.n_blocks} 3x3 blocks ({t_pattern:.2f} s), "
+        f"linear solver {linear_solver_name()}"
+    )
+
+    def vg(xx):
+        return _value_and_grad(fn, xx, args)
+
+    def hess(xx):
+        y = param(xx)
+        return np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
+
+    return run_newton(
+        system, vg, hess, lambda xx, dx: _max_step(search, xx, dx), x, opt.max_steps, opt.rtol, opt.atol, record
+    )
+
+
+@eqx.filter_jit
+def _value_and_grad(fn, x, args):
+    return jax.value_and_grad(lambda xx: fn(xx, args)[0])(x)
+
+
+@eqx.filter_jit
+def _max_step(search, x, dx):
+    return search.max_step(x, dx)
 
 
 def _signature():

@@ -21,7 +21,7 @@ from ..core._energies import ENERGIES
 from ..core._mesh import TetMesh
 from ..core._singular import SIGMA_METHODS
 
-SOLVERS = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
+SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")
 BOUNDARIES = ("fixed", "sphere", "free")
 
@@ -73,7 +73,12 @@ class OptimizeOptions:
     delta: float = option(
         1e-2, "smoothing δ of the smooth max (within δ/2 of max)", check=_finite_pos, must="finite and > 0"
     )
-    solver: str = option("lbfgs", "optimistix minimiser (or jaxopt's L-BFGS)", SOLVERS)
+    solver: str = option(
+        "lbfgs",
+        "optimistix minimiser, jaxopt's L-BFGS, or newton: projected Newton with per-element PSD Hessians "
+        "and a sparse Cholesky solve (boundary fixed or free)",
+        SOLVERS,
+    )
     max_steps: int = option(500, "step budget", check=lambda v: v >= 0, must=">= 0")
     rtol: float = option(
         1e-7, "relative tolerance of the solver's stopping test", check=_finite_pos, must="finite and > 0"
@@ -113,6 +118,11 @@ class OptimizeOptions:
 
     def __post_init__(self):
         check_fields(self)
+        if self.solver == "newton" and self.boundary == "sphere":
+            raise VoldistError(
+                "solver 'newton' needs boundary 'fixed' or 'free' (its variables are vertex positions); "
+                "got boundary 'sphere': use solver 'lbfgs' there"
+            )
 
     @classmethod
     def from_kwargs(cls, base: OptimizeOptions | None = None, **kwargs) -> OptimizeOptions:

@@ -1,0 +1,57 @@
+"""ΣK + λC (Eq. 28) on the README's main job: L-BFGS (the default) against projected Newton, side by side.
+
+The job of ``configs/default.yaml``: the shipped wave mesh (A = 0.1, ω = 10, edge 0.08), its radial
+ball map (Eq. 24), ``K+lambda*C_smooth`` at level ``both``, boundary fixed, all-boundary tets split.
+Each solver runs twice in this process (the first run compiles); the second run's history gives
+the steps and seconds at which K̄ (the vertex mean of K, Eq. 26) first falls below each threshold.
+
+    .venv/bin/python benchmarks/bench_default_job.py                    # 300 L-BFGS steps, 60 Newton steps
+    .venv/bin/python benchmarks/bench_default_job.py --lbfgs-steps 100 --newton-steps 30
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import voldist_jax as vj
+
+
+def run(mesh, y0, solver, steps):
+    kw = dict(solver=solver, max_steps=steps, level="both", split_boundary_tets=True, report_every=1)
+    vj.optimize_map(mesh, y0, progress=lambda s: None, **kw)  # compile
+    return vj.optimize_map(mesh, y0, progress=lambda s: None, **kw)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--lbfgs-steps", type=int, default=300)
+    ap.add_argument("--newton-steps", type=int, default=60)
+    ap.add_argument("--thresholds", type=float, nargs="+", default=[1.60, 1.55, 1.52, 1.50, 1.497, 1.495])
+    a = ap.parse_args(argv)
+    print(f"load average {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
+    mesh = vj.wave_mesh([(0.1, 10)], edge_length=0.08, resolution=4)
+    y0 = vj.ball_map(mesh)
+    res = {s: run(mesh, y0, s, n) for s, n in (("lbfgs", a.lbfgs_steps), ("newton", a.newton_steps))}
+    for s, r in res.items():
+        h = r.history
+        print(
+            f"{s}: {r.steps} steps, {r.seconds:.1f} s, {r.message}; K̄ {h[0]['K_mean']:.4f} → {h[-1]['K_mean']:.4f}, "
+            f"max K {h[-1]['K_max']:.4g}, inverted {r.n_inverted_after}"
+        )
+    print("\n| K̄ reached | L-BFGS: step, seconds | Newton: step, seconds |")
+    print("|---|---|---|")
+    for k in a.thresholds:
+        cells = []
+        for s in ("lbfgs", "newton"):
+            row = next((h for h in res[s].history if h["K_mean"] <= k), None)
+            cells.append("not reached" if row is None else f"{row['step']}, {row['seconds']:.1f} s")
+        print(f"| {k} | {cells[0]} | {cells[1]} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,209 @@
+"""Projected Newton: the analytic element Hessians, their assembly, the linear solvers and the solver itself."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import voldist_jax as vj
+from voldist_jax._errors import VoldistError
+from voldist_jax.core._energies import EnergyParams, get_energy
+from voldist_jax.optim import _newton as nw
+
+jax.config.update("jax_enable_x64", True)
+
+P = EnergyParams(lam=jnp.asarray(1.0), delta=jnp.asarray(1e-2), exp_scale=jnp.asarray(1.0))
+SMOOTH = ["symmetric_dirichlet", "arap", "amips", "conformal_amips", "exp_symmetric_dirichlet", "K+lambda*C_smooth"]
+
+
+def _f_svd(energy):
+    """f(J) through LAPACK's SVD (differentiable twice away from repeated σ)."""
+    raw = get_energy(energy).raw
+
+    def f(jv):
+        s = jnp.linalg.svd(jv.reshape(3, 3), compute_uv=False)
+        return raw(s, jnp.linalg.det(jv.reshape(3, 3)), P)
+
+    return f
+
+
+def _sd_closed(jv):
+    """Symmetric Dirichlet without σ: ‖J‖² + ‖J⁻¹‖² (smooth also at repeated σ)."""
+    j = jv.reshape(3, 3)
+    return jnp.sum(j**2) + jnp.sum(jnp.linalg.inv(j) ** 2)
+
+
+def _random_j(seed):
+    rng = np.random.default_rng(seed)
+    q1, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    q2, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    q1 *= np.sign(np.linalg.det(q1))
+    q2 *= np.sign(np.linalg.det(q2))
+    return jnp.asarray(q1 @ np.diag([1.9, 1.2, 0.6]) @ q2.T)
+
+
+@pytest.mark.parametrize("energy", SMOOTH)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_analytic_hessian_equals_autodiff_away_from_ties(energy, seed):
+    j = _random_j(seed)
+    want = jax.hessian(_f_svd(energy))(j.reshape(-1))
+    got = nw.projected_hessian_j(energy, j, P, project=False)
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-7 * float(jnp.max(jnp.abs(want))))
+
+
+@pytest.mark.parametrize("energy", SMOOTH)
+def test_projection_clamps_the_eigenvalues_of_the_true_hessian(energy):
+    j = _random_j(3)
+    h = np.asarray(jax.hessian(_f_svd(energy))(j.reshape(-1)))
+    lam, vec = np.linalg.eigh(h)
+    want = (vec * np.maximum(lam, 0)) @ vec.T
+    got = np.asarray(nw.projected_hessian_j(energy, j, P))
+    np.testing.assert_allclose(got, want, atol=1e-7 * np.abs(h).max())
+    assert np.linalg.eigvalsh(got).min() > -1e-9 * np.abs(h).max()
+
+
+TIES = {
+    "identity": np.eye(3),
+    "diag(2,1,1)": np.diag([2.0, 1.0, 1.0]),
+    "rotated diag(1,1,0.5)": None,
+}
+
+
+@pytest.mark.parametrize("case", list(TIES))
+def test_symmetric_dirichlet_hessian_at_repeated_singular_values(case):
+    j = TIES[case]
+    if j is None:
+        c, s = np.cos(0.7), np.sin(0.7)
+        r = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        j = r @ np.diag([1.0, 1.0, 0.5]) @ r.T @ r
+    j = jnp.asarray(j)
+    want = np.asarray(jax.hessian(_sd_closed)(j.reshape(-1)))
+    got = np.asarray(nw.projected_hessian_j("symmetric_dirichlet", j, P, project=False))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, want, atol=1e-6 * np.abs(want).max())
+
+
+def test_kink_energies_stay_finite_and_psd_at_ties():
+    for energy in ("K+lambda*C_smooth", "K_smooth", "C_smooth"):
+        for j in (jnp.eye(3), jnp.diag(jnp.array([2.0, 1.0, 1.0]))):
+            h = np.asarray(nw.projected_hessian_j(energy, j, P))
+            assert np.all(np.isfinite(h)), energy
+            assert np.linalg.eigvalsh(h).min() >= -1e-9 * max(1.0, np.abs(h).max()), energy
+
+
+def _stretch_problem(level):
+    """cube_mesh(3) under a stretch (σ > 1 everywhere): ARAP's element Hessians are PSD there, so no clamping."""
+    mesh = vj.cube_mesh(3)
+    a = np.array([[1.3, 0.1, 0.0], [0.0, 1.2, 0.05], [0.0, 0.0, 1.1]])
+    y = mesh.points @ a.T + 0.01 * np.sin(3 * mesh.points)
+    rest = vj.rest_geometry(mesh, dtype=jnp.float64)
+    free = np.flatnonzero(~mesh.is_boundary_vertex)
+    groups = []
+    if level in ("tet", "both"):
+        w = np.asarray(rest.volumes)
+        groups.append(nw.tet_group(rest, w / w.sum()))
+    if level in ("vertex", "both"):
+        w = np.asarray(rest.cell_volumes)
+        groups += nw.vertex_groups(rest, w / w.sum())
+    return mesh, rest, y, free, groups
+
+
+def _energy(rest, y, level, energy="arap"):
+    # LAPACK's SVD: differentiable twice (the Jacobi kernel's JVP is first order only)
+    e = 0.0
+    if level in ("vertex", "both"):
+        e = e + vj.vertex_energy(rest, y, energy, P, sigma_method="lapack")
+    if level in ("tet", "both"):
+        e = e + vj.tet_energy(rest, y, energy, P, sigma_method="lapack")
+    return e
+
+
+@pytest.mark.parametrize("level", ["tet", "vertex", "both"])
+def test_assembled_hessian_equals_the_dense_hessian_of_the_energy(level):
+    mesh, rest, y, free, groups = _stretch_problem(level)
+    system = nw.NewtonSystem(mesh.n_vertices, free, groups)
+    blocks = nw.hessian_blocks("arap", system.groups, jnp.asarray(y), 1.0, P, system.n_blocks)
+    h = system.matrix(np.asarray(blocks)).toarray()
+    yj = jnp.asarray(y)
+
+    def e_free(xf):
+        return _energy(rest, yj.at[free].set(xf.reshape(-1, 3)), level)
+
+    want = np.asarray(jax.hessian(e_free)(yj[free].reshape(-1)))
+    np.testing.assert_allclose(h, want, atol=1e-9 * np.abs(want).max())
+    up = system.upper(np.asarray(blocks)).toarray()
+    np.testing.assert_allclose(up, np.triu(want), atol=1e-9 * np.abs(want).max())
+
+
+def test_vertex_groups_rebuild_the_eq15_jacobians():
+    mesh = vj.cube_mesh(2)
+    rest = vj.rest_geometry(mesh, dtype=jnp.float64)
+    y = mesh.points + 0.1 * np.sin(2 * mesh.points[:, [1, 2, 0]])
+    want = np.asarray(vj.vertex_jacobians(rest, vj.mapped_jacobians(rest, jnp.asarray(y))))
+    got = np.full_like(want, np.nan)
+    yp = np.vstack([y, np.zeros((1, 3))])  # padding points at the dummy vertex n
+    for g in nw.vertex_groups(rest, np.ones(mesh.n_vertices)):
+        got[g.ids] = np.einsum("eai,eaj->eij", yp[g.verts], g.grads)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["pardiso", "cholmod"])
+def test_linear_solvers_solve_the_newton_system(backend, monkeypatch):
+    if backend == "pardiso":
+        pytest.importorskip("pypardiso", reason="pypardiso (MKL PARDISO) is not installed: pip install .[pardiso]")
+    monkeypatch.setattr(nw, "linear_solver_name", lambda: backend)
+    mesh, rest, y, free, groups = _stretch_problem("tet")
+    system = nw.NewtonSystem(mesh.n_vertices, free, groups)
+    blocks = np.asarray(nw.hessian_blocks("arap", system.groups, jnp.asarray(y), 1.0, P, system.n_blocks))
+    h = system.matrix(blocks)
+    rhs = np.random.default_rng(0).standard_normal(h.shape[0])
+    for _ in range(2):  # twice: PARDISO reuses the symbolic factorization of the same pattern
+        x = nw.solve_spd(system, blocks, rhs, mu=0.0)
+        assert np.linalg.norm(h @ x - rhs) <= 1e-9 * np.linalg.norm(rhs)
+
+
+def test_newton_reaches_the_lbfgs_minimum_in_few_steps():
+    mesh = vj.cube_mesh(4)
+    y0 = vj.cube_ball_map(mesh.points)
+    kw = dict(energy="symmetric_dirichlet", level="tet", progress=lambda s: None)
+    ref = vj.optimize_map(mesh, y0, solver="lbfgs", max_steps=2000, rtol=1e-12, atol=1e-14, **kw)
+    res = vj.optimize_map(mesh, y0, solver="newton", max_steps=50, **kw)
+    assert res.converged and res.solver == "newton"
+    assert res.steps < 25 < ref.steps
+    assert res.n_inverted_after == 0
+    assert res.energy_after <= ref.energy_after * (1 + 1e-8)
+    np.testing.assert_array_equal(res.points[mesh.boundary_vertices], y0[mesh.boundary_vertices])
+
+
+def test_newton_lowers_eq28_on_both_levels_without_inverting():
+    mesh = vj.cube_mesh(3)
+    y0 = vj.cube_ball_map(mesh.points)
+    res = vj.optimize_map(mesh, y0, solver="newton", max_steps=15, split_boundary_tets=True, progress=lambda s: None)
+    assert res.energy_after < res.energy_before
+    assert res.n_inverted_after == 0
+    assert res.history[-1]["K_mean"] < res.history[0]["K_mean"]
+
+
+def test_newton_with_free_boundary_and_anchors():
+    mesh = vj.cube_mesh(3)
+    y0 = vj.cube_ball_map(mesh.points)
+    anchors = np.array([0, mesh.n_vertices - 1])
+    res = vj.optimize_map(
+        mesh,
+        y0,
+        solver="newton",
+        energy="symmetric_dirichlet",
+        level="tet",
+        fixed=anchors,
+        max_steps=30,
+        progress=lambda s: None,
+    )
+    assert res.n_inverted_after == 0 and res.energy_after < res.energy_before
+    np.testing.assert_array_equal(res.points[anchors], y0[anchors])
+
+
+def test_newton_refuses_the_sliding_sphere_boundary():
+    with pytest.raises(VoldistError, match="newton.*sphere"):
+        vj.OptimizeOptions(solver="newton", boundary="sphere")

@@ -1,0 +1,371 @@
+"""Projected Newton: per-element Hessians from the analytic eigensystem, clamped to PSD, one sparse solve a step.
+
+Every energy of :mod:`voldist_jax.core._energies` is E = Σ_e c_e f(J_e / s), with J_e linear in the
+image points: J_e = Σ_a y_a ⊗ G_e[a] (a tet: its 4 corners and barycentric gradients, Eq. 14; a
+vertex: its ring's vertices and the ring-averaged gradients, Eq. 15). f is isotropic: a function
+g(σ) of the singular values (with det = σ1σ2σ3 > 0 on an inversion-free map). Its Hessian in J has
+a closed eigensystem (Teran, Sifakis, Irving & Fedkiw 2005; Smith, de Goes & Kim 2019,
+*Analytic eigensystems for isotropic distortion energies*). With J = U diag(σ) Vᵀ:
+
+- three scaling modes U diag(p_k) Vᵀ, with (λ_k, p_k) the eigenpairs of ∇²g(σ) (3×3);
+- for each pair i < j a twist U (e_i e_jᵀ − e_j e_iᵀ) Vᵀ/√2 with λ = (g_i + g_j)/(σ_i + σ_j) and
+  a flip U (e_i e_jᵀ + e_j e_iᵀ) Vᵀ/√2 with λ = (g_i − g_j)/(σ_i − σ_j) (→ g_ii − g_ij at a tie).
+
+Clamping each λ at 0 gives the PSD projection of the 9×9 Hessian exactly (TinyAD and Smith et al.
+project per element the same way); the element's Hessian in y is then Σ_k λ_k⁺ w_k w_kᵀ with
+w_k = vec(G_e Q_kᵀ) / s. They are summed into a block-sparse matrix over the movable vertices
+whose pattern is fixed per mesh (:class:`NewtonSystem`).
+
+Each step solves (H + μ D) d = −∇E by a sparse Cholesky factorization (:func:`solve_spd`),
+and takes libigl's flip-avoiding line search along d: start at min(1, 0.8 t_flip), where t_flip is
+the first step at which a tet's det reaches 0 (:func:`~._linesearch.max_feasible_step`), and halve
+until the Armijo condition holds. It stops when the relative energy decrease of a step is below
+``rtol`` (or the Newton decrement below ``atol``).
+"""
+
+from __future__ import annotations
+
+import functools
+import glob
+import itertools
+import os
+import sys
+import time
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+
+from ..core._energies import get_energy
+from ..core._jacobian import RestGeometry
+from ..core._svd3 import _svd_parts
+
+_PAIRS = ((0, 1), (0, 2), (1, 2))
+_TOKENS = itertools.count()
+
+
+def _modes(sigma, u, v, grad, hess):
+    """The 9 eigenpairs (λ (9,), Q (9, 3, 3)) of ∂²f/∂J² at J = U diag(σ) Vᵀ (module docstring)."""
+    lam_s, p = jnp.linalg.eigh(hess)
+    q = [u @ jnp.diag(p[:, k]) @ v.T for k in range(3)]
+    lam = [lam_s[k] for k in range(3)]
+    r2 = 1.0 / jnp.sqrt(2.0)
+    for i, j in _PAIRS:
+        e = jnp.zeros((3, 3), sigma.dtype)
+        eij, eji = e.at[i, j].set(r2), e.at[j, i].set(r2)
+        q.append(u @ (eij - eji) @ v.T)
+        lam.append((grad[i] + grad[j]) / (sigma[i] + sigma[j]))
+        gap = sigma[i] - sigma[j]
+        tie = jnp.abs(gap) <= 1e-7 * sigma[0]
+        ratio = (grad[i] - grad[j]) / jnp.where(tie, 1.0, gap)
+        q.append(u @ (eij + eji) @ v.T)
+        lam.append(jnp.where(tie, 0.5 * (hess[i, i] + hess[j, j]) - hess[i, j], ratio))
+    return jnp.stack(lam), jnp.stack(q)
+
+
+def _sigma_fn(energy: str, params):
+    raw = get_energy(energy).raw  # type: ignore[attr-defined]  # the unguarded formula (det > 0 here)
+    return lambda s: raw(s, s[0] * s[1] * s[2], params)
+
+
+def projected_hessian_j(energy: str, j, params, project: bool = True):
+    """∂²f/∂J² (9×9, row-major vec(J)) of one element's energy at ``j`` (det > 0), PSD-projected by default.
+
+    >>> import jax.numpy as jnp
+    >>> from voldist_jax.core._energies import EnergyParams
+    >>> h = projected_hessian_j("arap", jnp.eye(3), EnergyParams())   # Σ(σ−1)²: 2 on stretch, 0 on rotation
+    >>> sorted(abs(round(float(x), 6)) for x in jnp.linalg.eigvalsh(h))
+    [0.0, 0.0, 0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
+    """
+    sigma, u, v = _svd_parts(j)
+    g = _sigma_fn(energy, params)
+    lam, q = _modes(sigma, u, v, jax.grad(g)(sigma), jax.hessian(g)(sigma))
+    if project:
+        lam = jnp.maximum(lam, 0.0)
+    qv = q.reshape(9, 9)
+    return qv.T @ (lam[:, None] * qv)
+
+
+class ElementGroup(eqx.Module):
+    """Elements with m vertices each: J_e = Σ_a y[verts[e, a]] ⊗ grads[e, a]; energy weight ``coef``.
+
+    ``block[e, a, b]`` is the index of the (verts[e, a], verts[e, b]) 3×3 block in the system
+    (or the dump index ``n_blocks`` where either vertex is held or padding).
+    """
+
+    verts: jax.Array  # (E, m) int; padding points at the dummy vertex n
+    grads: jax.Array  # (E, m, 3)
+    coef: jax.Array  # (E,)
+    block: jax.Array  # (E, m, m) int32
+
+
+class Elements(NamedTuple):
+    """Elements of m vertices in NumPy: J_e = Σ_a y[verts[e, a]] ⊗ grads[e, a], weight ``coef``; ``ids``:
+    the tet or vertex each element is."""
+
+    verts: np.ndarray
+    grads: np.ndarray
+    coef: np.ndarray
+    ids: np.ndarray
+
+
+def tet_group(rest: RestGeometry, coef) -> Elements:
+    """The per-tet energy's elements: the tets and their Eq. 14 gradients."""
+    t = np.asarray(rest.tets)
+    return Elements(t, np.asarray(rest.grads, np.float64), np.asarray(coef, np.float64), np.arange(t.shape[0]))
+
+
+def vertex_groups(rest: RestGeometry, coef, weights: str = "volume", bucket: int = 8) -> list[Elements]:
+    """The Eq. 15 vertex energy's elements, one group per ring size (padded to a multiple of ``bucket``).
+
+    J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ Σ_{t∋v,u} w(t, v) ∇λ_u^t.
+    """
+    tets = np.asarray(rest.tets)
+    grads = np.asarray(rest.grads, np.float64)
+    w = np.asarray(rest.w_volume if weights == "volume" else rest.w_uniform, np.float64)
+    n = rest.n_vertices
+    v_of = np.repeat(tets, 4, axis=1).reshape(-1)  # (t, c, a) flattened: centre vertex tets[t, c]
+    u_of = np.tile(tets, (1, 4)).reshape(-1)  # neighbour tets[t, a]
+    g = (w[:, :, None, None] * grads[:, None, :, :]).reshape(-1, 3)
+    key = v_of.astype(np.int64) * n + u_of
+    uniq, inv = np.unique(key, return_inverse=True)
+    gsum = np.zeros((uniq.size, 3))
+    np.add.at(gsum, inv, g)
+    vv, uu = uniq // n, uniq % n
+    start = np.searchsorted(vv, np.arange(n + 1))
+    size = np.diff(start)
+    coef = np.asarray(coef, np.float64)
+    out = []
+    padded = -(-size // bucket) * bucket
+    for m in np.unique(padded[size > 0]):
+        ids = np.flatnonzero(padded == m)
+        verts = np.full((ids.size, m), n, np.int64)
+        gr = np.zeros((ids.size, m, 3))
+        for k, v in enumerate(ids):
+            s, e = start[v], start[v + 1]
+            verts[k, : e - s] = uu[s:e]
+            gr[k, : e - s] = gsum[s:e]
+        out.append(Elements(verts, gr, coef[ids], ids))
+    return out
+
+
+class NewtonSystem:
+    """The block-sparse pattern (3×3 blocks over the movable vertices) of a set of element groups."""
+
+    def __init__(self, n_vertices: int, free: np.ndarray, groups):
+        self.token = next(_TOKENS)  # names this sparsity pattern for the solver's symbolic factorization
+        self.n = n_vertices
+        dof = np.full(n_vertices + 1, -1, np.int64)
+        dof[free] = np.arange(free.size)
+        self.n_free = free.size
+        rows, cols = [], []
+        for verts, *_ in groups:
+            d = dof[verts]
+            r = np.repeat(d, d.shape[1], axis=1).reshape(-1)
+            c = np.tile(d, (1, d.shape[1])).reshape(-1)
+            ok = (r >= 0) & (c >= 0)
+            rows.append(r[ok])
+            cols.append(c[ok])
+        key = np.unique(np.concatenate(rows) * self.n_free + np.concatenate(cols))
+        self.block_rows, self.block_cols = key // self.n_free, key % self.n_free
+        self.n_blocks = key.size
+        self.indptr = np.searchsorted(self.block_rows, np.arange(self.n_free + 1)).astype(np.int32)
+        self.indices = self.block_cols.astype(np.int32)
+        self.diag_blocks = np.flatnonzero(self.block_rows == self.block_cols)
+        self.groups = []
+        for verts, grads, coef, _ in groups:
+            d = dof[verts]
+            m = d.shape[1]
+            r, c = np.repeat(d, m, axis=1).reshape(-1), np.tile(d, (1, m)).reshape(-1)
+            ok = (r >= 0) & (c >= 0)
+            blk = np.full(r.shape, self.n_blocks, np.int64)
+            blk[ok] = np.searchsorted(key, r[ok] * self.n_free + c[ok])
+            self.groups.append(
+                ElementGroup(
+                    jnp.asarray(verts),
+                    jnp.asarray(grads),
+                    jnp.asarray(coef),
+                    jnp.asarray(blk.reshape(verts.shape[0], m, m).astype(np.int32)),
+                )
+            )
+
+        # the upper triangle in CSR (what PARDISO reads), as a gather from the flattened blocks
+        up = sp.triu(self._bsr(np.arange(1, 9 * self.n_blocks + 1, dtype=np.float64).reshape(-1, 3, 3)), format="csr")
+        up.sort_indices()
+        self._up_gather = up.data.astype(np.int64) - 1
+        self._up_indptr, self._up_indices = up.indptr, up.indices
+        up_rows = np.repeat(np.arange(up.shape[0]), np.diff(up.indptr))
+        self._up_diag = np.flatnonzero(up_rows == up.indices)
+
+    def _bsr(self, blocks):
+        return sp.bsr_matrix((blocks, self.indices, self.indptr), shape=(3 * self.n_free,) * 2)
+
+    def matrix(self, blocks: np.ndarray) -> sp.csr_matrix:
+        """The (3 n_free)² CSR matrix of the (n_blocks, 3, 3) block values."""
+        return self._bsr(blocks).tocsr()
+
+    def upper(self, blocks: np.ndarray, mu: float = 0.0) -> sp.csr_matrix:
+        """The upper triangle of (H + μ diag(H)) in CSR with sorted indices, its pattern fixed per system."""
+        data = np.asarray(blocks, np.float64).reshape(-1)[self._up_gather]
+        data[self._up_diag] *= 1.0 + mu
+        n = 3 * self.n_free
+        return sp.csr_matrix((data, self._up_indices, self._up_indptr), shape=(n, n))
+
+
+@eqx.filter_jit
+def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
+    """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s)."""
+    yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
+    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
+    eye = jnp.eye(3, dtype=y.dtype)
+
+    def one(j, gr, c):
+        ok = (jnp.linalg.det(j) > 0) & (c > 0)
+        h = projected_hessian_j(energy, jnp.where(ok, j, eye), params)  # (9, 9): (i, a) × (k, b)
+        h = h.reshape(3, 3, 3, 3)
+        # element block (a, b) of vertex pair: Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]
+        eb = jnp.einsum("ijkl,aj,bl->abik", h, gr, gr)
+        return jnp.where(ok, c, 0.0) * eb / scale**2
+
+    for grp in groups:
+        j = jnp.einsum("eai,eaj->eij", yp[grp.verts], grp.grads)
+        eb = jax.vmap(one)(j, grp.grads, grp.coef)
+        out = out.at[grp.block.reshape(-1)].add(eb.reshape(-1, 3, 3))
+    return out[:n_blocks]
+
+
+class _Pardiso:
+    """MKL PARDISO (through ``pypardiso``) for SPD matrices of one sparsity pattern: the ordering and
+    symbolic factorization (phase 11) once, then numeric factorization and solve (phase 23) per matrix."""
+
+    def __init__(self):
+        if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches sys.prefix recursively (0.5 s)
+            found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
+            if found:
+                os.environ["PYPARDISO_MKL_RT"] = found[0]
+        import pypardiso
+
+        self.ps = pypardiso.PyPardisoSolver(mtype=2)
+        self.pattern: tuple | None = None
+
+    def solve(self, up: sp.csr_matrix, rhs: np.ndarray, pattern: int) -> np.ndarray:
+        """Solve with the upper triangle ``up``; ``pattern`` names its sparsity pattern (a system's token)."""
+        ps = self.ps
+        ps._check_A(up)
+        b = ps._check_b(up, rhs)
+        key = (pattern, up.shape[0], up.nnz)
+        if key != self.pattern:
+            ps.set_phase(11)
+            ps._call_pardiso(up, b)
+            self.pattern = key
+        ps.set_phase(23)
+        return ps._call_pardiso(up, b)
+
+
+@functools.cache
+def _pardiso() -> _Pardiso:
+    return _Pardiso()  # finding MKL and creating the handle: once per process
+
+
+def linear_solver_name() -> str:
+    """The sparse solver :func:`solve_spd` uses: MKL PARDISO (``pypardiso``), else CHOLMOD (``cholespy``)."""
+    try:
+        _pardiso()
+        return "pardiso"
+    except (ImportError, OSError):  # not installed, or MKL's library not found
+        return "cholmod"
+
+
+def solve_spd(system: NewtonSystem, blocks: np.ndarray, rhs: np.ndarray, mu: float = 1e-10) -> np.ndarray:
+    """Solve (H + μ diag(H)) x = rhs for the symmetric PSD H of ``blocks`` (more damping if a factorization fails).
+
+    MKL PARDISO where ``pypardiso`` is installed (``pip install voldist_jax[pardiso]``; 15× faster
+    than CHOLMOD on a 36k-unknown 3-D Hessian here), else CHOLMOD through ``cholespy``.
+    """
+    backend = linear_solver_name()
+    for _ in range(6):
+        try:
+            if backend == "pardiso":
+                x = _pardiso().solve(system.upper(blocks, mu), rhs, system.token)
+            else:
+                from cholespy import CholeskySolverD, MatrixType
+
+                h = system.matrix(blocks)
+                a = (h + sp.diags(mu * h.diagonal())).tocsr()
+                a.sort_indices()
+                s = CholeskySolverD(
+                    a.shape[0], a.indptr.astype(np.int32), a.indices.astype(np.int32), a.data, MatrixType.CSR
+                )
+                x = np.zeros_like(rhs)
+                s.solve(np.ascontiguousarray(rhs), x)
+            if np.all(np.isfinite(x)):
+                return x
+        except (ValueError, RuntimeError):
+            pass
+        mu = max(100.0 * mu, 1e-8)
+    diag = np.asarray(blocks)[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]].reshape(-1)
+    return rhs / np.maximum(diag, 1e-300)  # a diagonal step: still a descent direction
+
+
+def run_newton(system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record):
+    """Projected Newton from ``x`` ({"movable": (n_free, 3)}); ``hess(x)`` gives the PSD Hessian's blocks.
+
+    ``value_and_grad(x)`` → (E, ∇E); ``search_max(x, dx)`` → the first flip along dx. Returns
+    (x, steps, accepted, converged).
+    """
+    e, g = value_and_grad(x)
+    e = float(e)
+    i = accepted = 0
+    converged = False
+    for i in range(1, max_steps + 1):
+        gv = np.asarray(g["movable"], np.float64).reshape(-1)
+        h = hess(x)
+        d = -solve_spd(system, h, gv)
+        slope = float(gv @ d)
+        if not slope < 0:  # not a descent direction (numerically singular): more damping
+            d = -solve_spd(system, h, gv, 1e-4)
+            slope = float(gv @ d)
+            if not slope < 0:
+                d, slope = -gv, -float(gv @ gv)
+        dx = {"movable": jnp.asarray(d.reshape(-1, 3))}
+        t = min(1.0, 0.8 * float(search_max(x, dx)))
+        ok = False
+        while t > 1e-12:
+            xn = {"movable": x["movable"] + t * dx["movable"]}
+            en, gn = value_and_grad(xn)
+            en = float(en)
+            if np.isfinite(en) and en <= e + 1e-4 * t * slope:
+                ok = True
+                break
+            t *= 0.5
+        if not ok:
+            record(i, accepted, x, False)
+            break
+        accepted += 1
+        de = e - en
+        x, e, g = xn, en, gn
+        record(i, accepted, x, False)
+        if de <= rtol * abs(e) or -0.5 * slope <= atol:
+            converged = True
+            break
+    record(i, accepted, x, True)
+    return x, i, accepted, converged
+
+
+def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray):
+    """The element groups of ``level`` and the pieces :func:`run_newton` needs for ``optimize_map``."""
+    keep_t = None if args.keep_t is None else np.asarray(args.keep_t)
+    keep_v = None if args.keep_v is None else np.asarray(args.keep_v)
+    groups = []
+    if level in ("tet", "both"):
+        w = np.asarray(rest.volumes, np.float64) * (1.0 if keep_t is None else keep_t)
+        groups.append(tet_group(rest, w / w.sum()))
+    if level in ("vertex", "both"):
+        w = np.asarray(rest.cell_volumes, np.float64) * (1.0 if keep_v is None else keep_v)
+        groups += vertex_groups(rest, w / w.sum())
+    t0 = time.perf_counter()
+    system = NewtonSystem(rest.n_vertices, free, groups)
+    return system, time.perf_counter() - t0

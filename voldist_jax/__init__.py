@@ -52,6 +52,7 @@ from .core._jacobian import tet_jacobians as tet_jacobians
 from .core._jacobian import tet_jacobians_dsdm as tet_jacobians_dsdm
 from .core._jacobian import vertex_average as vertex_average
 from .core._jacobian import vertex_jacobians as vertex_jacobians
+from .core._jacobian import vertex_jacobians_from_points as vertex_jacobians_from_points
 from .core._jacobian import volume_ratios as volume_ratios
 from .core._mesh import OrientationNotice as OrientationNotice
 from .core._mesh import TetMesh as TetMesh
@@ -71,6 +72,7 @@ from .core._stats import cell_average as cell_average
 from .core._stats import distortion_fields as distortion_fields
 from .core._stats import is_inverted as is_inverted
 from .core._stats import measure as measure
+from .core._stats import percentiles as percentiles
 from .core._stats import smallest_enclosing_sphere as smallest_enclosing_sphere
 from .core._stats import summarize as summarize
 from .geometry._domains import cube_mesh as cube_mesh

@@ -21,7 +21,7 @@ from jaxtyping import Array, Float
 
 from .._errors import VoldistError
 from ._dilatation import condition_terms, qc_terms, qi_terms, safe_inputs
-from ._jacobian import RestGeometry, Weights, mapped_jacobians, vertex_jacobians
+from ._jacobian import RestGeometry, Weights, mapped_jacobians, vertex_jacobians_from_points
 from ._singular import determinant, singular_values
 
 
@@ -184,7 +184,7 @@ def vertex_energy(
     >>> float(vertex_energy(rest, jnp.asarray(m.points, jnp.float32), "K+lambda*C"))  # identity: 1 + 1
     2.0
     """
-    e = element_energies(energy, vertex_jacobians(rest, mapped_jacobians(rest, y), weights), params, sigma_method)
+    e = element_energies(energy, vertex_jacobians_from_points(rest, y, weights), params, sigma_method)
     w = rest.cell_volumes.astype(e.dtype)
     if mask is not None:  # vertices left out (e.g. inverted ones that cannot be repaired)
         e = jnp.where(mask, e, 0.0)

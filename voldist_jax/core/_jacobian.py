@@ -17,6 +17,7 @@ from jaxtyping import Array, Float, Int
 
 from .._errors import VoldistError
 from ._mesh import TET_FACES, TetMesh
+from ._rings import VertexRings, build_rings, make_rings, ring_jacobians
 
 Weights = Literal["volume", "uniform"]
 
@@ -94,16 +95,18 @@ class RestGeometry(eqx.Module):
     cell_volumes: Float[Array, " vertices"]
     is_boundary: Array
     n_vertices: int = eqx.field(static=True)
+    rings: VertexRings | None = None  # Eq. 15 as a gather (volume weights); None: the scatter form
 
     @property
     def n_tets(self) -> int:
         return self.tets.shape[0]
 
 
-def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
+def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry:
     """Precompute the rest geometry of ``mesh`` (NumPy float64, then cast to ``dtype``).
 
-    ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled).
+    ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled). ``rings`` also
+    builds the gather form of Eq. 15 (:mod:`._rings`), which the vertex Jacobians of points use.
     """
     t = mesh.tets
     with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
@@ -122,8 +125,9 @@ def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
     def cast(a):
         return jnp.asarray(a, dtype=dtype)
 
+    index = jnp.int32 if n < 2**31 else jnp.int64
     return RestGeometry(
-        tets=jnp.asarray(t, dtype=jnp.int32 if n < 2**31 else jnp.int64),
+        tets=jnp.asarray(t, dtype=index),
         grads=cast(grads),
         volumes=cast(vol),
         w_volume=cast(w_vol),
@@ -131,7 +135,13 @@ def rest_geometry(mesh: TetMesh, dtype=None) -> RestGeometry:
         cell_volumes=cast(cell),
         is_boundary=jnp.asarray(mesh.is_boundary_vertex),
         n_vertices=n,
+        rings=_rings(t, grads, w_vol, n, dtype, index) if rings else None,
     )
+
+
+def _rings(t, grads, w_vol, n, dtype, index) -> VertexRings:
+    verts, coef, order = build_rings(t, grads, w_vol, n)
+    return make_rings(verts, coef, order, dtype, index)
 
 
 def ring_weights(rest: RestGeometry, weights: Weights = "volume") -> Float[Array, "tets 4"]:
@@ -161,6 +171,16 @@ def vertex_jacobians(
 ) -> Float[Array, "vertices 3 3"]:
     """Eq. 15: the vertex Jacobian df_v, rows ∇f⁽ⁱ⁾(v) = Σ_{c∈Ring(v)} ∇f⁽ⁱ⁾(c) w(c)."""
     return vertex_average(rest, tet_j, weights)
+
+
+def vertex_jacobians_from_points(
+    rest: RestGeometry, y: Float[Array, "vertices 3"], weights: Weights = "volume"
+) -> Float[Array, "vertices 3 3"]:
+    """Eq. 15 vertex Jacobians of the map ``v ↦ y[v]``: by the ring gather (:mod:`._rings`) for volume
+    weights when ``rest`` has it, else as :func:`vertex_jacobians` of the tet Jacobians. Equal to round-off."""
+    if weights == "volume" and rest.rings is not None:
+        return ring_jacobians(rest.rings, y)
+    return vertex_jacobians(rest, mapped_jacobians(rest, y), weights)
 
 
 def volume_ratios(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Array, " tets"]:

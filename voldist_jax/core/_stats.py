@@ -18,7 +18,15 @@ from jaxtyping import Array, Float
 
 from .._errors import VoldistError
 from ._dilatation import condition_number, k_factor, qc_dilatation, qi_dilatation
-from ._jacobian import RestGeometry, Weights, mapped_jacobians, rest_geometry, vertex_average, vertex_jacobians
+from ._jacobian import (
+    RestGeometry,
+    Weights,
+    mapped_jacobians,
+    rest_geometry,
+    vertex_average,
+    vertex_jacobians,
+    vertex_jacobians_from_points,
+)
 from ._mesh import TetMesh
 from ._singular import SIGMA_METHODS, determinant, sampled_singular_values, singular_values, sphere_directions
 
@@ -80,7 +88,7 @@ def distortion_fields(
     _check_options(weights, sigma, det_from, directions, sigma_method)
     jt = mapped_jacobians(rest, y)
     det_t = determinant(jt)  # = signed volume ratio (Eq. 17)
-    jv = vertex_jacobians(rest, jt, weights)
+    jv = vertex_jacobians_from_points(rest, y, weights) if weights == "volume" else vertex_jacobians(rest, jt, weights)
     det_v = determinant(jv) if det_from == "jacobian" else vertex_average(rest, det_t, weights)
     if sigma == "exact":
         sig_v = singular_values(jv, sigma_method)
@@ -128,12 +136,42 @@ def _stats(prefix, fields, sfx, weight):
         v = fields[f"{q}_{sfx}"]
         out[f"{q}{prefix}_mean"] = cell_average(v, weight, valid)
         out[f"{q}{prefix}_max"] = jnp.max(jnp.where(valid, v, -jnp.inf))
-        masked = jnp.where(valid, v, jnp.nan)
-        p = jnp.nanpercentile(masked, jnp.array([50.0, 99.0]))
+        p = percentiles(v, valid, (50.0, 99.0))
         out[f"{q}{prefix}_p50"], out[f"{q}{prefix}_p99"] = p[0], p[1]
     for i in range(3):
         out[f"sigma{i + 1}{prefix}_mean"] = cell_average(fields[f"sigma_{sfx}"][:, i], weight, valid)
     return out
+
+
+def _order_key(i):
+    """Bit patterns of floats (as signed integers) → integers in the floats' order: the magnitude bits of
+    negatives are flipped. An involution, so it also maps keys back to bit patterns."""
+    return i ^ ((i >> (jnp.iinfo(i.dtype).bits - 1)) & jnp.iinfo(i.dtype).max)
+
+
+def percentiles(values: Array, valid: Array, qs) -> Array:
+    """``numpy.nanpercentile(where(valid, values, nan), qs)`` (linear interpolation) of finite values;
+    nan if nothing is valid.
+
+    Sorts the values' bit patterns as integers (order-preserving, :func:`_order_key`), which XLA's
+    CPU sort does 4× faster than floats (64 ms against 257 ms for 1M float64 here).
+
+    >>> import jax.numpy as jnp
+    >>> valid = jnp.array([True, True, True, False])
+    >>> [float(p) for p in percentiles(jnp.array([3., 1., -2., 10.]), valid, (0, 50, 100))]
+    [-2.0, 1.0, 3.0]
+    """
+    itype = jnp.int64 if values.dtype == jnp.float64 else jnp.int32
+    key = jnp.sort(jnp.where(valid, _order_key(jax.lax.bitcast_convert_type(values, itype)), jnp.iinfo(itype).max))
+    k = jnp.sum(valid)
+    pos = jnp.asarray(qs, values.dtype) / 100.0 * jnp.maximum(k - 1, 0).astype(values.dtype)
+    lo = jnp.floor(pos).astype(k.dtype)
+    hi = jnp.minimum(lo + 1, jnp.maximum(k - 1, 0))
+    vlo = jax.lax.bitcast_convert_type(_order_key(key[lo]), values.dtype)
+    vhi = jax.lax.bitcast_convert_type(_order_key(key[hi]), values.dtype)
+    frac = pos - lo.astype(values.dtype)
+    p = jnp.where(frac > 0, vlo + frac * (vhi - vlo), vlo)
+    return jnp.where(k > 0, p, jnp.nan)
 
 
 def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:

@@ -150,17 +150,16 @@ def test_vertex_groups_rebuild_the_eq15_jacobians():
 
 
 @pytest.mark.parametrize("backend", ["pardiso", "cholmod"])
-def test_linear_solvers_solve_the_newton_system(backend, monkeypatch):
+def test_linear_solvers_solve_the_newton_system(backend):
     if backend == "pardiso":
         pytest.importorskip("pypardiso", reason="pypardiso (MKL PARDISO) is not installed: pip install .[pardiso]")
-    monkeypatch.setattr(nw, "linear_solver_name", lambda: backend)
     mesh, rest, y, free, groups = _stretch_problem("tet")
     system = nw.NewtonSystem(mesh.n_vertices, free, groups)
     blocks = np.asarray(nw.hessian_blocks("arap", system.groups, jnp.asarray(y), 1.0, P, system.n_blocks))
     h = system.matrix(blocks)
     rhs = np.random.default_rng(0).standard_normal(h.shape[0])
     for _ in range(2):  # twice: PARDISO reuses the symbolic factorization of the same pattern
-        x = nw.solve_spd(system, blocks, rhs, mu=0.0)
+        x = nw.solve_spd(system, blocks, rhs, mu=0.0, backend=backend)
         assert np.linalg.norm(h @ x - rhs) <= 1e-9 * np.linalg.norm(rhs)
 
 
@@ -202,6 +201,26 @@ def test_newton_with_free_boundary_and_anchors():
     )
     assert res.n_inverted_after == 0 and res.energy_after < res.energy_before
     np.testing.assert_array_equal(res.points[anchors], y0[anchors])
+
+
+def test_newton_with_cholmod_matches_the_default_solver():
+    mesh = vj.cube_mesh(3)
+    y0 = vj.cube_ball_map(mesh.points)
+    kw = dict(solver="newton", energy="symmetric_dirichlet", level="tet", max_steps=30, progress=lambda s: None)
+    a = vj.optimize_map(mesh, y0, linear_solver="cholmod", **kw)
+    b = vj.optimize_map(mesh, y0, **kw)
+    assert a.converged and b.converged
+    np.testing.assert_allclose(a.energy_after, b.energy_after, rtol=1e-9)
+
+
+def test_asking_for_pardiso_without_it_says_how_to_install(monkeypatch):
+    def missing():
+        raise ImportError("No module named 'pypardiso'")
+
+    monkeypatch.setattr(nw, "_pardiso", missing)
+    with pytest.raises(VoldistError, match=r"pip install 'voldist_jax\[pardiso\]'"):
+        nw.linear_solver_name("pardiso")
+    assert nw.linear_solver_name("auto") == "cholmod"
 
 
 def test_newton_refuses_the_sliding_sphere_boundary():

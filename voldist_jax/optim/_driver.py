@@ -192,7 +192,7 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
     system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, free)
     log(
         f"newton: {3 * system.n_free} unknowns, {system.n_blocks} 3x3 blocks ({t_pattern:.2f} s), "
-        f"linear solver {linear_solver_name()}"
+        f"linear solver {linear_solver_name(opt.linear_solver)}"
     )
 
     def vg(xx):
@@ -202,9 +202,8 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
         y = param(xx)
         return np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
 
-    return run_newton(
-        system, vg, hess, lambda xx, dx: _max_step(search, xx, dx), x, opt.max_steps, opt.rtol, opt.atol, record
-    )
+    step_bound = lambda xx, dx: _max_step(search, xx, dx)
+    return run_newton(system, vg, hess, step_bound, x, opt.max_steps, opt.rtol, opt.atol, record, opt.linear_solver)
 
 
 @eqx.filter_jit

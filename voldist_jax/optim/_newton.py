@@ -39,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 
+from .._errors import VoldistError
 from ..core._energies import get_energy
 from ..core._jacobian import RestGeometry
 from ..core._svd3 import _svd_parts
@@ -270,22 +271,32 @@ def _pardiso() -> _Pardiso:
     return _Pardiso()  # finding MKL and creating the handle: once per process
 
 
-def linear_solver_name() -> str:
-    """The sparse solver :func:`solve_spd` uses: MKL PARDISO (``pypardiso``), else CHOLMOD (``cholespy``)."""
+def linear_solver_name(choice: str = "auto") -> str:
+    """The sparse solver for ``choice``: ``auto`` is MKL PARDISO (``pypardiso``) if it loads, else CHOLMOD
+    (``cholespy``). Asking for ``pardiso`` without it is an error that says how to install it."""
+    if choice == "cholmod":
+        return "cholmod"
     try:
         _pardiso()
         return "pardiso"
-    except (ImportError, OSError):  # not installed, or MKL's library not found
+    except (ImportError, OSError) as e:  # not installed, or MKL's library not found
+        if choice == "pardiso":
+            raise VoldistError(
+                f"linear_solver 'pardiso' needs pypardiso and MKL ({type(e).__name__}: {e}); "
+                "install them with: pip install 'voldist_jax[pardiso]'"
+            ) from None
         return "cholmod"
 
 
-def solve_spd(system: NewtonSystem, blocks: np.ndarray, rhs: np.ndarray, mu: float = 1e-10) -> np.ndarray:
+def solve_spd(
+    system: NewtonSystem, blocks: np.ndarray, rhs: np.ndarray, mu: float = 1e-10, backend: str = "auto"
+) -> np.ndarray:
     """Solve (H + μ diag(H)) x = rhs for the symmetric PSD H of ``blocks`` (more damping if a factorization fails).
 
     MKL PARDISO where ``pypardiso`` is installed (``pip install voldist_jax[pardiso]``; 15× faster
     than CHOLMOD on a 36k-unknown 3-D Hessian here), else CHOLMOD through ``cholespy``.
     """
-    backend = linear_solver_name()
+    backend = linear_solver_name(backend)
     for _ in range(6):
         try:
             if backend == "pardiso":
@@ -299,8 +310,9 @@ def solve_spd(system: NewtonSystem, blocks: np.ndarray, rhs: np.ndarray, mu: flo
                 s = CholeskySolverD(
                     a.shape[0], a.indptr.astype(np.int32), a.indices.astype(np.int32), a.data, MatrixType.CSR
                 )
-                x = np.zeros_like(rhs)
-                s.solve(np.ascontiguousarray(rhs), x)
+                b = np.array(rhs, dtype=np.float64, order="C")  # a writable copy (nanobind rejects read-only)
+                x = np.zeros_like(b)
+                s.solve(b, x)
             if np.all(np.isfinite(x)):
                 return x
         except (ValueError, RuntimeError):
@@ -310,7 +322,9 @@ def solve_spd(system: NewtonSystem, blocks: np.ndarray, rhs: np.ndarray, mu: flo
     return rhs / np.maximum(diag, 1e-300)  # a diagonal step: still a descent direction
 
 
-def run_newton(system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record):
+def run_newton(
+    system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend="auto"
+):
     """Projected Newton from ``x`` ({"movable": (n_free, 3)}); ``hess(x)`` gives the PSD Hessian's blocks.
 
     ``value_and_grad(x)`` → (E, ∇E); ``search_max(x, dx)`` → the first flip along dx. Returns
@@ -323,10 +337,10 @@ def run_newton(system: NewtonSystem, value_and_grad, hess, search_max, x, max_st
     for i in range(1, max_steps + 1):
         gv = np.asarray(g["movable"], np.float64).reshape(-1)
         h = hess(x)
-        d = -solve_spd(system, h, gv)
+        d = -solve_spd(system, h, gv, backend=backend)
         slope = float(gv @ d)
         if not slope < 0:  # not a descent direction (numerically singular): more damping
-            d = -solve_spd(system, h, gv, 1e-4)
+            d = -solve_spd(system, h, gv, 1e-4, backend=backend)
             slope = float(gv @ d)
             if not slope < 0:
                 d, slope = -gv, -float(gv @ gv)

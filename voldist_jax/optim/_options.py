@@ -24,6 +24,7 @@ from ..core._singular import SIGMA_METHODS
 SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")
 BOUNDARIES = ("fixed", "sphere", "free")
+LINEAR_SOLVERS = ("auto", "pardiso", "cholmod")
 
 
 def option(default, help: str, choices=None, check: Callable[[Any], bool] | None = None, must: str = ""):
@@ -78,6 +79,11 @@ class OptimizeOptions:
         "optimistix minimiser, jaxopt's L-BFGS, or newton: projected Newton with per-element PSD Hessians "
         "and a sparse Cholesky solve (boundary fixed or free)",
         SOLVERS,
+    )
+    linear_solver: str = option(
+        "auto",
+        "newton's sparse solver: pardiso (MKL, the pardiso extra), cholmod (cholespy), or auto (pardiso if installed)",
+        LINEAR_SOLVERS,
     )
     max_steps: int = option(500, "step budget", check=lambda v: v >= 0, must=">= 0")
     rtol: float = option(

@@ -35,7 +35,7 @@ def _fmt(s) -> str:
     return f"{s['K_mean']:.3g} / {s['K_max']:.3g} / {s['C_mean']:.3g}"
 
 
-def row(name: str, max_steps: int, target_tets: int | None, edge: float) -> dict:
+def row(name: str, max_steps: int, target_tets: int | None, edge: float, solver=None, boundary=None) -> dict:
     import voldist_jax as vj
     from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
     from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, parametrize
@@ -64,7 +64,14 @@ def row(name: str, max_steps: int, target_tets: int | None, edge: float) -> dict
     t1 = time.perf_counter()
     try:
         res = parametrize(
-            mesh, optimize=dataclasses.replace(PARAMETRIZE_OPTIMIZE, max_steps=max_steps), progress=lambda s: None
+            mesh,
+            optimize=dataclasses.replace(
+                PARAMETRIZE_OPTIMIZE,
+                max_steps=max_steps,
+                solver=solver or PARAMETRIZE_OPTIMIZE.solver,
+                boundary=boundary or ("fixed" if solver == "newton" else PARAMETRIZE_OPTIMIZE.boundary),
+            ),
+            progress=lambda s: None,
         )
     except vj.VoldistError as e:
         return {"shape": name, "error": str(e).splitlines()[0][:160]}
@@ -94,6 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--target-tets", type=int, default=20000, help="surfaces: tets of the volume mesh (±5%%)")
     ap.add_argument("--edge", type=float, default=0.04, help="surfaces: first edge length / bbox diagonal")
     ap.add_argument("--only", nargs="*", help="substrings of the shape names to run")
+    ap.add_argument("--solver", default=None, help="optimizer after untangling (default: parametrize's, lbfgs)")
+    ap.add_argument("--boundary", default=None, help="fixed or sphere (default: sphere; fixed with --solver newton)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
@@ -101,7 +110,7 @@ def main(argv=None) -> int:
     names = [n for n in TETS + SURFACES if not args.only or any(o in n for o in args.only)]
     rows = []
     for n in names:
-        r = row(n, args.max_steps, args.target_tets, args.edge)
+        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary)
         rows.append(r)
         print(r, flush=True)
     keys = [k for k in next((r for r in rows if "error" not in r), {"shape": 0})]

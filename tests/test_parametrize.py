@@ -115,3 +115,15 @@ def test_star_shaped_input_ends_no_worse_than_radial_start_and_optimize():
     old = parametrize(mesh, ParametrizeOptions(start="radial"), opt, progress=lambda s: None)
     assert new.injective and old.injective
     assert new.summary["K_mean"] <= 1.02 * old.summary["K_mean"]
+
+
+def test_cli_solver_newton_holds_the_sphere_maps_boundary(tmp_path, monkeypatch):
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    src, out, js = tmp_path / "c.vtu", tmp_path / "o.vtu", tmp_path / "o.json"
+    m = vj.cube_mesh(3)
+    vj.write_mesh(src, m.points, m.tets)
+    argv = ["parametrize", str(src), "--out", str(out), "--json", str(js), "--solver", "newton", "--max-steps", "10"]
+    assert main([*argv, "--quiet"]) == 0
+    d = json.loads(js.read_text())
+    assert d["injective"] and d["optimize"]["solver"] == "newton"
+    assert d["optimize"]["options"]["boundary"] == "fixed"  # newton cannot slide: the sphere map's boundary is held

@@ -46,6 +46,8 @@ def _cmd_parametrize(args) -> int:
     if args.json:
         outs.plan(args.json, "--json")
     popt = options_from_args(ParametrizeOptions, args)
+    if getattr(args, "solver", None) == "newton" and getattr(args, "boundary", None) is None:
+        args.boundary = "fixed"  # newton cannot slide on the sphere: hold the sphere map's boundary
     oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
     con = Console()
     log = (lambda s: None) if args.quiet else con.print
@@ -88,5 +90,10 @@ def register(sub):
     p.add_argument("--edge-length", type=float, default=0.05, help="surface input: edge length / bbox diagonal")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     add_option_arguments(p, ParametrizeOptions, "start map")
-    add_option_arguments(p, OptimizeOptions, "optimizer options (defaults here: boundary sphere, split, 300 steps)")
+    add_option_arguments(
+        p,
+        OptimizeOptions,
+        "optimizer options (defaults here: boundary sphere, split, 300 steps; --solver newton holds the "
+        "boundary where the sphere map put it)",
+    )
     p.set_defaults(func=_cmd_parametrize)

@@ -302,17 +302,8 @@ def solve_spd(
             if backend == "pardiso":
                 x = _pardiso().solve(system.upper(blocks, mu), rhs, system.token)
             else:
-                from cholespy import CholeskySolverD, MatrixType
-
                 h = system.matrix(blocks)
-                a = (h + sp.diags(mu * h.diagonal())).tocsr()
-                a.sort_indices()
-                s = CholeskySolverD(
-                    a.shape[0], a.indptr.astype(np.int32), a.indices.astype(np.int32), a.data, MatrixType.CSR
-                )
-                b = np.array(rhs, dtype=np.float64, order="C")  # a writable copy (nanobind rejects read-only)
-                x = np.zeros_like(b)
-                s.solve(b, x)
+                x = _cholmod(h + sp.diags(mu * h.diagonal()), rhs)
             if np.all(np.isfinite(x)):
                 return x
         except (ValueError, RuntimeError):
@@ -320,6 +311,45 @@ def solve_spd(
         mu = max(100.0 * mu, 1e-8)
     diag = np.asarray(blocks)[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]].reshape(-1)
     return rhs / np.maximum(diag, 1e-300)  # a diagonal step: still a descent direction
+
+
+def _cholmod(a, rhs: np.ndarray) -> np.ndarray:
+    from cholespy import CholeskySolverD, MatrixType
+
+    a = sp.csr_matrix(a)
+    a.sort_indices()
+    s = CholeskySolverD(a.shape[0], a.indptr.astype(np.int32), a.indices.astype(np.int32), a.data, MatrixType.CSR)
+    b = np.array(rhs, dtype=np.float64, order="C")  # a writable copy (nanobind rejects read-only arrays)
+    x = np.zeros_like(b)
+    s.solve(b, x)
+    return x
+
+
+def solve_spd_matrix(h, rhs: np.ndarray, backend: str = "auto") -> np.ndarray:
+    """Solve H x = rhs for a symmetric positive (semi)definite sparse ``h`` of any pattern (factored anew).
+
+    The same solvers as :func:`solve_spd`; if a factorization fails, μ diag(H) is added (μ = 1e-8,
+    then ×100). Used by the patch untangling (:mod:`._patch`), whose patterns change every call.
+    """
+    backend = linear_solver_name(backend)
+    h = sp.csr_matrix(h)
+    d = np.abs(h.diagonal())
+    mu = 0.0
+    for _ in range(6):
+        a = h + sp.diags(mu * np.maximum(d, 1e-300)) if mu else h
+        try:
+            if backend == "pardiso":
+                up = sp.triu(a, format="csr")
+                up.sort_indices()
+                x = _pardiso().solve(up, rhs, next(_TOKENS))
+            else:
+                x = _cholmod(a, rhs)
+            if np.all(np.isfinite(x)):
+                return x
+        except (ValueError, RuntimeError):
+            pass
+        mu = 1e-8 if mu == 0.0 else 100.0 * mu
+    return rhs / np.maximum(d, 1e-300)
 
 
 def run_newton(

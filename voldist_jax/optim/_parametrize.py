@@ -75,6 +75,12 @@ class ParametrizeOptions:
 
 #: The optimizer's defaults for a parametrization: the boundary slides on the sphere, the
 #: all-boundary tets get interior vertices, 300 steps.
+# The boundary slides on the sphere (L-BFGS). With ``solver="newton", boundary="fixed"`` (the sphere map's
+# boundary held) the qc_tool lion, hippo, spot and bunny_oded ended at K̄ 18.1, 2.26, 1.85, 2.18 in <= 40
+# steps, against 197, 4.43, 4.09 and 2.6e4 after 100 steps of this default (README, "Parametrization");
+# but on the star-shaped cube_mesh(3) the held sphere-map boundary ended at K̄ 2.01 against 1.75 from the
+# radial start, so it is not the default. With a held boundary, a sphere map that left folded triangles
+# makes parametrize slide the boundary after all (and use L-BFGS), since only that can unfold them.
 PARAMETRIZE_OPTIMIZE = OptimizeOptions(boundary="sphere", split_boundary_tets=True, max_steps=300, untangle_steps=40)
 
 
@@ -209,6 +215,10 @@ def parametrize(
     start = measure(mesh, y0).summary
     fold0 = folded_boundary(mesh, y0, centre)
     log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
+    if fold0 and oopt.boundary == "fixed":
+        # a held boundary keeps its folds: let it slide on the sphere, where the cone tets unfold it
+        log(f"{fold0} folded boundary triangles: the boundary slides on the sphere instead (solver lbfgs)")
+        oopt = dataclasses.replace(oopt, boundary="sphere", solver="lbfgs" if oopt.solver == "newton" else oopt.solver)
     res = optimize_map(mesh, y0, oopt, progress=log)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}
     after = measure(res.mesh, res.points).summary

@@ -1,4 +1,4 @@
-"""Test configuration: float64 and strict dtype promotion everywhere; data location.
+"""Test configuration: float64 and strict dtype promotion everywhere; no persistent compilation cache; data location.
 
 The tests compile many small programs and run each a few times, so XLA's backend optimizations are
 turned down (about 40% less compile time; results are the same to round-off).
@@ -8,6 +8,11 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# The CLI tests call main(), which would turn JAX's persistent compilation cache on for the rest of this
+# process; thousands of small programs then go through it. One CI run segfaulted reading an entry back
+# (jax/_src/compilation_cache.py get_executable_and_time, in a doctest's eager jnp.where), so the tests
+# run without it.
+os.environ["VOLDIST_COMPILE_CACHE"] = "0"
 
 import jax
 import pytest

@@ -24,7 +24,8 @@ def configure_jax(compile_cache: bool | None = None) -> Path | None:
         return None
     path = cache_dir() / "jax"
     jax.config.update("jax_compilation_cache_dir", str(path))
-    # every program: the many small ones (0.02-0.5 s each) add up to seconds per process
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    # programs that took 0.1 s or more to compile (the optimizer's small jitted pieces add up to seconds per
+    # process); not the eager op-by-op ones, which would fill the cache with one entry per op and shape
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

@@ -251,6 +251,7 @@ class _Pardiso:
 
         self.ps = pypardiso.PyPardisoSolver(mtype=2)
         self.pattern: tuple | None = None
+        self.error = pypardiso.pardiso_wrapper.PyPardisoError
 
     def solve(self, up: sp.csr_matrix, rhs: np.ndarray, pattern: int) -> np.ndarray:
         """Solve with the upper triangle ``up``; ``pattern`` names its sparsity pattern (a system's token)."""
@@ -259,6 +260,10 @@ class _Pardiso:
         b = ps._check_b(up, rhs)
         key = (pattern, up.shape[0], up.nnz)
         if key != self.pattern:
+            if self.pattern is not None:
+                # MKL: a new structure needs phase -1 (release everything) before its phase 11; analysing a
+                # matrix of another size on a handle that still holds the old factorization corrupts memory
+                ps.free_memory(everything=True)
             ps.set_phase(11)
             ps._call_pardiso(up, b)
             self.pattern = key
@@ -269,6 +274,24 @@ class _Pardiso:
 @functools.cache
 def _pardiso() -> _Pardiso:
     return _Pardiso()  # finding MKL and creating the handle: once per process
+
+
+def _pardiso_error() -> type[Exception]:
+    try:
+        return _pardiso().error
+    except (ImportError, OSError):
+        return RuntimeError
+
+
+def _forget_pattern() -> None:
+    """After a failed factorization: analyse the next matrix afresh (phase -1, then 11)."""
+    try:
+        p = _pardiso()
+    except (ImportError, OSError):
+        return
+    if p.pattern is not None:
+        p.ps.free_memory(everything=True)
+        p.pattern = None
 
 
 def linear_solver_name(choice: str = "auto") -> str:
@@ -306,8 +329,8 @@ def solve_spd(
                 x = _cholmod(h + sp.diags(mu * h.diagonal()), rhs)
             if np.all(np.isfinite(x)):
                 return x
-        except (ValueError, RuntimeError):
-            pass
+        except (ValueError, RuntimeError, _pardiso_error()):
+            _forget_pattern()
         mu = max(100.0 * mu, 1e-8)
     diag = np.asarray(blocks)[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]].reshape(-1)
     return rhs / np.maximum(diag, 1e-300)  # a diagonal step: still a descent direction
@@ -346,8 +369,8 @@ def solve_spd_matrix(h, rhs: np.ndarray, backend: str = "auto") -> np.ndarray:
                 x = _cholmod(a, rhs)
             if np.all(np.isfinite(x)):
                 return x
-        except (ValueError, RuntimeError):
-            pass
+        except (ValueError, RuntimeError, _pardiso_error()):
+            _forget_pattern()
         mu = 1e-8 if mu == 0.0 else 100.0 * mu
     return rhs / np.maximum(d, 1e-300)
 

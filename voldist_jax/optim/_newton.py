@@ -348,33 +348,6 @@ def _cholmod(a, rhs: np.ndarray) -> np.ndarray:
     return x
 
 
-def solve_spd_matrix(h, rhs: np.ndarray, backend: str = "auto") -> np.ndarray:
-    """Solve H x = rhs for a symmetric positive (semi)definite sparse ``h`` of any pattern (factored anew).
-
-    The same solvers as :func:`solve_spd`; if a factorization fails, μ diag(H) is added (μ = 1e-8,
-    then ×100). Used by the patch untangling (:mod:`._patch`), whose patterns change every call.
-    """
-    backend = linear_solver_name(backend)
-    h = sp.csr_matrix(h)
-    d = np.abs(h.diagonal())
-    mu = 0.0
-    for _ in range(6):
-        a = h + sp.diags(mu * np.maximum(d, 1e-300)) if mu else h
-        try:
-            if backend == "pardiso":
-                up = sp.triu(a, format="csr")
-                up.sort_indices()
-                x = _pardiso().solve(up, rhs, next(_TOKENS))
-            else:
-                x = _cholmod(a, rhs)
-            if np.all(np.isfinite(x)):
-                return x
-        except (ValueError, RuntimeError, _pardiso_error()):
-            _forget_pattern()
-        mu = 1e-8 if mu == 0.0 else 100.0 * mu
-    return rhs / np.maximum(d, 1e-300)
-
-
 def run_newton(
     system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend="auto"
 ):

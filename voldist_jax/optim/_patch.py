@@ -117,8 +117,7 @@ def _newton(fun, hess_blocks, dof, x, max_iter=30, tol=1e-9):
     """Projected Newton with Armijo backtracking: ``fun(x) -> (E, grad)``, ``hess_blocks(x) -> (m, 12, 12)``
     PSD blocks whose 12 DOFs are ``dof`` (m, 12) (−1: held). Returns (x, iterations)."""
     import scipy.sparse as sp
-
-    from ._newton import solve_spd_matrix
+    from scipy.sparse.linalg import spsolve
 
     n = x.size
     keep = dof >= 0
@@ -132,7 +131,7 @@ def _newton(fun, hess_blocks, dof, x, max_iter=30, tol=1e-9):
         hb = hess_blocks(x)
         h = sp.coo_matrix((hb[mask], (r, c)), shape=(n, n)).tocsc()
         reg = 1e-10 * max(float(np.abs(h.diagonal()).mean()), 1e-30)
-        p = solve_spd_matrix(h + reg * sp.identity(n, format="csr"), -gr)  # PARDISO or CHOLMOD
+        p = spsolve(h + reg * sp.identity(n, format="csc"), -gr)
         slope = float(gr @ p)
         if not np.isfinite(slope) or slope >= 0:
             p, slope = -gr, -float(gr @ gr)

@@ -20,6 +20,16 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drop JAX's compiled programs after each test module. Every XLA CPU executable keeps memory
+    mappings; over the whole suite one process passed Linux's vm.max_map_count (65,530; 12,237 maps
+    after 90 s of tests), and the next compile segfaulted inside XLA."""
+    yield
+    jax.clear_caches()
+
+
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("VOLDIST_DATA", REPO.parent / "shared" / "data"))
 

@@ -55,8 +55,9 @@ def test_ring_gather_is_exact_for_linear_maps():
     st.sampled_from([np.float64, np.float32]),
 )
 def test_percentiles_equal_numpy_nanpercentile(values, mask, dtype):
-    v = np.asarray(values, dtype)
-    m = np.asarray(mask[: v.size])
+    v = np.zeros(40, dtype)  # one shape: one compiled program for all examples
+    v[: len(values)] = values
+    m = np.asarray(mask) & (np.arange(40) < len(values))
     qs = (0.0, 13.7, 50.0, 99.0, 100.0)
     got = np.asarray(percentiles(jnp.asarray(v), jnp.asarray(m), qs))
     if not m.any():

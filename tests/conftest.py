@@ -4,6 +4,7 @@ The tests compile many small programs and run each a few times, so XLA's backend
 turned down (about 40% less compile time; results are the same to round-off).
 """
 
+import gc
 import os
 from pathlib import Path
 
@@ -21,13 +22,24 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 
-@pytest.fixture(autouse=True, scope="module")
+def _n_maps() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:  # not Linux
+        return 0
+
+
+@pytest.fixture(autouse=True)
 def _free_compiled_programs():
-    """Drop JAX's compiled programs after each test module. Every XLA CPU executable keeps memory
-    mappings; over the whole suite one process passed Linux's vm.max_map_count (65,530; 12,237 maps
-    after 90 s of tests), and the next compile segfaulted inside XLA."""
+    """Drop JAX's compiled programs when this process holds many memory mappings. Every XLA CPU
+    executable keeps about 3 until it is freed (300 small jits: +962 maps; ``jax.clear_caches()`` and a
+    collection freed them). The whole suite in one process passed Linux's vm.max_map_count (65,530),
+    and the next compile segfaulted inside XLA."""
     yield
-    jax.clear_caches()
+    if _n_maps() > 20_000:
+        jax.clear_caches()
+        gc.collect()
 
 
 REPO = Path(__file__).resolve().parents[1]

@@ -69,7 +69,7 @@ def row(name: str, max_steps: int, target_tets: int | None, edge: float, solver=
                 PARAMETRIZE_OPTIMIZE,
                 max_steps=max_steps,
                 solver=solver or PARAMETRIZE_OPTIMIZE.solver,
-                boundary=boundary or ("fixed" if solver == "newton" else PARAMETRIZE_OPTIMIZE.boundary),
+                boundary=boundary or PARAMETRIZE_OPTIMIZE.boundary,
             ),
             progress=lambda s: None,
         )
@@ -101,8 +101,8 @@ def main(argv=None) -> int:
     ap.add_argument("--target-tets", type=int, default=20000, help="surfaces: tets of the volume mesh (±5%%)")
     ap.add_argument("--edge", type=float, default=0.04, help="surfaces: first edge length / bbox diagonal")
     ap.add_argument("--only", nargs="*", help="substrings of the shape names to run")
-    ap.add_argument("--solver", default=None, help="optimizer after untangling (default: parametrize's, lbfgs)")
-    ap.add_argument("--boundary", default=None, help="fixed or sphere (default: sphere; fixed with --solver newton)")
+    ap.add_argument("--solver", default=None, help="optimizer after untangling (default: parametrize's, newton)")
+    ap.add_argument("--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)

@@ -8,6 +8,7 @@ map:
   kind: ball
   center: centroid
 optimize:
+  solver: newton  # parametrize's default: the sphere map's boundary held, then sliding
   max_steps: 100
   boundary: sphere
   split_boundary_tets: true

@@ -11,6 +11,7 @@ import voldist_jax as vj
 from voldist_jax._errors import VoldistError
 from voldist_jax.core._energies import EnergyParams, get_energy
 from voldist_jax.optim import _newton as nw
+from voldist_jax.optim._objective import MapParam
 
 jax.config.update("jax_enable_x64", True)
 
@@ -223,6 +224,46 @@ def test_asking_for_pardiso_without_it_says_how_to_install(monkeypatch):
     assert nw.linear_solver_name("auto") == "cholmod"
 
 
-def test_newton_refuses_the_sliding_sphere_boundary():
-    with pytest.raises(VoldistError, match="newton.*sphere"):
-        vj.OptimizeOptions(solver="newton", boundary="sphere")
+def test_sphere_tangent_blocks_are_the_gauss_newton_hessian_in_the_sliding_variables():
+    mesh, rest, y, free, groups = _stretch_problem("tet")
+    bnd = mesh.boundary_vertices
+    c, r = np.full(3, 0.5), 0.9
+    u0 = (y[bnd] - c) * np.random.default_rng(1).uniform(0.5, 2.0, (bnd.size, 1))  # |u| != r: P scales by r/|u|
+    param = MapParam(jnp.asarray(y), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), True)
+    x = {"movable": jnp.asarray(y[free]), "boundary": jnp.asarray(u0)}
+    unknowns = np.concatenate([free, bnd])
+    system = nw.NewtonSystem(mesh.n_vertices, unknowns, [nw.tet_group(rest, np.asarray(rest.volumes))])
+    yx = param(x)
+    blocks = np.asarray(nw.hessian_blocks("arap", system.groups, yx, 1.0, P, system.n_blocks))
+    got = system.matrix(nw.sphere_tangent_blocks(system, blocks, u0, r)).toarray()
+
+    # want: Jᵀ H_y J (J = dy/dx over the unknown rows) + α ûûᵀ on the boundary diagonal
+    hy = system.matrix(blocks).toarray()
+    jac = jax.jacfwd(lambda v: param(nw._unflat(v, x))[unknowns].reshape(-1))(jnp.asarray(nw._flat(x)))
+    jac = np.asarray(jac)
+    want = jac.T @ hy @ jac
+    gn_diag = np.array([want[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] for k in range(unknowns.size)])
+    alpha = np.mean(np.abs(np.einsum("kii->ki", gn_diag)))
+    uh = u0 / np.linalg.norm(u0, axis=1, keepdims=True)
+    for k in range(bnd.size):
+        i = 3 * (free.size + k)
+        want[i : i + 3, i : i + 3] += alpha * np.outer(uh[k], uh[k])
+    np.testing.assert_allclose(got, want, atol=1e-10 * np.abs(want).max())
+    assert np.linalg.eigvalsh(got).min() > -1e-10 * np.abs(want).max()
+
+
+def test_newton_slides_the_boundary_on_the_sphere_to_the_lbfgs_minimum():
+    mesh = vj.cube_mesh(3)
+    y0 = vj.cube_ball_map(mesh.points)
+    kw = dict(energy="symmetric_dirichlet", level="tet", boundary="sphere", progress=lambda s: None)
+    ref = vj.optimize_map(mesh, y0, solver="lbfgs", max_steps=2000, rtol=1e-12, atol=1e-14, **kw)
+    res = vj.optimize_map(mesh, y0, solver="newton", max_steps=60, **kw)
+    assert res.converged and res.steps < 30 < ref.steps
+    assert res.n_inverted_after == 0
+    assert res.energy_after <= ref.energy_after * (1 + 1e-7)
+    held = vj.optimize_map(mesh, y0, solver="newton", max_steps=60, **{**kw, "boundary": "fixed"})
+    assert res.energy_after < held.energy_after  # sliding found a lower energy than the held boundary
+    yb = res.points[mesh.boundary_vertices]
+    r = np.linalg.norm(yb - yb.mean(0), axis=1)
+    assert np.ptp(r) <= 1e-12 * r.mean()  # still on one sphere
+    assert not np.array_equal(yb, y0[mesh.boundary_vertices])  # and it did slide

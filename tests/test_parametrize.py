@@ -117,13 +117,21 @@ def test_star_shaped_input_ends_no_worse_than_radial_start_and_optimize():
     assert new.summary["K_mean"] <= 1.02 * old.summary["K_mean"]
 
 
-def test_cli_solver_newton_holds_the_sphere_maps_boundary(tmp_path, monkeypatch):
+def test_cli_parametrize_defaults_to_newton_held_then_sliding(tmp_path, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     src, out, js = tmp_path / "c.vtu", tmp_path / "o.vtu", tmp_path / "o.json"
     m = vj.cube_mesh(3)
     vj.write_mesh(src, m.points, m.tets)
-    argv = ["parametrize", str(src), "--out", str(out), "--json", str(js), "--solver", "newton", "--max-steps", "10"]
+    argv = ["parametrize", str(src), "--out", str(out), "--json", str(js), "--max-steps", "10"]
     assert main([*argv, "--quiet"]) == 0
     d = json.loads(js.read_text())
     assert d["injective"] and d["optimize"]["solver"] == "newton"
-    assert d["optimize"]["options"]["boundary"] == "fixed"  # newton cannot slide: the sphere map's boundary is held
+    assert d["optimize"]["options"]["boundary"] == "sphere"
+    assert d["stages"]["optimize_held"]["steps"] >= 1  # the held stage ran first
+    r = np.linalg.norm(vj.read_mesh(out).points[vj.read_mesh(out).boundary_vertices] - d["centre"], axis=1)
+    assert np.allclose(r, d["radius"], rtol=1e-12)  # the boundary slid on the sphere, and stayed on it
+
+    # --boundary fixed holds the sphere map's boundary throughout: one stage
+    assert main([*argv, "--boundary", "fixed", "--quiet"]) == 0
+    d = json.loads(js.read_text())
+    assert d["injective"] and "optimize_held" not in d["stages"]

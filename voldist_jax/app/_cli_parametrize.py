@@ -46,8 +46,6 @@ def _cmd_parametrize(args) -> int:
     if args.json:
         outs.plan(args.json, "--json")
     popt = options_from_args(ParametrizeOptions, args)
-    if getattr(args, "solver", None) == "newton" and getattr(args, "boundary", None) is None:
-        args.boundary = "fixed"  # newton cannot slide on the sphere: hold the sphere map's boundary
     oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
     con = Console()
     log = (lambda s: None) if args.quiet else con.print
@@ -93,7 +91,7 @@ def register(sub):
     add_option_arguments(
         p,
         OptimizeOptions,
-        "optimizer options (defaults here: boundary sphere, split, 300 steps; --solver newton holds the "
-        "boundary where the sphere map put it)",
+        "optimizer options (defaults here: solver newton, boundary sphere (held first, then sliding), "
+        "split, 100 steps per stage)",
     )
     p.set_defaults(func=_cmd_parametrize)

@@ -29,7 +29,7 @@ from ..core._precision import in_float64
 from ..core._singular import determinant, singular_values
 from ..core._stats import distortion_fields, is_inverted
 from ._linesearch import FlipAvoidingBacktracking
-from ._newton import hessian_blocks, linear_solver_name, newton_parts, run_newton
+from ._newton import hessian_blocks, linear_solver_name, newton_parts, run_newton, sphere_tangent_blocks
 from ._objective import MapParam, Objective, make_args, mean_scale, objective_value, start_energy
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets
@@ -188,11 +188,14 @@ def optimize_map(
 
 
 def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
-    """Projected Newton (:mod:`._newton`) on ``fn``'s energy and level."""
-    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, free)
+    """Projected Newton (:mod:`._newton`) on ``fn``'s energy and level; with a sliding boundary its
+    vertices are unknowns too, in the sphere's tangent directions (:func:`~._newton.sphere_tangent_blocks`)."""
+    slide = "boundary" in x
+    unknowns = np.concatenate([free, np.asarray(param.bnd)]) if slide else free
+    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, unknowns)
     log(
-        f"newton: {3 * system.n_free} unknowns, {system.n_blocks} 3x3 blocks ({t_pattern:.2f} s), "
-        f"linear solver {linear_solver_name(opt.linear_solver)}"
+        f"newton: {3 * system.n_free} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
+        f"blocks ({t_pattern:.2f} s), linear solver {linear_solver_name(opt.linear_solver)}"
     )
 
     def vg(xx):
@@ -200,7 +203,8 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
 
     def hess(xx):
         y = param(xx)
-        return np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
+        h = np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
+        return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
 
     step_bound = lambda xx, dx: _max_step(search, xx, dx)
     return run_newton(system, vg, hess, step_bound, x, opt.max_steps, opt.rtol, opt.atol, record, opt.linear_solver)

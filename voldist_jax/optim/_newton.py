@@ -219,18 +219,26 @@ class NewtonSystem:
 @eqx.filter_jit
 def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
     """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s)."""
-    yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
-    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
     eye = jnp.eye(3, dtype=y.dtype)
 
     def one(j, gr, c):
         ok = (jnp.linalg.det(j) > 0) & (c > 0)
         h = projected_hessian_j(energy, jnp.where(ok, j, eye), params)  # (9, 9): (i, a) × (k, b)
-        h = h.reshape(3, 3, 3, 3)
-        # element block (a, b) of vertex pair: Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]
-        eb = jnp.einsum("ijkl,aj,bl->abik", h, gr, gr)
-        return jnp.where(ok, c, 0.0) * eb / scale**2
+        return _vertex_blocks(h, gr, jnp.where(ok, c, 0.0), scale)
 
+    return _assemble(one, groups, y, scale, n_blocks)
+
+
+def _vertex_blocks(h, gr, c, scale):
+    """An element's (m, m, 3, 3) blocks in y from its 9×9 Hessian ``h`` in J (J = Σ_a y_a ⊗ G[a] / scale):
+    block (a, b) is Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]."""
+    return c * jnp.einsum("ijkl,aj,bl->abik", h.reshape(3, 3, 3, 3), gr, gr) / scale**2
+
+
+def _assemble(one, groups, y, scale, n_blocks):
+    """Σ over the groups' elements of ``one(J_e, G_e, coef_e)`` (an element's blocks), scattered into the system."""
+    yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
+    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
     for grp in groups:
         j = jnp.einsum("eai,eaj->eij", yp[grp.verts], grp.grads)
         eb = jax.vmap(one)(j, grp.grads, grp.coef)
@@ -348,10 +356,26 @@ def _cholmod(a, rhs: np.ndarray) -> np.ndarray:
     return x
 
 
+def _flat(x: dict) -> np.ndarray:
+    """The variables (``movable`` rows, then ``boundary`` rows if present) as one vector."""
+    return np.concatenate([np.asarray(x[k], np.float64).reshape(-1) for k in ("movable", "boundary") if k in x])
+
+
+def _unflat(d: np.ndarray, like: dict) -> dict:
+    out, i = {}, 0
+    for k in ("movable", "boundary"):
+        if k in like:
+            m = like[k].shape[0]
+            out[k] = jnp.asarray(d[3 * i : 3 * (i + m)].reshape(m, 3))
+            i += m
+    return out
+
+
 def run_newton(
     system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend="auto"
 ):
-    """Projected Newton from ``x`` ({"movable": (n_free, 3)}); ``hess(x)`` gives the PSD Hessian's blocks.
+    """Projected Newton from ``x`` ({"movable": (n_free, 3)}, and {"boundary": (n_bnd, 3)} when the boundary
+    slides; the system's unknowns in that order); ``hess(x)`` gives the PSD Hessian's blocks.
 
     ``value_and_grad(x)`` → (E, ∇E); ``search_max(x, dx)`` → the first flip along dx. Returns
     (x, steps, accepted, converged).
@@ -361,7 +385,7 @@ def run_newton(
     i = accepted = 0
     converged = False
     for i in range(1, max_steps + 1):
-        gv = np.asarray(g["movable"], np.float64).reshape(-1)
+        gv = _flat(g)
         h = hess(x)
         d = -solve_spd(system, h, gv, backend=backend)
         slope = float(gv @ d)
@@ -370,11 +394,11 @@ def run_newton(
             slope = float(gv @ d)
             if not slope < 0:
                 d, slope = -gv, -float(gv @ gv)
-        dx = {"movable": jnp.asarray(d.reshape(-1, 3))}
+        dx = _unflat(d, x)
         t = min(1.0, 0.8 * float(search_max(x, dx)))
         ok = False
         while t > 1e-12:
-            xn = {"movable": x["movable"] + t * dx["movable"]}
+            xn = {k: x[k] + t * dx[k] for k in x}
             en, gn = value_and_grad(xn)
             en = float(en)
             if np.isfinite(en) and en <= e + 1e-4 * t * slope:
@@ -395,8 +419,34 @@ def run_newton(
     return x, i, accepted, converged
 
 
+def sphere_tangent_blocks(system: NewtonSystem, blocks: np.ndarray, u: np.ndarray, radius: float) -> np.ndarray:
+    """The Hessian blocks in the sliding variables: a boundary vertex is y = c + r u/|u| (``MapParam``), so
+    with P = dy/du = (r/|u|)(I − ûûᵀ) the blocks become Pᵀ H P (the Gauss–Newton part; the sphere's
+    curvature term is left out). The boundary unknowns are the system's last ``len(u)``; each gets α ûûᵀ
+    on its diagonal block (α: the mean diagonal), so the radial direction, along which the energy does
+    not change, is not singular, and the step stays tangent (∇_u E ⟂ û)."""
+    u = np.asarray(u, np.float64)
+    nb = u.shape[0]
+    norm = np.linalg.norm(u, axis=1)
+    uh = u / norm[:, None]
+    p = np.broadcast_to(np.eye(3), (system.n_free, 3, 3)).copy()
+    p[system.n_free - nb :] = (radius / norm)[:, None, None] * (np.eye(3) - uh[:, :, None] * uh[:, None, :])
+    b = np.asarray(blocks, np.float64)
+    r, c = system.block_rows, system.block_cols
+    out = np.einsum("kji,kjl,klm->kim", p[r], b, p[c])
+    diag = out[system.diag_blocks]
+    alpha = float(np.mean(np.abs(diag[:, [0, 1, 2], [0, 1, 2]]))) or 1.0
+    ids = system.diag_blocks[system.block_rows[system.diag_blocks] >= system.n_free - nb]
+    rows = system.block_rows[ids] - (system.n_free - nb)
+    out[ids] += alpha * uh[rows, :, None] * uh[rows, None, :]
+    return out
+
+
 def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray):
-    """The element groups of ``level`` and the pieces :func:`run_newton` needs for ``optimize_map``."""
+    """The element groups of ``level`` and the pieces :func:`run_newton` needs for ``optimize_map``.
+
+    ``free``: the vertices whose positions are unknowns (with a sliding boundary: the movable ones,
+    then the boundary ones)."""
     keep_t = None if args.keep_t is None else np.asarray(args.keep_t)
     keep_v = None if args.keep_v is None else np.asarray(args.keep_v)
     groups = []

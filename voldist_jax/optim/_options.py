@@ -124,11 +124,6 @@ class OptimizeOptions:
 
     def __post_init__(self):
         check_fields(self)
-        if self.solver == "newton" and self.boundary == "sphere":
-            raise VoldistError(
-                "solver 'newton' needs boundary 'fixed' or 'free' (its variables are vertex positions); "
-                "got boundary 'sphere': use solver 'lbfgs' there"
-            )
 
     @classmethod
     def from_kwargs(cls, base: OptimizeOptions | None = None, **kwargs) -> OptimizeOptions:

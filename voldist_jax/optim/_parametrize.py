@@ -15,7 +15,9 @@
    and the tets around it may have no untangled position). Then the harmonic extension of that
    boundary map (Dirichlet data), or the radial map of Eq. 24 (``start='radial'``) for comparison.
 4. **Untangle and minimize ΣK + λC** (Eq. 28) with :func:`~._driver.optimize_map`, the boundary
-   sliding on the sphere (or held bitwise with ``boundary='fixed'``).
+   sliding on the sphere (or held bitwise with ``boundary='fixed'``). With ``solver='newton'`` (the
+   default) and a sliding boundary this takes two stages: the sphere map's boundary held first (the
+   robust untangling), then sliding from that injective map.
 
 The map is *injective* when no tet has det ≤ 0 (the relative rule of
 :func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's centre.
@@ -73,15 +75,16 @@ class ParametrizeOptions:
         return dataclasses.asdict(self)
 
 
-#: The optimizer's defaults for a parametrization: the boundary slides on the sphere, the
-#: all-boundary tets get interior vertices, 300 steps.
-# The boundary slides on the sphere (L-BFGS). With ``solver="newton", boundary="fixed"`` (the sphere map's
-# boundary held) the qc_tool lion, hippo, spot and bunny_oded ended at K̄ 18.1, 2.26, 1.85, 2.18 in <= 40
-# steps, against 197, 4.43, 4.09 and 2.6e4 after 100 steps of this default (README, "Parametrization");
-# but on the star-shaped cube_mesh(3) the held sphere-map boundary ended at K̄ 2.01 against 1.75 from the
-# radial start, so it is not the default. With a held boundary, a sphere map that left folded triangles
-# makes parametrize slide the boundary after all (and use L-BFGS), since only that can unfold them.
-PARAMETRIZE_OPTIMIZE = OptimizeOptions(boundary="sphere", split_boundary_tets=True, max_steps=300, untangle_steps=40)
+#: The optimizer's defaults for a parametrization: projected Newton, the all-boundary tets get interior
+#: vertices, at most 100 steps per stage. :func:`parametrize` runs Newton in two stages: the sphere map's
+#: boundary held (untangling and optimizing against a fixed convex boundary), then sliding on the sphere.
+# With the boundary held, Newton ended the qc_tool lion, hippo, spot and bunny_oded at K̄ 18.1, 2.26, 1.85,
+# 2.18 in <= 40 steps, against 197, 4.43, 4.09 and 2.6e4 after 100 L-BFGS steps with the boundary sliding
+# (README, "Parametrization"). Holding alone is not enough on a star-shaped volume: on cube_mesh(3) it ended
+# at K̄ 2.01, and the sliding stage then reaches 1.608 (L-BFGS sliding, 157 steps: 1.609).
+PARAMETRIZE_OPTIMIZE = OptimizeOptions(
+    boundary="sphere", split_boundary_tets=True, max_steps=100, untangle_steps=40, solver="newton"
+)
 
 
 @dataclasses.dataclass
@@ -217,9 +220,26 @@ def parametrize(
     log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
     if fold0 and oopt.boundary == "fixed":
         # a held boundary keeps its folds: let it slide on the sphere, where the cone tets unfold it
-        log(f"{fold0} folded boundary triangles: the boundary slides on the sphere instead (solver lbfgs)")
-        oopt = dataclasses.replace(oopt, boundary="sphere", solver="lbfgs" if oopt.solver == "newton" else oopt.solver)
-    res = optimize_map(mesh, y0, oopt, progress=log)
+        log(f"{fold0} folded boundary triangles: the boundary slides on the sphere instead")
+        oopt = dataclasses.replace(oopt, boundary="sphere")
+    if oopt.solver == "newton" and oopt.boundary == "sphere" and not fold0:
+        # Newton: untangle and optimize with the sphere map's boundary held first (untangling against a
+        # fixed convex boundary is the robust part), then let the boundary slide from that injective map
+        held = optimize_map(mesh, y0, dataclasses.replace(oopt, boundary="fixed"), progress=log)
+        stages["optimize_held"] = {
+            "seconds": held.seconds,
+            "steps": held.steps,
+            "untangle_rounds": held.untangle_iterations,
+        }
+        if held.n_inverted_after == 0:
+            log("the boundary slides on the sphere now (newton)")
+            slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
+            res = optimize_map(held.mesh, held.points, slide, progress=log)
+            res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
+        else:
+            res = held
+    else:
+        res = optimize_map(mesh, y0, oopt, progress=log)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}
     after = measure(res.mesh, res.points).summary
     fold1 = folded_boundary(res.mesh, res.points, centre)

@@ -102,7 +102,9 @@ def main(argv=None) -> int:
     ap.add_argument("--edge", type=float, default=0.04, help="surfaces: first edge length / bbox diagonal")
     ap.add_argument("--only", nargs="*", help="substrings of the shape names to run")
     ap.add_argument("--solver", default=None, help="optimizer after untangling (default: parametrize's, newton)")
-    ap.add_argument("--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)")
+    ap.add_argument(
+        "--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)"
+    )
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)

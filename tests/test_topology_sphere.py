@@ -134,6 +134,22 @@ def test_sphere_map_bijective_where_radial_folds(shape, request):
     assert cone_dets(U, m.faces).min() > 0
 
 
+def test_relaxing_the_sphere_map_uncrowds_a_limb_and_keeps_it_unfolded(ubend):
+    from voldist_jax.optim._parametrize import area_share
+    from voldist_jax.optim._sphere import relax_surface_on_sphere
+
+    U, rep = sphere_map(ubend.vertices, ubend.faces, repair="local")
+    assert rep.n_folded_after == 0
+    before = area_share(ubend.vertices, ubend.faces, U)
+    assert before.min() < 1e-4  # the conformal map crowds the U-bend's ends
+    U2, steps = relax_surface_on_sphere(ubend.vertices, ubend.faces, U, max_steps=60)
+    after = area_share(ubend.vertices, ubend.faces, U2)
+    assert 1 <= steps < 60
+    assert after.min() > 1000 * before.min() and 0.5 < np.median(after) < 2.0
+    assert n_folded(U2, ubend.faces) == 0 and cone_dets(U2, ubend.faces).min() > 0
+    np.testing.assert_allclose(np.linalg.norm(U2, axis=1), 1.0, atol=1e-12)
+
+
 def test_sphere_map_refuses_genus_1():
     t = trimesh.creation.torus(1.0, 0.3)
     with pytest.raises(vj.SurfaceError, match="genus 1"):

@@ -120,36 +120,20 @@ def tet_group(rest: RestGeometry, coef) -> Elements:
 
 
 def vertex_groups(rest: RestGeometry, coef, weights: str = "volume", bucket: int = 8) -> list[Elements]:
-    """The Eq. 15 vertex energy's elements, one group per ring size (padded to a multiple of ``bucket``).
+    """The Eq. 15 vertex energy's elements, one group per ring size (padded to a multiple of ``bucket``):
+    J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ g_vu, the rings of :func:`~voldist_jax.core._rings.build_rings`."""
+    from ..core._rings import build_rings
 
-    J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ Σ_{t∋v,u} w(t, v) ∇λ_u^t.
-    """
-    tets = np.asarray(rest.tets)
-    grads = np.asarray(rest.grads, np.float64)
     w = np.asarray(rest.w_volume if weights == "volume" else rest.w_uniform, np.float64)
     n = rest.n_vertices
-    v_of = np.repeat(tets, 4, axis=1).reshape(-1)  # (t, c, a) flattened: centre vertex tets[t, c]
-    u_of = np.tile(tets, (1, 4)).reshape(-1)  # neighbour tets[t, a]
-    g = (w[:, :, None, None] * grads[:, None, :, :]).reshape(-1, 3)
-    key = v_of.astype(np.int64) * n + u_of
-    uniq, inv = np.unique(key, return_inverse=True)
-    gsum = np.zeros((uniq.size, 3))
-    np.add.at(gsum, inv, g)
-    vv, uu = uniq // n, uniq % n
-    start = np.searchsorted(vv, np.arange(n + 1))
-    size = np.diff(start)
+    verts, grads, order = build_rings(np.asarray(rest.tets), np.asarray(rest.grads, np.float64), w, n, pad=bucket)
+    ids = np.argsort(order)  # the vertex of each row of the concatenated groups
     coef = np.asarray(coef, np.float64)
-    out = []
-    padded = -(-size // bucket) * bucket
-    for m in np.unique(padded[size > 0]):
-        ids = np.flatnonzero(padded == m)
-        verts = np.full((ids.size, m), n, np.int64)
-        gr = np.zeros((ids.size, m, 3))
-        for k, v in enumerate(ids):
-            s, e = start[v], start[v + 1]
-            verts[k, : e - s] = uu[s:e]
-            gr[k, : e - s] = gsum[s:e]
-        out.append(Elements(verts, gr, coef[ids], ids))
+    out, start = [], 0
+    for vb, gb in zip(verts, grads):
+        rows = ids[start : start + vb.shape[0]]
+        start += vb.shape[0]
+        out.append(Elements(vb, gb, coef[rows], rows))
     return out
 
 

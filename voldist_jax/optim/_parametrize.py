@@ -45,7 +45,7 @@ from ..geometry._topology import check_ball_topology
 from ._driver import optimize_map
 from ._options import OptimizeOptions, check_fields, option
 from ._refine import split_boundary_chords
-from ._sphere import cone_volumes, unfold_surface_on_sphere
+from ._sphere import cone_volumes, relax_surface_on_sphere, unfold_surface_on_sphere
 
 logger = logging.getLogger("voldist_jax")
 
@@ -62,6 +62,13 @@ class ParametrizeOptions:
     laplacian: str = option("uniform", "Laplacian of the harmonic extension", ("uniform", "cotan"))
     flow_steps: int = option(30, "steps of the conformalized mean-curvature flow", check=lambda v: v >= 1, must=">= 1")
     flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
+    relax_steps: int = option(
+        100,
+        "Newton steps that even out the sphere map's area distortion before the interior is built "
+        "(conformal maps crowd protrusions into tiny caps); 0: none",
+        check=lambda v: v >= 0,
+        must=">= 0",
+    )
     split_chords: bool = option(
         True,
         "split every interior edge between two boundary vertices first (with the boundary on the sphere "
@@ -148,6 +155,17 @@ def shape_descriptors(summary: dict) -> dict:
     }
 
 
+def area_share(vertices, faces, u) -> np.ndarray:
+    """Per triangle: its share of the image's area over its share of the source's (1 everywhere for an
+    area-preserving map; a conformal map of a protrusion gives 10⁻⁹ and less)."""
+
+    def areas(p):
+        return 0.5 * np.linalg.norm(np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]), axis=1)
+
+    a, s = areas(np.asarray(u)), areas(np.asarray(vertices))
+    return (a / a.sum()) / (s / s.sum())
+
+
 def folded_boundary(mesh: TetMesh, y, centre) -> int:
     """Boundary triangles whose image faces the sphere's centre (cone tet volume ≤ 0)."""
     return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
@@ -205,6 +223,21 @@ def parametrize(
         "folded_after_repair": srep.n_folded_after,
     }
     log(str(srep))
+    if opt.relax_steps and srep.n_folded_after == 0:
+        t = time.perf_counter()
+        share0 = area_share(mesh.points[bnd], faces, u)
+        u, steps = relax_surface_on_sphere(mesh.points[bnd], faces, u, max_steps=opt.relax_steps, log=log)
+        share1 = area_share(mesh.points[bnd], faces, u)
+        stages["sphere_relax"] = {
+            "seconds": time.perf_counter() - t,
+            "steps": steps,
+            "area_share_min": [float(share0.min()), float(share1.min())],
+            "area_share_p50": [float(np.median(share0)), float(np.median(share1))],
+        }
+        log(
+            f"sphere map relaxed in {steps} Newton steps: smallest triangle area share {share0.min():.3g} → "
+            f"{share1.min():.3g}, median {np.median(share0):.3g} → {np.median(share1):.3g}"
+        )
     t = time.perf_counter()
     if opt.start == "harmonic":
         y0 = harmonic_extension(mesh, centre + radius * u, laplacian=opt.laplacian)
@@ -225,19 +258,20 @@ def parametrize(
     if oopt.solver == "newton" and oopt.boundary == "sphere" and not fold0:
         # Newton: untangle and optimize with the sphere map's boundary held first (untangling against a
         # fixed convex boundary is the robust part), then let the boundary slide from that injective map
-        held = optimize_map(mesh, y0, dataclasses.replace(oopt, boundary="fixed"), progress=log)
+        # the held stage is a start for the sliding one: a looser stopping test (relative decrease 1e-4)
+        held_opt = dataclasses.replace(oopt, boundary="fixed", rtol=max(oopt.rtol, 1e-4))
+        held = optimize_map(mesh, y0, held_opt, progress=log)
         stages["optimize_held"] = {
             "seconds": held.seconds,
             "steps": held.steps,
             "untangle_rounds": held.untangle_iterations,
         }
-        if held.n_inverted_after == 0:
-            log("the boundary slides on the sphere now (newton)")
-            slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
-            res = optimize_map(held.mesh, held.points, slide, progress=log)
-            res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
-        else:
-            res = held
+        # from there the boundary slides; where tets are still inverted, the sliding stage's untangling
+        # can also move boundary vertices on the sphere, which the held stage could not
+        log(f"the boundary slides on the sphere now ({held.n_inverted_after} tets inverted)")
+        slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
+        res = optimize_map(held.mesh, held.points, slide, progress=log)
+        res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
     else:
         res = optimize_map(mesh, y0, oopt, progress=log)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -253,3 +254,94 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
     u0 = np.vstack([np.zeros(3), np.asarray(u, np.float64)])
     out, it = _untangle_cones(np.asarray(vertices, np.float64), f, f + 1, u0, None, max_outer, inner_steps, log)
     return out[1:], it
+
+
+class _ConeArgs(eqx.Module):
+    rest: RestGeometry
+    energy: str = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def _cone_value_and_grad(x, a: _ConeArgs):
+    from ..core._energies import tet_energy
+
+    return jax.value_and_grad(lambda xx: tet_energy(a.rest, _UnitSphereParam()(xx), a.energy))(x)
+
+
+@eqx.filter_jit
+def _cone_max_step(x, dx, tets):
+    from ._linesearch import max_feasible_step
+
+    p = _UnitSphereParam()
+    ya = p(x)
+    yb = p({"boundary": x["boundary"] + dx["boundary"]})
+    return max_feasible_step(tets, ya, yb - ya)
+
+
+def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
+    """The cone tets (centre = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
+    :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
+    xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
+    tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]
+    nv = int(np.max(faces)) + 2
+    return RestGeometry(
+        tets=jnp.asarray(tets.astype(np.int32)),
+        grads=barycentric_gradients(jnp.asarray(xt)),
+        volumes=jnp.asarray(vol),
+        w_volume=jnp.zeros(tets.shape),
+        w_uniform=jnp.zeros(tets.shape),
+        cell_volumes=jnp.zeros(nv),
+        is_boundary=jnp.zeros(nv, bool),
+        n_vertices=nv,
+    )
+
+
+@in_float64
+def relax_surface_on_sphere(
+    vertices,
+    faces,
+    u,
+    max_steps: int = 100,
+    rtol: float = 1e-5,
+    energy: str = "symmetric_dirichlet",
+    linear_solver: str = "auto",
+    log=None,
+):
+    """Lower the distortion of an *unfolded* sphere image ``u`` of a closed surface, keeping it unfolded.
+
+    Conformal maps of shapes with long protrusions crowd them into tiny caps (on a Sumner cat, a quarter
+    of the boundary triangles had under 10⁻⁹ of their share of the sphere's area after cMCF), and no
+    interior then fits under them. This minimizes ``energy`` (default symmetric Dirichlet, which grows
+    like 1/area as a triangle shrinks) over the cone tets of :func:`cone_rest_geometry` by projected
+    Newton, the vertices sliding on the unit sphere (:func:`~._newton.sphere_tangent_blocks`) with a
+    flip-free line search on the cone tets, so no triangle folds. Returns (u, Newton steps).
+    """
+    from ..core._energies import EnergyParams
+    from ._newton import NewtonSystem, hessian_blocks, run_newton, sphere_tangent_blocks, tet_group
+
+    log = log or (lambda s: None)
+    f = np.asarray(faces, np.int64)
+    rest = cone_rest_geometry(vertices, f)
+    nv = rest.n_vertices
+    w = np.asarray(rest.volumes, np.float64)
+    system = NewtonSystem(nv, np.arange(1, nv), [tet_group(rest, w / w.sum())])
+    a = _ConeArgs(rest, energy)
+    params = EnergyParams()
+    p = _UnitSphereParam()
+
+    def vg(x):
+        return _cone_value_and_grad(x, a)
+
+    def hess(x):
+        h = np.asarray(hessian_blocks(energy, system.groups, p(x), 1.0, params, system.n_blocks))
+        return sphere_tangent_blocks(system, h, np.asarray(x["boundary"]), 1.0)
+
+    def record(i, accepted, x, force):
+        if force or i % 10 == 0:
+            log(f"sphere relax step {i}: energy {float(vg(x)[0]):.6g}")
+
+    x0 = {"boundary": jnp.asarray(np.asarray(u, np.float64))}
+    x, steps, _, _ = run_newton(
+        system, vg, hess, lambda x, dx: _cone_max_step(x, dx, rest.tets), x0, max_steps, rtol, 0.0, record, linear_solver
+    )
+    return np.asarray(p(x))[1:], steps

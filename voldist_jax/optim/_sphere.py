@@ -341,7 +341,6 @@ def relax_surface_on_sphere(
             log(f"sphere relax step {i}: energy {float(vg(x)[0]):.6g}")
 
     x0 = {"boundary": jnp.asarray(np.asarray(u, np.float64))}
-    x, steps, _, _ = run_newton(
-        system, vg, hess, lambda x, dx: _cone_max_step(x, dx, rest.tets), x0, max_steps, rtol, 0.0, record, linear_solver
-    )
+    bound = lambda x, dx: _cone_max_step(x, dx, rest.tets)
+    x, steps, _, _ = run_newton(system, vg, hess, bound, x0, max_steps, rtol, 0.0, record, linear_solver)
     return np.asarray(p(x))[1:], steps

@@ -35,7 +35,13 @@ def _fmt(s) -> str:
     return f"{s['K_mean']:.3g} / {s['K_max']:.3g} / {s['C_mean']:.3g}"
 
 
-def row(name: str, max_steps: int, target_tets: int | None, edge: float, solver=None, boundary=None) -> dict:
+def _share(st) -> str:
+    return "-" if not st else f"{st['area_share_min'][0]:.2g} → {st['area_share_min'][1]:.2g}"
+
+
+def row(
+    name: str, max_steps: int, target_tets: int | None, edge: float, solver=None, boundary=None, verbose=False
+) -> dict:
     import voldist_jax as vj
     from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
     from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, parametrize
@@ -71,7 +77,7 @@ def row(name: str, max_steps: int, target_tets: int | None, edge: float, solver=
                 solver=solver or PARAMETRIZE_OPTIMIZE.solver,
                 boundary=boundary or PARAMETRIZE_OPTIMIZE.boundary,
             ),
-            progress=lambda s: None,
+            progress=(lambda s: print(f"  {name}: {s}", file=sys.stderr, flush=True)) if verbose else (lambda s: None),
         )
     except vj.VoldistError as e:
         return {"shape": name, "error": str(e).splitlines()[0][:160]}
@@ -85,8 +91,9 @@ def row(name: str, max_steps: int, target_tets: int | None, edge: float, solver=
         "folded after": res.folded_boundary_after,
         "injective": res.injective,
         "K̄/maxK/C̄": _fmt(res.summary),
-        "untangle rounds": res.optimize.untangle_iterations,
-        "steps": res.optimize.steps,
+        "area share min (sphere map → relaxed)": _share(res.stages.get("sphere_relax")),
+        "refined": sum(r["new_vertices"] for r in res.stages.get("refine_inverted", [])),
+        "steps (held + sliding)": f"{res.stages.get('optimize_held', {}).get('steps', 0)} + {res.optimize.steps}",
         "mesh s": round(t_mesh, 1),
         "parametrize s": round(time.perf_counter() - t1, 1),
     }
@@ -105,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)"
     )
+    ap.add_argument("--verbose", action="store_true", help="progress lines of each run on stderr")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
@@ -112,7 +120,7 @@ def main(argv=None) -> int:
     names = [n for n in TETS + SURFACES if not args.only or any(o in n for o in args.only)]
     rows = []
     for n in names:
-        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary)
+        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary, args.verbose)
         rows.append(r)
         print(r, flush=True)
     keys = [k for k in next((r for r in rows if "error" not in r), {"shape": 0})]

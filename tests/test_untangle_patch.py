@@ -109,3 +109,22 @@ def test_patch_untangle_fixes_a_fold_with_the_rest_held():
     y2, n = _patch.patch_untangle(m, y, movable, np.asarray(rest.grads), np.asarray(rest.volumes), 1.0)
     assert n == 0 and (vj.signed_volumes(y2, m.tets) > 0).all()
     np.testing.assert_array_equal(y2[~movable], y[~movable])  # held vertices untouched, bitwise
+
+
+def test_refine_around_splits_the_given_tets_interior_edges_and_keeps_the_map():
+    from voldist_jax.optim._refine import refine_around
+
+    m = vj.cube_mesh(3)
+    a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
+    y = m.points @ a.T
+    inner = np.flatnonzero(~m.is_boundary_vertex)
+    ids = np.flatnonzero((m.tets == inner[0]).any(axis=1))[:3]  # three tets around an interior vertex
+    m2, y2, n = refine_around(m, y, ids)
+    surface = {tuple(sorted(e)) for f in m.boundary_faces for e in ((f[0], f[1]), (f[1], f[2]), (f[0], f[2]))}
+    want = {tuple(e) for e in np.sort(m.tets[ids][:, [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]]].reshape(-1, 2))}
+    assert n == len(want - surface) > 0 and m2.n_vertices == m.n_vertices + n
+    assert not m2.is_boundary_vertex[m.n_vertices :].any()  # interior edges: every midpoint is interior
+    np.testing.assert_allclose(m2.volumes.sum(), m.volumes.sum(), rtol=1e-12)
+    assert (vj.signed_volumes(m2.points, m2.tets) > 0).all()
+    np.testing.assert_allclose(y2, m2.points @ a.T, atol=1e-14)  # the (linear) map is unchanged
+    assert not {tuple(sorted(t)) for t in m.tets[ids]} & {tuple(sorted(t)) for t in m2.tets}  # those tets split

@@ -110,7 +110,12 @@ class OptimizeOptions:
         "(split their interior edges) so that they, and the vertices they pin, can "
         "change",
     )
-    untangle_steps: int = option(20, "outer rounds of the Garanzha untangling", check=lambda v: v >= 0, must=">= 0")
+    untangle_steps: int = option(
+        20,
+        "outer rounds of the global Garanzha untangling (0: none, only the local LP moves and patches)",
+        check=lambda v: v >= 0,
+        must=">= 0",
+    )
     untangle_eps0: float = option(
         3e-3,
         "largest first ε of the volume untangling (it starts at Garanzha's rule 0.2·|min det| if that is smaller; "

@@ -44,7 +44,7 @@ from ..geometry._sphere_map import sphere_map
 from ..geometry._topology import check_ball_topology
 from ._driver import optimize_map
 from ._options import OptimizeOptions, check_fields, option
-from ._refine import split_boundary_chords
+from ._refine import refine_around, split_boundary_chords
 from ._sphere import cone_volumes, relax_surface_on_sphere, unfold_surface_on_sphere
 
 logger = logging.getLogger("voldist_jax")
@@ -66,6 +66,13 @@ class ParametrizeOptions:
         100,
         "Newton steps that even out the sphere map's area distortion before the interior is built "
         "(conformal maps crowd protrusions into tiny caps); 0: none",
+        check=lambda v: v >= 0,
+        must=">= 0",
+    )
+    refine_rounds: int = option(
+        3,
+        "newton: where the untangling with the boundary held leaves tets inverted (at most 1000), split their "
+        "interior edges and untangle again, at most this many times",
         check=lambda v: v >= 0,
         must=">= 0",
     )
@@ -257,10 +264,33 @@ def parametrize(
         oopt = dataclasses.replace(oopt, boundary="sphere")
     if oopt.solver == "newton" and oopt.boundary == "sphere" and not fold0:
         # Newton: untangle and optimize with the sphere map's boundary held first (untangling against a
-        # fixed convex boundary is the robust part), then let the boundary slide from that injective map
-        # the held stage is a start for the sliding one: a looser stopping test (relative decrease 1e-4)
-        held_opt = dataclasses.replace(oopt, boundary="fixed", rtol=max(oopt.rtol, 1e-4))
-        held = optimize_map(mesh, y0, held_opt, progress=log)
+        # fixed convex boundary is the robust part), then let the boundary slide from that injective map.
+        # Untangle with the sphere map's boundary held: the local moves and patches first; where they stall,
+        # split the edges of the tets left inverted (new interior vertices there) and try again; the global
+        # rounds only in the last try
+        y_unt, init = y0, y0
+        for k in range(opt.refine_rounds + 1):
+            last = k == opt.refine_rounds
+            quick = dataclasses.replace(
+                oopt, boundary="fixed", max_steps=0, untangle_steps=oopt.untangle_steps if last else 0
+            )
+            unt = optimize_map(mesh, y_unt, quick, progress=log)
+            mesh, y_unt = unt.mesh, unt.points
+            init = unt.init if k == 0 else init
+            bad = np.flatnonzero(np.asarray(measure(mesh, y_unt).fields["inverted_t"]))
+            if bad.size == 0 or last or bad.size > 1000:
+                break
+            both = np.hstack([y_unt, init])  # the start map is refined alongside, for the report
+            mesh, ry, n_new = refine_around(mesh, both, bad)
+            log(f"{bad.size} tets still inverted: split their {n_new} interior edges and untangle again")
+            stages.setdefault("refine_inverted", []).append({"inverted": int(bad.size), "new_vertices": n_new})
+            y_unt, init = ry[:, :3], ry[:, 3:]
+        # then ΣK + λC with the boundary held (a start for the sliding stage: a looser stopping test)
+        held_opt = dataclasses.replace(
+            oopt, boundary="fixed", rtol=max(oopt.rtol, 1e-4), split_boundary_tets=False, untangle_steps=0
+        )
+        held = optimize_map(mesh, y_unt, held_opt, progress=log)
+        held = dataclasses.replace(held, init=init)
         stages["optimize_held"] = {
             "seconds": held.seconds,
             "steps": held.steps,

@@ -65,6 +65,22 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     surf = _surface_edges(mesh)
     cand = np.unique(np.sort(mesh.tets[ids][:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
     edges = [e for e in cand.tolist() if tuple(e) not in surf]
+    out, yy = split_edges(mesh, init, edges)
+    out, yy, k = _split_at_centroids(out, yy)  # tets with no interior edge
+    return out, yy, len(edges) + k
+
+
+def split_edges(mesh: TetMesh, init: np.ndarray, edges) -> tuple[TetMesh, np.ndarray]:
+    """Split each edge (a, b) of ``edges`` (of the original vertices) at its midpoint, one after another:
+    every tet around it becomes two, orientation kept. The midpoint sits at the edge midpoints in the
+    source and in the map, so the map is unchanged.
+
+    >>> import numpy as np
+    >>> from voldist_jax import one_tet, signed_volumes
+    >>> m, y = split_edges(one_tet(), one_tet().points, [(0, 1)])
+    >>> m.n_tets, m.points[4].tolist(), bool((signed_volumes(m.points, m.tets) > 0).all())
+    (2, [0.5, 0.0, 0.0], True)
+    """
     tets, pts, y = mesh.tets.copy(), [mesh.points], [np.asarray(init, dtype=np.float64)]
     n = mesh.n_vertices
     for a, b in edges:
@@ -77,10 +93,24 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
         pts.append(0.5 * (mesh.points[a] + mesh.points[b])[None])
         y.append(0.5 * (y[0][a] + y[0][b])[None])
         n += 1
-    out = TetMesh(np.concatenate(pts), tets, name=mesh.name)
-    yy = np.concatenate(y)
-    out, yy, k = _split_at_centroids(out, yy)  # tets with no interior edge
-    return out, yy, len(edges) + k
+    return TetMesh(np.concatenate(pts), tets, name=mesh.name), np.concatenate(y)
+
+
+def refine_around(mesh: TetMesh, init: np.ndarray, tet_ids) -> tuple[TetMesh, np.ndarray, int]:
+    """Split every edge of the tets ``tet_ids`` that is not a boundary-surface edge (:func:`split_edges`).
+
+    Where an untangling stalls on a few tets, their vertices have no position that makes every tet of
+    their rings positive; the midpoints are new interior vertices there. The map is unchanged (the
+    split tets stay inverted until the next untangling). Returns (mesh, init, new vertices).
+    """
+    ids = np.asarray(tet_ids, np.int64)
+    if ids.size == 0:
+        return mesh, init, 0
+    surf = _surface_edges(mesh)
+    cand = np.unique(np.sort(mesh.tets[ids][:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
+    edges = [e for e in cand.tolist() if tuple(e) not in surf]
+    out, y = split_edges(mesh, init, edges)
+    return out, y, len(edges)
 
 
 def boundary_chords(mesh: TetMesh) -> np.ndarray:

@@ -251,7 +251,7 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
     it = 0
     if n_left:  # first the patches: L-BFGS over the whole mesh can scatter a few hundred inverted
         x, n_left = patches(x)  # tets into thousands (a Sumner cat: 462 → 4,544 in its first round)
-    for rnd in range(3 if n_left else 0):
+    for rnd in range(3 if n_left and untangle_steps > 0 else 0):  # untangle_steps = 0: no global rounds
         pfix = param.held(x)
         xi, n_left, k = untangle(
             rest,

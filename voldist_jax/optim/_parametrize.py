@@ -37,6 +37,7 @@ import numpy as np
 
 from .._errors import MapError
 from ..core._mesh import TetMesh
+from ..core._precision import in_float64
 from ..core._stats import measure, smallest_enclosing_sphere
 from ..geometry._harmonic import harmonic_extension
 from ..geometry._maps import ball_map, resolve_center
@@ -178,6 +179,7 @@ def folded_boundary(mesh: TetMesh, y, centre) -> int:
     return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
 
 
+@in_float64  # the injectivity verdict (the relative flatness rule) must not depend on the caller's x64 setting
 def parametrize(
     mesh: TetMesh,
     options: ParametrizeOptions | None = None,

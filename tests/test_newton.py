@@ -10,6 +10,7 @@ import pytest
 import voldist_jax as vj
 from voldist_jax._errors import VoldistError
 from voldist_jax.core._energies import EnergyParams, get_energy
+from voldist_jax.optim import _linsolve as ls
 from voldist_jax.optim import _newton as nw
 from voldist_jax.optim._objective import MapParam
 
@@ -218,10 +219,10 @@ def test_asking_for_pardiso_without_it_says_how_to_install(monkeypatch):
     def missing():
         raise ImportError("No module named 'pypardiso'")
 
-    monkeypatch.setattr(nw, "_pardiso", missing)
+    monkeypatch.setattr(ls, "_pardiso", missing)
     with pytest.raises(VoldistError, match=r"pip install 'voldist_jax\[pardiso\]'"):
-        nw.linear_solver_name("pardiso")
-    assert nw.linear_solver_name("auto") == "cholmod"
+        ls.linear_solver_name("pardiso")
+    assert ls.linear_solver_name("auto") == "cholmod"
 
 
 def test_sphere_tangent_blocks_are_the_gauss_newton_hessian_in_the_sliding_variables():

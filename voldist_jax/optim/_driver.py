@@ -29,7 +29,8 @@ from ..core._precision import in_float64
 from ..core._singular import determinant, singular_values
 from ..core._stats import distortion_fields, is_inverted
 from ._linesearch import FlipAvoidingBacktracking
-from ._newton import hessian_blocks, linear_solver_name, newton_parts, run_newton, sphere_tangent_blocks
+from ._linsolve import linear_solver_name
+from ._newton import hessian_blocks, newton_parts, run_newton, sphere_tangent_blocks
 from ._objective import MapParam, Objective, make_args, mean_scale, objective_value, start_energy
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets

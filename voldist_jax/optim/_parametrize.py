@@ -10,14 +10,18 @@
    Garanzha barrier over cone tets (:func:`~._sphere.unfold_surface_on_sphere`) where local repair
    does not suffice. The sphere has the radius of the source's smallest enclosing sphere, so k = 1
    (Eq. 21) and C compares across shapes, and its centre at the source's centroid.
+   Then the conformal crowding of protrusions is evened out (:func:`~._sphere.relax_surface_on_sphere`:
+   Newton on the cone tets' symmetric Dirichlet energy, the vertices sliding, no triangle folding).
 3. **Interior start.** Every interior edge between two boundary vertices is split first
    (:func:`~._refine.split_boundary_chords`: with the boundary on the sphere such a chord is fixed,
    and the tets around it may have no untangled position). Then the harmonic extension of that
    boundary map (Dirichlet data), or the radial map of Eq. 24 (``start='radial'``) for comparison.
-4. **Untangle and minimize ΣK + λC** (Eq. 28) with :func:`~._driver.optimize_map`, the boundary
-   sliding on the sphere (or held bitwise with ``boundary='fixed'``). With ``solver='newton'`` (the
-   default) and a sliding boundary this takes two stages: the sphere map's boundary held first (the
-   robust untangling), then sliding from that injective map.
+4. **Untangle and minimize ΣK + λC** (Eq. 28) with :func:`~._driver.optimize_map`. With
+   ``solver='newton'`` (the default) and a sliding boundary: untangle with the boundary held, and
+   where that stalls split the interior edges of the tets left inverted
+   (:func:`~._refine.refine_around`) and untangle again; then Newton with the boundary held, then
+   sliding on the sphere. Otherwise one call with the boundary sliding (or held bitwise with
+   ``boundary='fixed'``).
 
 The map is *injective* when no tet has det ≤ 0 (the relative rule of
 :func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's centre.

@@ -274,23 +274,28 @@ def parametrize(
         # Untangle with the sphere map's boundary held: the local moves and patches first; where they stall,
         # split the edges of the tets left inverted (new interior vertices there) and try again; the global
         # rounds only in the last try
-        y_unt, init = y0, y0
-        for k in range(opt.refine_rounds + 1):
-            last = k == opt.refine_rounds
+        y_unt, init = y0, None
+        tries, full = 0, opt.refine_rounds == 0
+        while True:
             quick = dataclasses.replace(
-                oopt, boundary="fixed", max_steps=0, untangle_steps=oopt.untangle_steps if last else 0
+                oopt, boundary="fixed", max_steps=0, untangle_steps=oopt.untangle_steps if full else 0
             )
             unt = optimize_map(mesh, y_unt, quick, progress=log)
+            init = unt.init if init is None else init  # the start map on the (all-boundary split) mesh
             mesh, y_unt = unt.mesh, unt.points
-            init = unt.init if k == 0 else init
             bad = np.flatnonzero(np.asarray(measure(mesh, y_unt).fields["inverted_t"]))
-            if bad.size == 0 or last or bad.size > 1000:
+            if bad.size == 0 or full:
                 break
+            if bad.size > 1000:  # too many to refine: one more try, with the global rounds
+                full = True
+                continue
             both = np.hstack([y_unt, init])  # the start map is refined alongside, for the report
             mesh, ry, n_new = refine_around(mesh, both, bad)
             log(f"{bad.size} tets still inverted: split their {n_new} interior edges and untangle again")
             stages.setdefault("refine_inverted", []).append({"inverted": int(bad.size), "new_vertices": n_new})
             y_unt, init = ry[:, :3], ry[:, 3:]
+            tries += 1
+            full = tries == opt.refine_rounds  # the last try also runs the global rounds
         # then ΣK + λC with the boundary held (a start for the sliding stage: a looser stopping test)
         held_opt = dataclasses.replace(
             oopt, boundary="fixed", rtol=max(oopt.rtol, 1e-4), split_boundary_tets=False, untangle_steps=0

@@ -135,7 +135,7 @@ def test_sphere_map_bijective_where_radial_folds(shape, request):
 
 
 def test_relaxing_the_sphere_map_uncrowds_a_limb_and_keeps_it_unfolded(ubend):
-    from voldist_jax.optim._parametrize import area_share
+    from voldist_jax.geometry._sphere_map import area_share
     from voldist_jax.optim._sphere import relax_surface_on_sphere
 
     U, rep = sphere_map(ubend.vertices, ubend.faces, repair="local")

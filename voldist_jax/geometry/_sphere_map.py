@@ -86,6 +86,13 @@ def _areas(x, faces):
     return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
 
 
+def area_share(vertices, faces, u) -> np.ndarray:
+    """Per triangle: its share of the image's area over its share of the source's (1 everywhere for an
+    area-preserving map; a conformal map of a protrusion gives 10⁻⁹ and less)."""
+    a, s = _areas(np.asarray(u), faces), _areas(np.asarray(vertices), faces)
+    return (a / a.sum()) / (s / s.sum())
+
+
 def _lumped_mass(x, faces):
     a = _areas(x, faces) / 3.0
     return np.bincount(faces.ravel(), weights=np.repeat(a, 3), minlength=len(x))

@@ -199,26 +199,18 @@ class NewtonSystem:
 @eqx.filter_jit
 def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
     """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s)."""
+    yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
+    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
     eye = jnp.eye(3, dtype=y.dtype)
 
     def one(j, gr, c):
         ok = (jnp.linalg.det(j) > 0) & (c > 0)
         h = projected_hessian_j(energy, jnp.where(ok, j, eye), params)  # (9, 9): (i, a) × (k, b)
-        return _vertex_blocks(h, gr, jnp.where(ok, c, 0.0), scale)
+        h = h.reshape(3, 3, 3, 3)
+        # element block (a, b) of vertex pair: Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]
+        eb = jnp.einsum("ijkl,aj,bl->abik", h, gr, gr)
+        return jnp.where(ok, c, 0.0) * eb / scale**2
 
-    return _assemble(one, groups, y, scale, n_blocks)
-
-
-def _vertex_blocks(h, gr, c, scale):
-    """An element's (m, m, 3, 3) blocks in y from its 9×9 Hessian ``h`` in J (J = Σ_a y_a ⊗ G[a] / scale):
-    block (a, b) is Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]."""
-    return c * jnp.einsum("ijkl,aj,bl->abik", h.reshape(3, 3, 3, 3), gr, gr) / scale**2
-
-
-def _assemble(one, groups, y, scale, n_blocks):
-    """Σ over the groups' elements of ``one(J_e, G_e, coef_e)`` (an element's blocks), scattered into the system."""
-    yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
-    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
     for grp in groups:
         j = jnp.einsum("eai,eaj->eij", yp[grp.verts], grp.grads)
         eb = jax.vmap(one)(j, grp.grads, grp.coef)

@@ -45,7 +45,7 @@ from ..core._precision import in_float64
 from ..core._stats import measure, smallest_enclosing_sphere
 from ..geometry._harmonic import harmonic_extension
 from ..geometry._maps import ball_map, resolve_center
-from ..geometry._sphere_map import sphere_map
+from ..geometry._sphere_map import area_share, sphere_map
 from ..geometry._topology import check_ball_topology
 from ._driver import optimize_map
 from ._options import OptimizeOptions, check_fields, option
@@ -165,17 +165,6 @@ def shape_descriptors(summary: dict) -> dict:
         "K_mean": summary["K_mean"],
         "C_mean": summary["C_mean"],
     }
-
-
-def area_share(vertices, faces, u) -> np.ndarray:
-    """Per triangle: its share of the image's area over its share of the source's (1 everywhere for an
-    area-preserving map; a conformal map of a protrusion gives 10⁻⁹ and less)."""
-
-    def areas(p):
-        return 0.5 * np.linalg.norm(np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]]), axis=1)
-
-    a, s = areas(np.asarray(u)), areas(np.asarray(vertices))
-    return (a / a.sum()) / (s / s.sum())
 
 
 def folded_boundary(mesh: TetMesh, y, centre) -> int:

@@ -62,12 +62,9 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     ids = mesh.all_boundary_tets
     if ids.size == 0:
         return mesh, init, 0
-    surf = _surface_edges(mesh)
-    cand = np.unique(np.sort(mesh.tets[ids][:, _PAIRS].reshape(-1, 2), axis=1), axis=0)
-    edges = [e for e in cand.tolist() if tuple(e) not in surf]
-    out, yy = split_edges(mesh, init, edges)
+    out, yy, n_edges = refine_around(mesh, init, ids)
     out, yy, k = _split_at_centroids(out, yy)  # tets with no interior edge
-    return out, yy, len(edges) + k
+    return out, yy, n_edges + k
 
 
 def split_edges(mesh: TetMesh, init: np.ndarray, edges) -> tuple[TetMesh, np.ndarray]:

@@ -217,17 +217,7 @@ def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, 
         tets = np.concatenate([tets, extra[0]])
         xt = np.concatenate([xt_cone, extra[1].reshape(-1, 4, 3)])
         vol = np.concatenate([vol_cone, extra[2]])
-    nv = len(u)
-    rest = RestGeometry(
-        tets=jnp.asarray(tets.astype(np.int32)),
-        grads=barycentric_gradients(jnp.asarray(xt)),
-        volumes=jnp.asarray(vol),
-        w_volume=jnp.zeros(tets.shape),
-        w_uniform=jnp.zeros(tets.shape),
-        cell_volumes=jnp.zeros(nv),
-        is_boundary=jnp.zeros(nv, bool),
-        n_vertices=nv,
-    )
+    rest = _reference_geometry(tets, xt, vol, len(u))
     param = _UnitSphereParam()
     x, _, it = untangle(
         rest,
@@ -283,7 +273,12 @@ def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
     :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
     xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
     tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]
-    nv = int(np.max(faces)) + 2
+    return _reference_geometry(tets, xt, vol, int(np.max(faces)) + 2)
+
+
+def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:
+    """A RestGeometry of ``tets`` whose reference corners are ``xt`` (t, 4, 3) with volumes ``vol``
+    (tets that share no rest mesh: cone tets); no vertex weights (the per-tet energy needs none)."""
     return RestGeometry(
         tets=jnp.asarray(tets.astype(np.int32)),
         grads=barycentric_gradients(jnp.asarray(xt)),

@@ -1,5 +1,6 @@
 # Paper Fig. 6: shape similarity in the (K̄, C̄) plane — Sumner cat and lion poses.
-# Each surface is repaired and meshed keeping its genus-0 topology, to 8,000 tets (±5%; TetGen keeps the repaired surface, so it cannot go coarser than that), scaled to its
+# Each surface is repaired and meshed keeping its genus-0 topology, to 8,000 tets (±5%;
+# TetGen keeps every surface triangle, so the repaired surface is simplified to reach the count), scaled to its
 # unit bounding sphere (k = 1), then (a) ball-mapped radially about its centroid (the paper's map) and
 # (b) parametrized injectively (sphere map of the boundary, harmonic interior, ΣK + λC).
 name: fig6
@@ -15,4 +16,5 @@ optimize:
 params:
   edge_length: 0.04
   target_tets: 8000
+  mesher: tetgen  # every pose alike: TetGen keeps the repaired surface, simplified (quadric) to reach target_tets
   optimize: true

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 
 from voldist_jax.app import (
+    MESHERS,
     DomainConfig,
     is_number,
     make_domain,
@@ -17,6 +18,7 @@ from voldist_jax.app import (
     measure_cfg,
     need,
     normalize_to_unit_sphere,
+    one_of,
     parametrize_cfg,
     robust_stats,
     scatter_plane,
@@ -36,6 +38,7 @@ class Params:
     )
     edge_length: float = 0.04  # first try; the volume is meshed again until it has target_tets (±5%)
     target_tets: int | None = 20000  # null: keep the first mesh
+    mesher: str = "tetgen"  # one mesher for every pose (TetGen: deterministic; the surface is simplified to the count)
     optimize: bool = True  # parametrize: injective map onto the ball, then ΣK + λC
 
     def __post_init__(self):
@@ -46,6 +49,7 @@ class Params:
         )
         need(ok, "shapes", "a non-empty mapping name → surface file", self.shapes)
         need(is_number(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
+        one_of(self.mesher, "mesher", tuple(MESHERS))
 
 
 def points(cfg):
@@ -54,7 +58,7 @@ def points(cfg):
 
 def run_point(cfg, ctx):
     ((name, path),) = cfg.params.shapes.items()
-    domain = DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length)
+    domain = DomainConfig(kind="surface", path=path, edge_length=cfg.params.edge_length, mesher=cfg.params.mesher)
     mesh = normalize_to_unit_sphere(make_domain(domain, target_tets=cfg.params.target_tets))
     y, rep = make_map(mesh, cfg.map)
     ctx.log(f"{name}: {mesh.n_vertices} vertices, {mesh.n_tets} tets; " + rep.lines()[-1].strip())

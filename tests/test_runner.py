@@ -35,6 +35,11 @@ def test_strict_errors_name_valid_keys(override, msg):
         load_config(REPO / "configs" / "fig1.yaml", [override])
 
 
+def test_fig6_mesher_is_checked_by_check_config():
+    with pytest.raises(ConfigError, match="mesher: must be one of"):
+        load_config(REPO / "configs" / "fig6.yaml", ["params.mesher=gmsh"])
+
+
 def test_unknown_key_in_file(tmp_path):
     (tmp_path / "c.yaml").write_text("name: x\nexperiment: fig1\nmesure: {}\n")
     with pytest.raises(ConfigError, match="did you mean 'measure'"):

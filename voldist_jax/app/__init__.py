@@ -7,6 +7,7 @@ The only layer that prints. Experiments (``experiments/*.py``, installed as
 from ..geometry._io import write_text as write_text
 from ._cli_optimize import history_csv as history_csv
 from ._config import MAP_KINDS as MAP_KINDS
+from ._config import MESHERS as MESHERS
 from ._config import DomainConfig as DomainConfig
 from ._config import MapConfig as MapConfig
 from ._config import is_int as is_int

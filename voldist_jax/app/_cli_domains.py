@@ -105,10 +105,21 @@ def _cmd_mesh_wave(args) -> int:
 def _cmd_mesh_surface(args) -> int:
     from ..geometry._surface_repair import mesh_surface_keeping_topology
     from ..geometry._surfaces import mesh_from_surface_file
+    from ._config import MESHERS
 
     outs = _plan(args.out, args.input)
+    if args.target_tets is not None and args.target_tets < 1:
+        raise VoldistError(f"mesh surface: --target-tets must be >= 1, got {args.target_tets}")
+    if (args.target_tets is not None or args.mesher != "auto") and not args.keep_topology:
+        raise VoldistError("mesh surface: --target-tets and --mesher need --keep-topology")
     if args.keep_topology:
-        m, rep, trep = mesh_surface_keeping_topology(args.input, edge_length=args.edge_length, repair=args.repair)
+        m, rep, trep = mesh_surface_keeping_topology(
+            args.input,
+            edge_length=args.edge_length,
+            repair=args.repair,
+            target_tets=args.target_tets,
+            meshers=MESHERS[args.mesher],
+        )
         if rep is not None:
             print(rep)
         print(trep)
@@ -214,6 +225,18 @@ def _add_mesh(sub) -> None:
         default=True,
         help="check genus 0 and keep the boundary's topology (pytetwild, else TetGen); default on. "
         "--no-keep-topology: plain pytetwild on the checked surface",
+    )
+    s.add_argument(
+        "--target-tets",
+        type=int,
+        help="mesh again (rescaled edge length; for TetGen a simplified surface) until the tet count is within "
+        "5%% of this; with --keep-topology",
+    )
+    s.add_argument(
+        "--mesher",
+        choices=("auto", "pytetwild", "tetgen"),
+        default="auto",
+        help="with --keep-topology: auto (pytetwild, else TetGen), pytetwild or tetgen (default auto)",
     )
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_mesh_surface)

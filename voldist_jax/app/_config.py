@@ -23,6 +23,7 @@ from .._errors import ConfigError, VoldistError
 from ..optim._options import OptimizeOptions
 
 DOMAIN_KINDS = ("wave", "cube", "surface", "tets")
+MESHERS = {"auto": ("pytetwild", "tetgen"), "pytetwild": ("pytetwild",), "tetgen": ("tetgen",)}  # tried in order
 MAP_KINDS = ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity")
 
 
@@ -64,6 +65,7 @@ class DomainConfig:
     split: int = 6
     path: str | None = None
     keep_topology: bool = True  # surface: repair it, keep its genus-0 topology (pytetwild, else TetGen)
+    mesher: str = "auto"  # keep_topology: auto (pytetwild, else TetGen), pytetwild or tetgen
 
     def __post_init__(self):
         one_of(self.kind, "kind", DOMAIN_KINDS)
@@ -79,6 +81,7 @@ class DomainConfig:
         need(_num(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
         need(isinstance(self.n, int) and self.n >= 1, "n", "an integer >= 1", self.n)
         one_of(self.split, "split", (5, 6))
+        one_of(self.mesher, "mesher", tuple(MESHERS))
         if self.kind in ("surface", "tets"):
             need(isinstance(self.path, str) and self.path != "", "path", f"a file (domain.kind={self.kind})", self.path)
 

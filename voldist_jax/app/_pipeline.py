@@ -13,7 +13,7 @@ from .._errors import ConfigError
 from ..core._mesh import OrientationNotice, TetMesh
 from ..geometry._io import fields_for_vtu, read_mesh, write_mesh
 from ..optim._options import OptimizeOptions
-from ._config import DomainConfig, MapConfig, MeasureConfig, resolve_path
+from ._config import MESHERS, DomainConfig, MapConfig, MeasureConfig, resolve_path
 
 
 def make_domain(d: DomainConfig, target_tets: int | None = None) -> TetMesh:
@@ -36,7 +36,9 @@ def make_domain(d: DomainConfig, target_tets: int | None = None) -> TetMesh:
         if d.kind == "surface" and d.keep_topology:
             from ..geometry._surface_repair import mesh_surface_keeping_topology
 
-            return mesh_surface_keeping_topology(p, edge_length=d.edge_length, target_tets=target_tets)[0]
+            return mesh_surface_keeping_topology(
+                p, edge_length=d.edge_length, target_tets=target_tets, meshers=MESHERS[d.mesher]
+            )[0]
         if d.kind == "surface":
             return _surfaces.mesh_from_surface_file(p, edge_length=d.edge_length)
         return read_mesh(p)

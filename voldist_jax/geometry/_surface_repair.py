@@ -8,6 +8,10 @@
   envelope may fuse parts of the surface that come closer than ε (the Sumner cat's touching
   paws), which changes the boundary's genus. If the tet mesh boundary is not one closed genus-0
   manifold, fall back to TetGen (Si 2015, constrained Delaunay, surface preserving) via ``tetgen``.
+* :func:`simplify_surface` — quadric edge collapse (Garland & Heckbert 1997, via ``fast-simplification``)
+  then :func:`repair_surface` again. TetGen keeps every surface triangle, so its tet count has a floor
+  (about 1.8 tets per triangle on the Sumner poses); :func:`mesh_surface_keeping_topology` simplifies
+  the surface when that floor is above a ``target_tets``.
 """
 
 from __future__ import annotations
@@ -133,6 +137,34 @@ def repair_surface(vertices, faces, *, tol: float = 1e-9, n_samples: int = 20000
     return v2, f2, rep
 
 
+def simplify_surface(vertices, faces, n_faces: int, *, n_samples: int = 20000, name: str = "surface"):
+    """Quadric edge-collapse decimation to about ``n_faces`` triangles, then :func:`repair_surface` (edge
+    collapses can make a thin part intersect itself). Returns ``(vertices, faces, note)``, ``note`` saying
+    the face counts and the symmetric Hausdorff distance to the input, relative to its bbox diagonal.
+    Raises :class:`SurfaceError` if the result is not one closed genus-0 manifold.
+
+    >>> import trimesh
+    >>> s = trimesh.creation.icosphere(4)
+    >>> v, f, note = simplify_surface(s.vertices, s.faces, 1000)
+    >>> 900 <= len(f) <= 1000
+    True
+    """
+    import fast_simplification
+
+    v0 = np.asarray(vertices, np.float64)
+    f0 = np.asarray(faces, np.int64)
+    if n_faces >= len(f0):
+        return v0, f0, ""
+    # agg 3, not the default 7: on the Sumner lion-01 (7,928 faces → 2,000–3,000), agg 7 made non-manifold
+    # edges that MeshFix then cut away with a leg (Hausdorff 6.7% of the diagonal); agg 3 kept it (0.8–0.9%)
+    v1, f1 = fast_simplification.simplify(v0, f0.astype(np.int32), target_count=int(n_faces), agg=3)
+    v2, f2, _ = repair_surface(v1, f1, n_samples=n_samples, name=name)
+    check_ball_topology(f2, f"{name} (simplified to {len(f2)} faces)")
+    h, _ = hausdorff(v0, f0, v2, f2, n_samples)
+    diag = float(np.linalg.norm(np.ptp(v0, axis=0)))
+    return v2, f2, f"simplified {len(f0)} → {len(f2)} faces (quadric), Hausdorff {h / diag:.2e} of the bbox diagonal"
+
+
 # ============================================================================ tetrahedralization
 @dataclasses.dataclass
 class TetReport:
@@ -145,9 +177,11 @@ class TetReport:
     attempts: list  # (mesher, outcome) per try
     n_tets: int
     seconds: float
+    simplified: str = ""  # what simplify_surface did before meshing ("" if nothing)
 
     def __str__(self) -> str:
-        return f"{self.mesher}: {self.n_tets} tets ({self.reason}); {self.seconds:.1f} s"
+        extra = f"; surface {self.simplified}" if self.simplified else ""
+        return f"{self.mesher}: {self.n_tets} tets ({self.reason}){extra}; {self.seconds:.1f} s"
 
 
 def _compact(points, tets):
@@ -157,10 +191,11 @@ def _compact(points, tets):
     return points[used], remap[tets]
 
 
-def run_tetgen(vertices, faces, edge_length_abs: float, minratio: float = 2.0):
+def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float = 2.0):
     """TetGen (switches ``pYq{minratio}a{vol}``): constrained Delaunay of the surface with the surface kept
     exactly (``Y``, no Steiner points on it: its topology cannot change), quality refinement inside, tet
-    volume bounded by that of a regular tet with edge ``edge_length_abs``. Returns positive ``(points, tets)``.
+    volume bounded by that of a regular tet with edge ``edge_length_abs`` (``None``: no bound, the fewest
+    tets TetGen makes of this surface). Returns positive ``(points, tets)``.
 
     Measured on the repaired Sumner cat-02 (6862 v): ``q1.5`` without ``Y`` refines the fine surface to 260k
     tets with 113 zero-volume slivers; ``pY q2.0 a`` gives 32.7k tets, 1871 interior vertices, none degenerate;
@@ -169,9 +204,16 @@ def run_tetgen(vertices, faces, edge_length_abs: float, minratio: float = 2.0):
     import tetgen
 
     tg = tetgen.TetGen(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int32))
-    maxvol = edge_length_abs**3 / (6.0 * np.sqrt(2.0))
+    maxvol = -1.0 if edge_length_abs is None else edge_length_abs**3 / (6.0 * np.sqrt(2.0))
     res = tg.tetrahedralize(
-        plc=True, nobisect=True, quality=True, minratio=minratio, maxvolume=maxvol, quiet=True, nowarning=True
+        plc=True,
+        nobisect=True,
+        quality=True,
+        minratio=minratio,
+        fixedvolume=edge_length_abs is not None,  # without it tetgen ignores maxvolume
+        maxvolume=maxvol,
+        quiet=True,
+        nowarning=True,
     )
     pts = np.asarray(res[0], dtype=np.float64)
     tets = np.asarray(res[1], dtype=np.int64)[:, :4]
@@ -244,13 +286,46 @@ def tetrahedralize_keeping_topology(
     )
 
 
+def _tetgen_to_target(
+    v, f, target: int, edge_length: float, tolerance: float, max_tries: int, name: str, floor_share: float = 0.8
+):
+    """TetGen to ``target`` tets (± ``tolerance``): ``(mesh, report, note)``, the try closest to it.
+
+    TetGen keeps every surface triangle, so the surface sets a floor: the tets it makes with no volume
+    bound. While that floor is above ``floor_share`` of the target, the surface is simplified toward
+    ``floor_share − 0.1`` of it (:func:`simplify_surface`, at most 4 times). The count then follows
+    the volume bound's edge h as n(h) ≈ floor + c h⁻³, and h is set from that model after each try.
+    """
+    vs, fs, note = v, f, ""
+    for _ in range(4):
+        floor = len(run_tetgen(vs, fs, None)[1])
+        if floor <= floor_share * target:
+            break
+        vs, fs, note = simplify_surface(v, f, int(len(fs) * (floor_share - 0.1) * target / floor), name=name)
+    best = None
+    for _ in range(max_tries + 4):  # TetGen is fast, and its count jumps by ±10% with the bound
+        mesh, trep = tetrahedralize_keeping_topology(vs, fs, edge_length=edge_length, meshers=("tetgen",), name=name)
+        if best is None or abs(np.log(mesh.n_tets / target)) < abs(np.log(best[0].n_tets / target)):
+            best = (mesh, trep, note)
+        if abs(mesh.n_tets / target - 1.0) <= tolerance:
+            break
+        extra = mesh.n_tets - floor
+        if extra <= 0 or target <= floor:
+            edge_length *= 0.7 if mesh.n_tets < target else 1.5
+        else:
+            edge_length *= (extra / (target - floor)) ** (1.0 / 3.0)
+    assert best is not None
+    return best
+
+
 def mesh_surface_keeping_topology(
     path,
     edge_length: float = 0.05,
     repair: bool = True,
     target_tets: int | None = None,
     tolerance: float = 0.05,
-    max_tries: int = 5,
+    max_tries: int = 8,
+    meshers=("pytetwild", "tetgen"),
 ):
     """The topology-keeping path from a surface file to a tet mesh of its volume.
 
@@ -258,9 +333,12 @@ def mesh_surface_keeping_topology(
     and duplicate faces, MeshFix) unless ``repair=False``; 3. check that it is one closed genus-0
     manifold; 4. tetrahedralize it and check that the volume's boundary has the same topology,
     falling back from pytetwild to TetGen (:func:`tetrahedralize_keeping_topology`).
-    With ``target_tets``, the edge length is rescaled by (tets / target)^(1/3) and the volume meshed
-    again until the count is within ``tolerance`` of the target (at most ``max_tries`` meshings), so
-    that shapes compared with each other share a resolution. Returns
+    With ``target_tets``, the volume is meshed again until the count is within ``tolerance`` of the
+    target (at most ``max_tries`` meshings), so that shapes compared with each other share a
+    resolution: the edge length is rescaled by (tets / target)^(1/3); once TetGen meshes it,
+    :func:`_tetgen_to_target` takes over (it simplifies the surface where TetGen, which keeps every
+    surface triangle, cannot go as coarse as the target; the report says so, with the Hausdorff
+    distance). Returns
     ``(TetMesh, RepairReport | None, TetReport)``.
     """
     from pathlib import Path
@@ -273,10 +351,15 @@ def mesh_surface_keeping_topology(
     rep = None
     if repair:
         v, f, rep = repair_surface(v, f, name=name)
-    mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, name=name)
+    mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, meshers=meshers, name=name)
+    note = ""
     for _ in range(max_tries - 1):
         if target_tets is None or abs(mesh.n_tets / target_tets - 1.0) <= tolerance:
             break
+        if trep.mesher == "tetgen":
+            mesh, trep, note = _tetgen_to_target(v, f, target_tets, edge_length, tolerance, max_tries, name)
+            break
         edge_length *= (mesh.n_tets / target_tets) ** (1.0 / 3.0)
-        mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, name=name)
+        mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, meshers=meshers, name=name)
+    trep.simplified = note
     return mesh, rep, trep

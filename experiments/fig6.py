@@ -22,6 +22,7 @@ from voldist_jax.app import (
     parametrize_cfg,
     robust_stats,
     scatter_plane,
+    scatter_planes,
     write_fields_vtu,
     write_text,
 )
@@ -163,6 +164,21 @@ def finish(cfg, results, ctx):
             ",".join(["shape"] + names)
             + "\n"
             + "".join(",".join([n] + [f"{v:.6g}" for v in row]) + "\n" for n, row in zip(names, D)),
+        )
+    pair = [lab for lab in ("paper means (ball map)", "means (optimized map)") if lab in head]
+    if pair:  # the paper's Fig. 6 beside the same plane for the injective optimized maps
+        scatter_planes(
+            ctx.run_dir / "fig6_ball_vs_optimized.png",
+            [
+                (
+                    f"{lab}: inter/intra {head[lab]['ratio_inter_intra']:.2f}, 1-NN {head[lab]['nn_accuracy']:.2f}",
+                    head[lab]["points"],
+                    AXIS_LABELS["K_mean"],
+                    AXIS_LABELS["C_mean"],
+                )
+                for lab in pair
+            ],
+            groups=dict(zip(names, animals)),
         )
     if head:
         best = max(head, key=lambda k: (head[k]["nn_accuracy"], np.nan_to_num(head[k]["ratio_inter_intra"], nan=0.0)))

@@ -4,6 +4,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from voldist_jax import ConfigError
@@ -186,3 +187,37 @@ def test_two_shards_and_a_merge_equal_one_run(tmp_path):
 
     assert strip(merged) == strip(one)
     assert [p["after"] for p in merged["points"]] == [p["after"] for p in one["points"]]
+
+
+def test_fig6_finish_separates_and_draws_both_planes(tmp_path):
+    """fig6's analysis on made-up descriptors: cats and lions apart in the optimized plane only."""
+    import types
+
+    from voldist_jax.experiments import fig6
+
+    keys = ("K_mean", "C_mean", "K_median", "C_median", "K_log_mean", "C_log_mean", "K_max", "C_max")
+
+    def point(name, ball, opt):
+        return {
+            "metrics": {
+                "shape": name,
+                "animal": name.split("-")[0],
+                "ball": dict.fromkeys(keys, 1.0) | {"K_mean": ball[0], "C_mean": ball[1]},
+                "optimized": dict.fromkeys(keys, 1.0) | {"K_mean": opt[0], "C_mean": opt[1]},
+            }
+        }
+
+    results = [
+        point("cat-a", (2.0, 2.0), (2.0, 2.0)),
+        point("cat-b", (8.0, 8.0), (2.2, 2.0)),
+        point("lion-a", (2.1, 2.0), (8.0, 8.0)),
+        point("lion-b", (8.2, 8.0), (8.4, 8.0)),
+    ]
+    head = fig6.finish(None, results, types.SimpleNamespace(run_dir=tmp_path))
+    assert head["means (optimized map)"]["nn_accuracy"] == 1.0
+    assert head["paper means (ball map)"]["nn_accuracy"] == 0.0
+    # intra: log distances within the animals; inter: across (hand-computed in log coordinates)
+    d_cat, d_lion = np.log(2.2 / 2.0), np.log(8.4 / 8.0)
+    assert head["means (optimized map)"]["intra_mean"] == pytest.approx((d_cat + d_lion) / 2)
+    assert head["best_descriptor"] == "means (optimized map)"
+    assert (tmp_path / "fig6_ball_vs_optimized.png").stat().st_size > 0

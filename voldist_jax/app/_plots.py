@@ -112,10 +112,7 @@ def curves(path, x, ys: dict, xlabel: str, ylabel: str, title: str = "", fits: d
     return _save(fig, path)
 
 
-def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", groups: dict | None = None):
-    """Named points in a plane (paper Fig. 6), coloured by group."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(4.8, 4.0))
+def _plane(ax, points: dict, xlabel, ylabel, title, groups: dict | None, log: bool = False):
     groups = groups or {k: "" for k in points}
     colours = {g: f"C{i}" for i, g in enumerate(dict.fromkeys(groups.values()))}
     for name, (x, y) in points.items():
@@ -126,10 +123,29 @@ def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", grou
     uniq = dict(zip(lab, h))
     if uniq:
         ax.legend(uniq.values(), uniq.keys(), fontsize=7)
+    if log:
+        ax.set_xscale("log")
+        ax.set_yscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
+
+
+def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", groups: dict | None = None):
+    """Named points in a plane (paper Fig. 6), coloured by group."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(4.8, 4.0))
+    _plane(ax, points, xlabel, ylabel, title, groups)
+    return _save(fig, path)
+
+
+def scatter_planes(path, panels: list, groups: dict | None = None, log: bool = True):
+    """Planes side by side, one per ``(title, points, xlabel, ylabel)`` in ``panels`` (log axes by default)."""
+    plt = _plt()
+    fig, axs = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.2), squeeze=False)
+    for ax, (title, points, xlabel, ylabel) in zip(axs[0], panels):
+        _plane(ax, points, xlabel, ylabel, title, groups, log=log)
     return _save(fig, path)
 
 

@@ -95,6 +95,26 @@ def test_max_feasible_step_matches_brute_force():
         assert (vj.signed_volumes(np.asarray(y + 1.001 * t * dy), m.tets) <= 0).any()
 
 
+def test_sliding_search_stops_before_a_boundary_triangle_faces_the_centre():
+    """With the boundary sliding, the cone tets (centre, a, b, c) bound the step too: here the tet itself is
+    left out of the test, and vertex c crosses the plane through the centre at t = 1/2."""
+    from voldist_jax.optim._linesearch import FlipAvoidingBacktracking
+    from voldist_jax.optim._objective import MapParam
+
+    y0 = (
+        jnp.array([[0.0, 0.0, 0.0], [1.0, 0, 0], [0, 1.0, 0], [-1.0, -1.0, 1.0]])
+        / jnp.array([1, 1, 1, 3**0.5])[:, None]
+    )
+    param = MapParam(y0, jnp.array([0]), jnp.array([1, 2, 3]), jnp.zeros(3), jnp.array(1.0), True)
+    x = param.variables()
+    dx = {"movable": jnp.zeros((1, 3)), "boundary": jnp.zeros((3, 3)).at[2, 2].set(-2 / 3**0.5)}
+    tets, ignore = jnp.array([[0, 1, 2, 3]]), jnp.array([True])
+    free = FlipAvoidingBacktracking(param, tets, ignore)
+    guarded = FlipAvoidingBacktracking(param, tets, ignore, cones=jnp.array([[1, 2, 3]]))
+    assert float(free.max_step(x, dx)) == np.inf
+    assert float(guarded.max_step(x, dx)) == pytest.approx(0.5)
+
+
 def _perturbed(n=3, amp=0.15, seed=0):
     m = cube6(n)
     rng = np.random.default_rng(seed)

@@ -142,7 +142,13 @@ def optimize_map(
     record = recorder(value, monitor, opt.report_every, log, history)
     record(0, 0, x, True)
     if free.size:
-        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t)
+        cones = None
+        if slide:  # boundary triangles must not fold either: cone tets over those unfolded at the start
+            bf = mesh.boundary_faces
+            p0 = np.asarray(param(x)) - np.asarray(c)
+            ok = np.einsum("ij,ij->i", p0[bf[:, 0]], np.cross(p0[bf[:, 1]], p0[bf[:, 2]])) > 0
+            cones = jnp.asarray(bf[ok])
+        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
         if opt.solver == "newton":
             x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
         elif opt.solver == "jaxopt_lbfgs":

@@ -94,11 +94,15 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     > 1), the energy is finite and the Armijo condition holds. After a rejection the step shrinks
     by ``decrease_factor``, or to ``safety · t`` of the trial if that is smaller, so the next
     trial lies before the first flip. ``ignore`` (bool per tet) leaves tets out of the test.
+    ``cones`` (outward boundary triangles), with a sliding boundary: the cone tets (``to_points.centre``,
+    a, b, c) join the test, so no boundary triangle turns to face the sphere's centre either (with
+    every tet positive, a triangle can still fold if an interior vertex leaves the ball beside it).
     """
 
     to_points: eqx.Module
     tets: Int[Array, "tets 4"]
     ignore: jax.Array | None = None
+    cones: Int[Array, "faces 3"] | None = None
     decrease_factor: float = 0.5
     slope: float = 1e-4
     step_init: float = 1.0
@@ -107,7 +111,14 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     def max_step(self, y, y_diff):
         ya = self.to_points(y)
         yb = self.to_points((y**ω + y_diff**ω).ω)
-        return max_feasible_step(self.tets, ya, yb - ya, ignore=self.ignore)
+        t = max_feasible_step(self.tets, ya, yb - ya, ignore=self.ignore)
+        if self.cones is not None:
+            centre = self.to_points.centre  # type: ignore[attr-defined]
+            cone = jnp.concatenate([jnp.full((self.cones.shape[0], 1), ya.shape[0]), self.cones], axis=1)
+            ya_c = jnp.concatenate([ya, centre[None]])
+            dy_c = jnp.concatenate([yb - ya, jnp.zeros((1, 3), ya.dtype)])
+            t = jnp.minimum(t, max_feasible_step(cone, ya_c, dy_c))
+        return t
 
     def init(self, y, f_info_struct):
         return _SearchState(step_size=jnp.array(self.step_init))

@@ -40,9 +40,17 @@ def _share(st) -> str:
 
 
 def row(
-    name: str, max_steps: int, target_tets: int | None, edge: float, solver=None, boundary=None, verbose=False
+    name: str,
+    max_steps: int,
+    target_tets: int | None,
+    edge: float,
+    solver=None,
+    boundary=None,
+    verbose=False,
+    mesher="auto",
 ) -> dict:
     import voldist_jax as vj
+    from voldist_jax.app._config import MESHERS
     from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
     from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, parametrize
 
@@ -54,8 +62,10 @@ def row(
                 mesh = vj.read_mesh(DATA / "tets" / name)
             mesher = "given"
         else:
-            mesh, _, trep = mesh_surface_keeping_topology(DATA / "surfaces" / name, edge, target_tets=target_tets)
-            mesher = trep.mesher
+            mesh, _, trep = mesh_surface_keeping_topology(
+                DATA / "surfaces" / name, edge, target_tets=target_tets, meshers=MESHERS[mesher]
+            )
+            mesher = trep.mesher + (f" ({trep.simplified})" if trep.simplified else "")
     except vj.VoldistError as e:
         return {"shape": name, "error": str(e).splitlines()[0][:160]}
     t_mesh = time.perf_counter() - t0
@@ -113,6 +123,7 @@ def main(argv=None) -> int:
         "--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)"
     )
     ap.add_argument("--verbose", action="store_true", help="progress lines of each run on stderr")
+    ap.add_argument("--mesher", default="auto", choices=("auto", "pytetwild", "tetgen"), help="surfaces (default auto)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
@@ -120,7 +131,7 @@ def main(argv=None) -> int:
     names = [n for n in TETS + SURFACES if not args.only or any(o in n for o in args.only)]
     rows = []
     for n in names:
-        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary, args.verbose)
+        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary, args.verbose, args.mesher)
         rows.append(r)
         print(r, flush=True)
     keys = [k for k in next((r for r in rows if "error" not in r), {"shape": 0})]

@@ -51,6 +51,8 @@ class Params:
         need(ok, "shapes", "a non-empty mapping name → surface file", self.shapes)
         need(is_number(self.edge_length) and self.edge_length > 0, "edge_length", "finite and > 0", self.edge_length)
         one_of(self.mesher, "mesher", tuple(MESHERS))
+        t = self.target_tets
+        need(t is None or (isinstance(t, int) and t >= 1), "target_tets", "an integer >= 1, or null", t)
 
 
 def points(cfg):

@@ -117,6 +117,29 @@ def test_star_shaped_input_ends_no_worse_than_radial_start_and_optimize():
     assert new.summary["K_mean"] <= 1.02 * old.summary["K_mean"]
 
 
+def test_a_sliding_stage_that_is_not_injective_gives_way_to_the_held_map(monkeypatch):
+    """If the sliding stage ends with an inverted tet or a folded boundary triangle, the held map is kept."""
+    import dataclasses
+
+    import voldist_jax.optim._parametrize as P
+
+    real = P.optimize_map
+
+    def folding(mesh, y, opt, **kw):
+        res = real(mesh, y, opt, **kw)
+        if opt.boundary != "sphere":
+            return res
+        pts = np.array(res.points)
+        b = mesh.boundary_vertices[0]
+        pts[b] = 2 * np.asarray(res.points).mean(0) - pts[b]  # through the centre: its tets invert
+        return dataclasses.replace(res, points=pts)
+
+    monkeypatch.setattr(P, "optimize_map", folding)
+    r = parametrize(vj.cube_mesh(2), optimize=QUICK, progress=lambda s: None)
+    assert r.stages["sliding_rejected"] and r.injective
+    assert np.all(vj.signed_volumes(r.points, r.mesh.tets) > 0)
+
+
 def test_cli_parametrize_defaults_to_newton_held_then_sliding(tmp_path, monkeypatch):
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     src, out, js = tmp_path / "c.vtu", tmp_path / "o.vtu", tmp_path / "o.json"

@@ -121,7 +121,7 @@ def test_target_tets_simplifies_the_surface_tetgen_keeps(ubend, tmp_path):
     target = full.n_tets // 3
     mesh, _, rep = mesh_surface_keeping_topology(path, 0.1, target_tets=target, meshers=("tetgen",))
     assert abs(mesh.n_tets / target - 1) <= 0.05, (mesh.n_tets, target, full.n_tets)
-    assert rep.simplified.startswith(f"simplified {len(ubend.faces)} → ") and "Hausdorff" in rep.simplified
+    assert rep.simplified.startswith("simplified ") and "Hausdorff" in rep.simplified
     assert surface_topology(mesh.boundary_faces).is_sphere
     # the volume is still the U-bend's, to the simplification's tolerance
     assert abs(abs(mesh.volumes).sum() / ubend.volume - 1) < 0.05

@@ -17,12 +17,17 @@ or ``NPROC`` is already set. jaxlib 0.10.2 runs each batched LAPACK call (SVD, L
 that pool and blocks a pool thread until its batch chunks finish on the same pool; on a 2-core
 machine two such calls running at once take both threads and wait for each other forever. A larger
 pool leaves threads for the chunks. It only takes effect if JAX's CPU backend has not started yet.
+
+It also sets ``MKL_CBWR=AUTO`` (MKL's conditional numerical reproducibility) unless set: without it
+the Newton solver's PARDISO factorizations differ run to run in the last bits, and the untangling,
+which branches on signs, then takes other paths. MKL reads it once, at its first call.
 """
 
 import os as _os
 
 if "PJRT_NPROC" not in _os.environ and "NPROC" not in _os.environ:  # a user's own setting wins
     _os.environ["PJRT_NPROC"] = str(max(8, _os.cpu_count() or 1))
+_os.environ.setdefault("MKL_CBWR", "AUTO")
 
 from ._errors import ConfigError as ConfigError
 from ._errors import MapError as MapError

@@ -111,7 +111,7 @@ def _cmd_mesh_surface(args) -> int:
     if args.target_tets is not None and args.target_tets < 1:
         raise VoldistError(f"mesh surface: --target-tets must be >= 1, got {args.target_tets}")
     if (args.target_tets is not None or args.mesher != "auto") and not args.keep_topology:
-        raise VoldistError("mesh surface: --target-tets and --mesher need --keep-topology")
+        raise VoldistError("mesh surface: --target-tets and --mesher cannot be used with --no-keep-topology")
     if args.keep_topology:
         m, rep, trep = mesh_surface_keeping_topology(
             args.input,
@@ -234,7 +234,7 @@ def _add_mesh(sub) -> None:
     )
     s.add_argument(
         "--mesher",
-        choices=("auto", "pytetwild", "tetgen"),
+        choices=("auto", "pytetwild", "tetgen"),  # MESHERS of the config (app/_config.py)
         default="auto",
         help="with --keep-topology: auto (pytetwild, else TetGen), pytetwild or tetgen (default auto)",
     )

@@ -82,6 +82,8 @@ class DomainConfig:
         need(isinstance(self.n, int) and self.n >= 1, "n", "an integer >= 1", self.n)
         one_of(self.split, "split", (5, 6))
         one_of(self.mesher, "mesher", tuple(MESHERS))
+        ok = self.mesher == "auto" or (self.kind == "surface" and self.keep_topology)
+        need(ok, "mesher", "auto unless kind is surface with keep_topology", self.mesher)
         if self.kind in ("surface", "tets"):
             need(isinstance(self.path, str) and self.path != "", "path", f"a file (domain.kind={self.kind})", self.path)
 

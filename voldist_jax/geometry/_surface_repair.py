@@ -197,9 +197,10 @@ def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float =
     volume bounded by that of a regular tet with edge ``edge_length_abs`` (``None``: no bound, the fewest
     tets TetGen makes of this surface). Returns positive ``(points, tets)``.
 
-    Measured on the repaired Sumner cat-02 (6862 v): ``q1.5`` without ``Y`` refines the fine surface to 260k
-    tets with 113 zero-volume slivers; ``pY q2.0 a`` gives 32.7k tets, 1871 interior vertices, none degenerate;
-    plain ``p`` gives 22.7k tets but no interior vertex at all.
+    Measured on the repaired Sumner cat-02 (6862 v), when the volume bound was not yet applied (tetgen
+    ignores ``maxvolume`` without ``fixedvolume``): ``q1.5`` without ``Y`` refines the fine surface to 260k
+    tets with 113 zero-volume slivers; ``pY q2.0`` gives 32.7k tets, 1871 interior vertices, none
+    degenerate; plain ``p`` gives 22.7k tets but no interior vertex at all.
     """
     import tetgen
 
@@ -289,33 +290,58 @@ def tetrahedralize_keeping_topology(
 def _tetgen_to_target(
     v, f, target: int, edge_length: float, tolerance: float, max_tries: int, name: str, floor_share: float = 0.8
 ):
-    """TetGen to ``target`` tets (± ``tolerance``): ``(mesh, report, note)``, the try closest to it.
+    """TetGen to ``target`` tets (± ``tolerance``): ``(mesh, report, note)``, the first try within the
+    tolerance, else the closest one (its report's ``reason`` says so).
 
     TetGen keeps every surface triangle, so the surface sets a floor: the tets it makes with no volume
     bound. While that floor is above ``floor_share`` of the target, the surface is simplified toward
-    ``floor_share − 0.1`` of it (:func:`simplify_surface`, at most 4 times). The count then follows
+    ``floor_share − 0.1`` of it (:func:`simplify_surface`, at most 4 times; a target that would need
+    fewer than 100 faces is refused with :class:`MeshError`). The count then follows
     the volume bound's edge h as n(h) ≈ floor + c h⁻³, and h is set from that model after each try.
     """
     vs, fs, note = v, f, ""
-    for _ in range(4):
-        floor = len(run_tetgen(vs, fs, None)[1])
-        if floor <= floor_share * target:
+    for i in range(5):
+        floor = len(_tetgen_checked(vs, fs, None, name)[1])
+        if floor <= floor_share * target or i == 4:
             break
-        vs, fs, note = simplify_surface(v, f, int(len(fs) * (floor_share - 0.1) * target / floor), name=name)
-    best = None
+        n_faces = int(len(fs) * (floor_share - 0.1) * target / floor)
+        if n_faces < 100:
+            raise MeshError(
+                f"{name}: {target} tets is too few for TetGen on this surface (it keeps every triangle: "
+                f"{floor} tets from {len(fs)} faces, and fewer than 100 faces would be needed)"
+            )
+        vs, fs, note = simplify_surface(v, f, n_faces, name=name)
+    best, failed = None, []
     for _ in range(max_tries + 4):  # TetGen is fast, and its count jumps by ±10% with the bound
-        mesh, trep = tetrahedralize_keeping_topology(vs, fs, edge_length=edge_length, meshers=("tetgen",), name=name)
-        if best is None or abs(np.log(mesh.n_tets / target)) < abs(np.log(best[0].n_tets / target)):
-            best = (mesh, trep, note)
+        try:
+            mesh, trep = tetrahedralize_keeping_topology(
+                vs, fs, edge_length=edge_length, meshers=("tetgen",), name=name
+            )
+        except MeshError as e:
+            failed.append(str(e))
+            edge_length *= 1.1
+            continue
         if abs(mesh.n_tets / target - 1.0) <= tolerance:
-            break
+            return mesh, trep, note
+        if best is None or abs(mesh.n_tets / target - 1.0) < abs(best[0].n_tets / target - 1.0):
+            best = (mesh, trep, note)
         extra = mesh.n_tets - floor
         if extra <= 0 or target <= floor:
             edge_length *= 0.7 if mesh.n_tets < target else 1.5
         else:
             edge_length *= (extra / (target - floor)) ** (1.0 / 3.0)
-    assert best is not None
-    return best
+    if best is None:
+        raise MeshError(f"{name}: TetGen failed on every try: {'; '.join(failed[:3])}")
+    mesh, trep, note = best
+    trep.reason += f"; {mesh.n_tets} tets is the closest try to the target {target}"
+    return mesh, trep, note
+
+
+def _tetgen_checked(v, f, edge_length_abs, name):
+    try:
+        return run_tetgen(v, f, edge_length_abs)
+    except RuntimeError as e:  # tetgen's own failures
+        raise MeshError(f"{name}: tetgen failed: {e}") from e
 
 
 def mesh_surface_keeping_topology(
@@ -334,13 +360,16 @@ def mesh_surface_keeping_topology(
     manifold; 4. tetrahedralize it and check that the volume's boundary has the same topology,
     falling back from pytetwild to TetGen (:func:`tetrahedralize_keeping_topology`).
     With ``target_tets``, the volume is meshed again until the count is within ``tolerance`` of the
-    target (at most ``max_tries`` meshings), so that shapes compared with each other share a
-    resolution: the edge length is rescaled by (tets / target)^(1/3); once TetGen meshes it,
+    target, so that shapes compared with each other share a resolution: the edge length is rescaled
+    by (tets / target)^(1/3) (at most ``max_tries`` meshings); once TetGen meshes it,
     :func:`_tetgen_to_target` takes over (it simplifies the surface where TetGen, which keeps every
-    surface triangle, cannot go as coarse as the target; the report says so, with the Hausdorff
-    distance). Returns
-    ``(TetMesh, RepairReport | None, TetReport)``.
+    surface triangle, cannot go as coarse as the target, the report saying so with the Hausdorff
+    distance; then at most ``max_tries + 4`` TetGen runs, fast). If no try is within the tolerance,
+    the report's ``reason`` says which count was reached. A simplified surface is repaired again
+    even with ``repair=False``. Returns ``(TetMesh, RepairReport | None, TetReport)``.
     """
+    if target_tets is not None and not (isinstance(target_tets, (int, np.integer)) and target_tets >= 1):
+        raise MeshError(f"target_tets must be an integer >= 1 or None, got {target_tets!r}")
     from pathlib import Path
 
     from ._surfaces import read_surface
@@ -361,5 +390,7 @@ def mesh_surface_keeping_topology(
             break
         edge_length *= (mesh.n_tets / target_tets) ** (1.0 / 3.0)
         mesh, trep = tetrahedralize_keeping_topology(v, f, edge_length=edge_length, meshers=meshers, name=name)
+    if target_tets is not None and trep.mesher != "tetgen" and abs(mesh.n_tets / target_tets - 1.0) > tolerance:
+        trep.reason += f"; {mesh.n_tets} tets after {max_tries} tries, target {target_tets}"
     trep.simplified = note
     return mesh, rep, trep

@@ -142,14 +142,11 @@ def optimize_map(
     record = recorder(value, monitor, opt.report_every, log, history)
     record(0, 0, x, True)
     if free.size:
-        cones = None
-        if slide:  # boundary triangles must not fold either: cone tets over those unfolded at the start
-            bf = mesh.boundary_faces
-            p0 = np.asarray(param(x)) - np.asarray(c)
-            ok = np.einsum("ij,ij->i", p0[bf[:, 0]], np.cross(p0[bf[:, 1]], p0[bf[:, 2]])) > 0
-            cones = jnp.asarray(bf[ok])
-        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
+        ignore_t = None if keep_t is None else ~keep_t
+        search = FlipAvoidingBacktracking(param, rest.tets, ignore_t)
         if opt.solver == "newton":
+            if slide:  # no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
+                search = FlipAvoidingBacktracking(param, rest.tets, ignore_t, cones=jnp.asarray(mesh.boundary_faces))
             x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
         elif opt.solver == "jaxopt_lbfgs":
             x, steps, accepted, converged = run_jaxopt(value, x, search, opt.max_steps, opt.rtol, record)

@@ -97,6 +97,9 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     ``cones`` (outward boundary triangles), with a sliding boundary: the cone tets (``to_points.centre``,
     a, b, c) join the test, so no boundary triangle turns to face the sphere's centre either (with
     every tet positive, a triangle can still fold if an interior vertex leaves the ball beside it).
+    Triangles already folded (det ≤ 0) at the current point are left out of that bound. The Newton
+    solver's sliding stage uses it; for L-BFGS it stalled on the qc_tool bunny (K̄ 32 after 46 steps
+    against 16.4 after 60 without it, no triangle folded either way), so there the result is checked.
     """
 
     to_points: eqx.Module
@@ -117,7 +120,8 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
             cone = jnp.concatenate([jnp.full((self.cones.shape[0], 1), ya.shape[0]), self.cones], axis=1)
             ya_c = jnp.concatenate([ya, centre[None]])
             dy_c = jnp.concatenate([yb - ya, jnp.zeros((1, 3), ya.dtype)])
-            t = jnp.minimum(t, max_feasible_step(cone, ya_c, dy_c))
+            folded = jnp.linalg.det(ya[self.cones] - centre) <= 0  # already folded here: not a bound
+            t = jnp.minimum(t, max_feasible_step(cone, ya_c, dy_c, ignore=folded))
         return t
 
     def init(self, y, f_info_struct):

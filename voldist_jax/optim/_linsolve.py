@@ -23,9 +23,9 @@ class _Pardiso:
     symbolic factorization (phase 11) once, then numeric factorization and solve (phase 23) per matrix."""
 
     def __init__(self):
-        # MKL's conditional numerical reproducibility: without it PARDISO's threaded factorization
-        # differs run to run in the last bits (the sphere relaxation of the same cat surface by 1.6e-13),
-        # and the untangling downstream, which branches on signs, then took another path (fig6)
+        # MKL_CBWR=AUTO is set on import of the package (voldist_jax/__init__.py): without it PARDISO's
+        # threaded factorization differed run to run in the last bits (the sphere relaxation of one cat
+        # surface by 1.6e-13), and fig6's untangling downstream then took another path
         os.environ.setdefault("MKL_CBWR", "AUTO")
         if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches sys.prefix recursively (0.5 s)
             found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)

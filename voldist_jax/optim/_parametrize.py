@@ -167,6 +167,12 @@ def shape_descriptors(summary: dict) -> dict:
     }
 
 
+def _not_injective(res, centre) -> bool:
+    """An optimize result with an inverted tet (its count, then the relative rule) or a folded boundary."""
+    n_inv = int(measure(res.mesh, res.points).summary["n_inverted"])
+    return res.n_inverted_after > 0 or n_inv > 0 or folded_boundary(res.mesh, res.points, centre) > 0
+
+
 def folded_boundary(mesh: TetMesh, y, centre) -> int:
     """Boundary triangles whose image faces the sphere's centre (cone tet volume ≤ 0)."""
     return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
@@ -302,6 +308,10 @@ def parametrize(
         slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
         res = optimize_map(held.mesh, held.points, slide, progress=log)
         res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
+        if _not_injective(res, centre) and not _not_injective(held, centre):
+            log("the sliding stage's map is not injective; the held stage's map is kept")
+            stages["sliding_rejected"] = True
+            res = held
     else:
         res = optimize_map(mesh, y0, oopt, progress=log)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}

@@ -4,7 +4,6 @@ The tests compile many small programs and run each a few times, so XLA's backend
 turned down (about 40% less compile time; results are the same to round-off).
 """
 
-import gc
 import os
 from pathlib import Path
 
@@ -18,16 +17,10 @@ os.environ["VOLDIST_COMPILE_CACHE"] = "0"
 import jax
 import pytest
 
+from voldist_jax.app._jaxsetup import release_compiled_programs
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
-
-
-def _n_maps() -> int:
-    try:
-        with open("/proc/self/maps", "rb") as fh:
-            return sum(1 for _ in fh)
-    except OSError:  # not Linux
-        return 0
 
 
 @pytest.fixture(autouse=True)
@@ -35,11 +28,9 @@ def _free_compiled_programs():
     """Drop JAX's compiled programs when this process holds many memory mappings. Every XLA CPU
     executable keeps about 3 until it is freed (300 small jits: +962 maps; ``jax.clear_caches()`` and a
     collection freed them). The whole suite in one process passed Linux's vm.max_map_count (65,530),
-    and the next compile segfaulted inside XLA."""
+    and the next compile segfaulted inside XLA. The experiment runner does the same between points."""
     yield
-    if _n_maps() > 20_000:
-        jax.clear_caches()
-        gc.collect()
+    release_compiled_programs(20_000)
 
 
 REPO = Path(__file__).resolve().parents[1]

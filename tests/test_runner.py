@@ -221,3 +221,20 @@ def test_fig6_finish_separates_and_draws_both_planes(tmp_path):
     assert head["means (optimized map)"]["intra_mean"] == pytest.approx((d_cat + d_lion) / 2)
     assert head["best_descriptor"] == "means (optimized map)"
     assert (tmp_path / "fig6_ball_vs_optimized.png").stat().st_size > 0
+
+
+def test_release_compiled_programs_frees_jax_caches_past_the_limit():
+    import jax
+    import jax.numpy as jnp
+
+    from voldist_jax.app._jaxsetup import memory_mappings, release_compiled_programs
+
+    if memory_mappings() == 0:
+        pytest.skip("no /proc/self/maps on this platform")
+    f = jax.jit(lambda x: x + 1)
+    f(jnp.ones(3))
+    assert f._cache_size() == 1
+    assert not release_compiled_programs(10**9)
+    assert f._cache_size() == 1
+    assert release_compiled_programs(0)
+    assert f._cache_size() == 0

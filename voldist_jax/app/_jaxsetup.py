@@ -29,3 +29,31 @@ def configure_jax(compile_cache: bool | None = None) -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def memory_mappings() -> int:
+    """Memory mappings of this process (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return 0
+
+
+def release_compiled_programs(limit: int = 20_000) -> bool:
+    """Free JAX's compiled programs (and collect) when this process holds more than ``limit`` mappings.
+
+    Every XLA CPU executable keeps about 3 memory mappings until freed, and Linux refuses new ones past
+    ``vm.max_map_count`` (65,530 by default): a fig6 run (8 poses, each of its own size) died that way in
+    its 6th pose, "LLVM ERROR: Unable to allocate section memory". The runner calls this between points.
+    Returns whether it freed them.
+    """
+    if memory_mappings() <= limit:
+        return False
+    import gc
+
+    import jax
+
+    jax.clear_caches()
+    gc.collect()
+    return True

@@ -31,6 +31,7 @@ import yaml
 from .._errors import ConfigError
 from ..geometry._io import write_text
 from ._config import Config, load_raw, resolve, resolve_path, sweep_points, to_dict, with_point
+from ._jaxsetup import release_compiled_programs
 from ._report import _clean, rows_csv, write_json
 
 
@@ -241,6 +242,7 @@ def _run_points(
                 metrics = mod.run_point(pcfg, Context(run_dir, pdir, con.print, quick))
                 metrics = {"point": point, **metrics}
                 write_json(done, metrics)
+                release_compiled_programs()  # long sweeps: stay under the kernel's memory-mapping limit
             results.append({"point": point, "key": key, "dir": str(pdir), "metrics": metrics})
             for f in pdir.iterdir():
                 if f.name != "metrics.json" and f.is_file():

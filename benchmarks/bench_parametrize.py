@@ -123,7 +123,9 @@ def main(argv=None) -> int:
         "--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)"
     )
     ap.add_argument("--verbose", action="store_true", help="progress lines of each run on stderr")
-    ap.add_argument("--mesher", default="auto", choices=("auto", "pytetwild", "tetgen"), help="surfaces (default auto)")
+    from voldist_jax.app._config import MESHERS
+
+    ap.add_argument("--mesher", default="auto", choices=tuple(MESHERS), help="surfaces (default auto)")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import MeshFormatError, VoldistError
+from ._config import MESHERS
 from ._paths import OutputSet
 
 MAX_TETS = 5_000_000  # mesh cube refuses more without --force
@@ -105,7 +106,6 @@ def _cmd_mesh_wave(args) -> int:
 def _cmd_mesh_surface(args) -> int:
     from ..geometry._surface_repair import mesh_surface_keeping_topology
     from ..geometry._surfaces import mesh_from_surface_file
-    from ._config import MESHERS
 
     outs = _plan(args.out, args.input)
     if args.target_tets is not None and args.target_tets < 1:
@@ -234,7 +234,7 @@ def _add_mesh(sub) -> None:
     )
     s.add_argument(
         "--mesher",
-        choices=("auto", "pytetwild", "tetgen"),  # MESHERS of the config (app/_config.py)
+        choices=tuple(MESHERS),
         default="auto",
         help="with --keep-topology: auto (pytetwild, else TetGen), pytetwild or tetgen (default auto)",
     )

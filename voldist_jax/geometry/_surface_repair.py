@@ -206,16 +206,19 @@ def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float =
 
     tg = tetgen.TetGen(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int32))
     maxvol = -1.0 if edge_length_abs is None else edge_length_abs**3 / (6.0 * np.sqrt(2.0))
-    res = tg.tetrahedralize(
-        plc=True,
-        nobisect=True,
-        quality=True,
-        minratio=minratio,
-        fixedvolume=edge_length_abs is not None,  # without it tetgen ignores maxvolume
-        maxvolume=maxvol,
-        quiet=True,
-        nowarning=True,
-    )
+    try:
+        res = tg.tetrahedralize(
+            plc=True,
+            nobisect=True,
+            quality=True,
+            minratio=minratio,
+            fixedvolume=edge_length_abs is not None,  # without it tetgen ignores maxvolume
+            maxvolume=maxvol,
+            quiet=True,
+            nowarning=True,
+        )
+    except RuntimeError as e:  # tetgen's own failures
+        raise MeshError(f"tetgen failed: {e}") from e
     pts = np.asarray(res[0], dtype=np.float64)
     tets = np.asarray(res[1], dtype=np.int64)[:, :4]
     if tets.size == 0:
@@ -301,7 +304,7 @@ def _tetgen_to_target(
     """
     vs, fs, note = v, f, ""
     for i in range(5):
-        floor = len(_tetgen_checked(vs, fs, None, name)[1])
+        floor = len(run_tetgen(vs, fs, None)[1])
         if floor <= floor_share * target or i == 4:
             break
         n_faces = int(len(fs) * (floor_share - 0.1) * target / floor)
@@ -335,13 +338,6 @@ def _tetgen_to_target(
     mesh, trep, note = best
     trep.reason += f"; {mesh.n_tets} tets is the closest try to the target {target}"
     return mesh, trep, note
-
-
-def _tetgen_checked(v, f, edge_length_abs, name):
-    try:
-        return run_tetgen(v, f, edge_length_abs)
-    except RuntimeError as e:  # tetgen's own failures
-        raise MeshError(f"{name}: tetgen failed: {e}") from e
 
 
 def mesh_surface_keeping_topology(

@@ -142,11 +142,10 @@ def optimize_map(
     record = recorder(value, monitor, opt.report_every, log, history)
     record(0, 0, x, True)
     if free.size:
-        ignore_t = None if keep_t is None else ~keep_t
-        search = FlipAvoidingBacktracking(param, rest.tets, ignore_t)
+        # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
+        cones = jnp.asarray(mesh.boundary_faces) if slide and opt.solver == "newton" else None
+        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
         if opt.solver == "newton":
-            if slide:  # no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
-                search = FlipAvoidingBacktracking(param, rest.tets, ignore_t, cones=jnp.asarray(mesh.boundary_faces))
             x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
         elif opt.solver == "jaxopt_lbfgs":
             x, steps, accepted, converged = run_jaxopt(value, x, search, opt.max_steps, opt.rtol, record)

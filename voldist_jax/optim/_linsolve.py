@@ -23,10 +23,7 @@ class _Pardiso:
     symbolic factorization (phase 11) once, then numeric factorization and solve (phase 23) per matrix."""
 
     def __init__(self):
-        # MKL_CBWR=AUTO is set on import of the package (voldist_jax/__init__.py): without it PARDISO's
-        # threaded factorization differed run to run in the last bits (the sphere relaxation of one cat
-        # surface by 1.6e-13), and fig6's untangling downstream then took another path
-        os.environ.setdefault("MKL_CBWR", "AUTO")
+        # reproducible factorizations: MKL_CBWR is set on the package's import (voldist_jax/__init__.py)
         if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches sys.prefix recursively (0.5 s)
             found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
             if found:

@@ -167,10 +167,12 @@ def shape_descriptors(summary: dict) -> dict:
     }
 
 
-def _not_injective(res, centre) -> bool:
-    """An optimize result with an inverted tet (its count, then the relative rule) or a folded boundary."""
-    n_inv = int(measure(res.mesh, res.points).summary["n_inverted"])
-    return res.n_inverted_after > 0 or n_inv > 0 or folded_boundary(res.mesh, res.points, centre) > 0
+def _verdict(res, centre) -> tuple[dict, int, bool]:
+    """An optimize result's measure summary, folded boundary triangles, and whether it is injective (no
+    inverted tet by its own count nor by the relative rule, no folded boundary triangle)."""
+    summary = measure(res.mesh, res.points).summary
+    fold = folded_boundary(res.mesh, res.points, centre)
+    return summary, fold, res.n_inverted_after == 0 and summary["n_inverted"] == 0 and fold == 0
 
 
 def folded_boundary(mesh: TetMesh, y, centre) -> int:
@@ -308,16 +310,17 @@ def parametrize(
         slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
         res = optimize_map(held.mesh, held.points, slide, progress=log)
         res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
-        if _not_injective(res, centre) and not _not_injective(held, centre):
-            log("the sliding stage's map is not injective; the held stage's map is kept")
-            stages["sliding_rejected"] = True
-            res = held
+        after, fold1, injective = _verdict(res, centre)
+        if not injective:
+            held_verdict = _verdict(held, centre)
+            if held_verdict[2]:
+                log("the sliding stage's map is not injective; the held stage's map is kept")
+                stages["sliding_rejected"] = True
+                res, (after, fold1, injective) = held, held_verdict
     else:
         res = optimize_map(mesh, y0, oopt, progress=log)
+        after, fold1, injective = _verdict(res, centre)
     stages["optimize"] = {"seconds": res.seconds, "steps": res.steps, "untangle_rounds": res.untangle_iterations}
-    after = measure(res.mesh, res.points).summary
-    fold1 = folded_boundary(res.mesh, res.points, centre)
-    injective = res.n_inverted_after == 0 and after["n_inverted"] == 0 and fold1 == 0
     return ParametrizeResult(
         mesh=res.mesh,
         points=res.points,

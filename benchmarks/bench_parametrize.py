@@ -48,6 +48,7 @@ def row(
     boundary=None,
     verbose=False,
     mesher="auto",
+    newton_hessian=None,
 ) -> dict:
     import voldist_jax as vj
     from voldist_jax.app._config import MESHERS
@@ -86,6 +87,7 @@ def row(
                 max_steps=max_steps,
                 solver=solver or PARAMETRIZE_OPTIMIZE.solver,
                 boundary=boundary or PARAMETRIZE_OPTIMIZE.boundary,
+                newton_hessian=newton_hessian or PARAMETRIZE_OPTIMIZE.newton_hessian,
             ),
             progress=(
                 (lambda s: print(f"  {name} [{time.perf_counter() - t1:6.1f} s]: {s}", file=sys.stderr, flush=True))
@@ -129,6 +131,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--boundary", default=None, help="fixed or sphere (default: sphere; with newton: held, then sliding)"
     )
+    ap.add_argument("--newton-hessian", default=None, help="full or tet (default: parametrize's); see OptimizeOptions")
+    ap.add_argument("--compile-report", action="store_true", help="print the XLA programs compiled and their seconds")
     ap.add_argument("--verbose", action="store_true", help="progress lines of each run on stderr")
     from voldist_jax.app._config import MESHERS
 
@@ -137,10 +141,35 @@ def main(argv=None) -> int:
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
         return 2
+    compiles: list[float] = []
+    if args.compile_report:
+        import logging
+        import re
+
+        class _Compiles(logging.Handler):
+            def emit(self, record):
+                m = re.search(r"Finished XLA compilation of .* in ([0-9.e+-]+) sec", record.getMessage())
+                if m:
+                    compiles.append(float(m.group(1)))
+
+        jax.config.update("jax_log_compiles", True)
+        logging.getLogger("jax").addHandler(_Compiles())
+        logging.getLogger("jax").setLevel(logging.DEBUG)
+        logging.getLogger("jax").propagate = False
     names = [n for n in TETS + SURFACES if not args.only or any(o in n for o in args.only)]
     rows = []
     for n in names:
-        r = row(n, args.max_steps, args.target_tets, args.edge, args.solver, args.boundary, args.verbose, args.mesher)
+        r = row(
+            n,
+            args.max_steps,
+            args.target_tets,
+            args.edge,
+            args.solver,
+            args.boundary,
+            args.verbose,
+            args.mesher,
+            args.newton_hessian,
+        )
         rows.append(r)
         print(r, flush=True)
     keys = [k for k in next((r for r in rows if "error" not in r), {"shape": 0})]
@@ -151,6 +180,8 @@ def main(argv=None) -> int:
             print(f"| {r['shape']} | error: {r['error']} |" + " |" * (len(keys) - 2))
         else:
             print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+    if args.compile_report:
+        print(f"XLA compilation: {len(compiles)} programs, {sum(compiles):.1f} s")
     ok = [r for r in rows if "error" not in r]
     return 0 if all(r["injective"] for r in ok) else 1
 

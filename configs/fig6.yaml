@@ -10,6 +10,7 @@ map:
   center: centroid
 optimize:
   solver: newton  # parametrize's default: the sphere map's boundary held, then sliding
+  newton_hessian: tet  # parametrize's default: the per-tet (1-ring) proxy Hessian
   max_steps: 100
   boundary: sphere
   split_boundary_tets: true

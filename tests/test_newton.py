@@ -269,3 +269,45 @@ def test_newton_slides_the_boundary_on_the_sphere_to_the_lbfgs_minimum():
     r = np.linalg.norm(yb - yb.mean(0), axis=1)
     assert np.ptp(r) <= 1e-12 * r.mean()  # still on one sphere
     assert not np.array_equal(yb, y0[mesh.boundary_vertices])  # and it did slide
+
+
+def test_tet_proxy_hessian_reaches_the_full_newton_minimum():
+    """``newton_hessian='tet'``: a 1-ring proxy matrix (fewer blocks), the same minimum in more steps.
+    Symmetric Dirichlet on both levels (smooth): full 10 steps, tet 25, the same energy to 1e-12."""
+    mesh = vj.cube_mesh(3)
+    y0 = vj.cube_ball_map(mesh.points)
+    kw = dict(solver="newton", split_boundary_tets=True, rtol=1e-12, atol=1e-14, energy="symmetric_dirichlet")
+    logs: list[str] = []
+    full = vj.optimize_map(mesh, y0, max_steps=100, progress=lambda s: None, **kw)
+    tet = vj.optimize_map(mesh, y0, max_steps=200, newton_hessian="tet", progress=logs.append, **kw)
+    assert full.converged and tet.converged and tet.n_inverted_after == 0
+    assert tet.energy_after == pytest.approx(full.energy_after, rel=1e-10)
+    assert tet.steps > full.steps  # linear, not quadratic, convergence
+    np.testing.assert_array_equal(tet.points[mesh.boundary_vertices], y0[mesh.boundary_vertices])
+    rest = vj.rest_geometry(full.mesh, dtype=jnp.float64)
+    free = np.flatnonzero(~full.mesh.is_boundary_vertex)
+    args = type("A", (), {"keep_t": None, "keep_v": None})()
+    n_full = nw.newton_parts(rest, None, "symmetric_dirichlet", "both", args, free)[0].n_blocks
+    n_tet = nw.newton_parts(rest, None, "symmetric_dirichlet", "both", args, free, "tet")[0].n_blocks
+    assert n_tet < n_full / 2
+    assert any("tet Hessian" in s for s in logs)
+
+
+def test_unknown_newton_hessian_is_refused_with_the_choices():
+    with pytest.raises(VoldistError, match="newton_hessian.*full.*tet"):
+        vj.OptimizeOptions(newton_hessian="dense")
+
+
+def test_held_and_sliding_stages_share_the_compiled_point_energy():
+    """The energy of image points is compiled once per mesh size: a held and a sliding run on one mesh
+    (other optimization variables) and the start energy all run the same program."""
+    from voldist_jax.optim._objective import TRACES
+
+    mesh = vj.cube_mesh(2, split=6)
+    y0 = vj.cube_ball_map(mesh.points)
+    kw = dict(solver="newton", max_steps=2, split_boundary_tets=False, progress=lambda s: None)
+    vj.optimize_map(mesh, y0, boundary="fixed", **kw)
+    before = TRACES["points"]
+    res = vj.optimize_map(mesh, y0, boundary="sphere", **kw)
+    assert res.steps >= 1
+    assert TRACES["points"] == before

@@ -111,6 +111,29 @@ def test_patch_untangle_fixes_a_fold_with_the_rest_held():
     np.testing.assert_array_equal(y2[~movable], y[~movable])  # held vertices untouched, bitwise
 
 
+def test_patch_untangle_does_not_repeat_the_small_restarts_on_an_unchanged_map(monkeypatch):
+    """Where a ring size changes nothing, the small restarts (deterministic) would give what they gave
+    before: they run once per map, not after every ring size."""
+    m = cube6(4)
+    y = m.points.copy()
+    inner = np.flatnonzero(~m.is_boundary_vertex)
+    v = inner[len(inner) // 2]
+    nb = np.unique(m.tets[(m.tets == v).any(axis=1)])
+    y[v] += 1.6 * (y[nb].mean(axis=0) - y[v]) + np.array([0.45, 0.3, -0.2])
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    calls = []
+
+    def stuck(tets, yy, *a, restart=False, **k):  # a patch solve that never helps
+        calls.append(restart)
+        return np.array(yy), 0
+
+    monkeypatch.setattr(_patch, "untangle_patch", stuck)
+    movable = ~m.is_boundary_vertex
+    _, n = _patch.patch_untangle(m, y, movable, np.asarray(rest.grads), np.asarray(rest.volumes), 1.0, rings=(2, 6, 12))
+    assert n > 0
+    assert calls == [False, True, True, True, False, False]  # ring 2, restarts 1-3, rings 6 and 12
+
+
 def test_refine_around_splits_the_given_tets_interior_edges_and_keeps_the_map():
     from voldist_jax.optim._refine import refine_around
 

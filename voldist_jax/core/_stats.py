@@ -245,6 +245,28 @@ _fields_jit = jax.jit(distortion_fields, static_argnames=("weights", "sigma", "d
 _summary_jit = jax.jit(summarize)
 
 
+def compiled_fields(
+    rest: RestGeometry,
+    y,
+    weights: Weights = "volume",
+    sigma: Sigma = "exact",
+    directions: int | None = 64,
+    det_from: DetFrom = "jacobian",
+    sigma_method: str = "jacobi",
+) -> dict[str, Array]:
+    """:func:`distortion_fields`, compiled once per mesh size and options: the program :func:`measure` runs
+    (the optimizer's monitor and checks share it)."""
+    return _fields_jit(
+        rest,
+        y,
+        weights=weights,
+        sigma=sigma,
+        directions=int(directions or 0) or None,
+        det_from=det_from,
+        sigma_method=sigma_method,
+    )
+
+
 def measure(
     source: TetMesh,
     image,
@@ -274,15 +296,7 @@ def measure(
     y = jnp.asarray(y_np)
     if rest is None:
         rest = rest_geometry(source, dtype=y.dtype)
-    fields = _fields_jit(
-        rest,
-        y,
-        weights=weights,
-        sigma=sigma,
-        directions=int(directions or 0) or None,
-        det_from=det_from,
-        sigma_method=sigma_method,
-    )
+    fields = compiled_fields(rest, y, weights, sigma, directions, det_from, sigma_method)
     summ = {k: _py(v) for k, v in _summary_jit(rest, fields).items()}
     _, r1 = smallest_enclosing_sphere(source.points)
     _, r2 = smallest_enclosing_sphere(y_np)

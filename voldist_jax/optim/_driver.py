@@ -23,15 +23,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._jacobian import RestGeometry, mapped_jacobians, rest_geometry
+from ..core._jacobian import RestGeometry, rest_geometry
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._precision import in_float64
-from ..core._singular import determinant, singular_values
-from ..core._stats import distortion_fields, is_inverted
+from ..core._stats import compiled_fields
 from ._linesearch import FlipAvoidingBacktracking
 from ._linsolve import linear_solver_name
 from ._newton import hessian_blocks, newton_parts, run_newton, sphere_tangent_blocks
-from ._objective import MapParam, Objective, make_args, mean_scale, objective_value, start_energy
+from ._objective import (
+    MapParam,
+    Objective,
+    image_points,
+    make_args,
+    mean_scale,
+    objective_value,
+    points_args,
+    points_value_and_grad,
+    start_energy,
+    value_and_grad_x,
+)
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets
 from ._solvers import recorder, run_jaxopt, run_optimistix
@@ -106,14 +116,23 @@ def optimize_map(
     if n_inv_now > 0:
         log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
         x, untangled, it_unt = untangle_start(
-            mesh, rest, param, x, scale, opt.boundary, opt.untangle_steps, opt.untangle_eps0, log
+            mesh,
+            rest,
+            param,
+            x,
+            scale,
+            opt.boundary,
+            opt.untangle_steps,
+            opt.untangle_eps0,
+            log,
+            opt.untangle_patch_rings,
         )
     e_before = float(start_energy(fn, jnp.asarray(y0), args))
     steps = accepted = 0
     converged = False
     keep_t = None
-    if free.size and (not untangled or opt.level != "tet"):  # the fields decide what is left out
-        f = distortion_fields(rest, param(x))
+    if free.size and opt.max_steps > 0 and (not untangled or opt.level != "tet"):  # the fields decide what is left out
+        f = compiled_fields(rest, image_points(param, x))
         frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
         if not untangled:
             # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
@@ -133,22 +152,27 @@ def optimize_map(
             args = make_args(rest, param, opt.lam, opt.delta, scale, None, ~frozen_v)
     history: list = []
 
-    def value(xx):
-        return objective_value(fn, xx, args)
+    pargs = points_args(args)
+
+    def value(xx):  # the energy for the record: one program per mesh size, whatever x is (held or sliding)
+        return points_value_and_grad(fn, image_points(param, xx), pargs)[0]
 
     def monitor(xx):
-        return {k: (int(v) if k == "n_inverted" else float(v)) for k, v in _monitor(xx, param, rest).items()}
+        m = _monitor(compiled_fields(rest, image_points(param, xx)), rest.cell_volumes)
+        return {k: (int(v) if k == "n_inverted" else float(v)) for k, v in m.items()}
 
     record = recorder(value, monitor, opt.report_every, log, history)
     record(0, 0, x, True)
-    if free.size:
+    if free.size and opt.max_steps > 0:  # max_steps = 0: untangle only
         # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
         cones = jnp.asarray(mesh.boundary_faces) if slide and opt.solver == "newton" else None
         search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
         if opt.solver == "newton":
             x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
         elif opt.solver == "jaxopt_lbfgs":
-            x, steps, accepted, converged = run_jaxopt(value, x, search, opt.max_steps, opt.rtol, record)
+            x, steps, accepted, converged = run_jaxopt(
+                lambda xx: objective_value(fn, xx, args), x, search, opt.max_steps, opt.rtol, record
+            )
         else:
             x, steps, accepted, converged = run_optimistix(
                 opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
@@ -195,14 +219,17 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
     vertices are unknowns too, in the sphere's tangent directions (:func:`~._newton.sphere_tangent_blocks`)."""
     slide = "boundary" in x
     unknowns = np.concatenate([free, np.asarray(param.bnd)]) if slide else free
-    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, unknowns)
+    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
     log(
         f"newton: {3 * system.n_free} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
-        f"blocks ({t_pattern:.2f} s), linear solver {linear_solver_name(opt.linear_solver)}"
+        f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
+        f"linear solver {linear_solver_name(opt.linear_solver)}"
     )
 
+    pargs = points_args(args)
+
     def vg(xx):
-        return _value_and_grad(fn, xx, args)
+        return value_and_grad_x(fn, xx, args, pargs)
 
     def hess(xx):
         y = param(xx)
@@ -211,11 +238,6 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
 
     step_bound = lambda xx, dx: _max_step(search, xx, dx)
     return run_newton(system, vg, hess, step_bound, x, opt.max_steps, opt.rtol, opt.atol, record, opt.linear_solver)
-
-
-@eqx.filter_jit
-def _value_and_grad(fn, x, args):
-    return jax.value_and_grad(lambda xx: fn(xx, args)[0])(x)
 
 
 @eqx.filter_jit
@@ -319,7 +341,7 @@ def _pinned_report(rest: RestGeometry, y, pinned, log) -> float:
     """Log the vertices whose K no allowed move can change; return their largest K (nan if none)."""
     if not pinned.any():
         return float("nan")
-    f = distortion_fields(rest, jnp.asarray(y))
+    f = compiled_fields(rest, jnp.asarray(y))
     k = np.asarray(f["K_v"])
     w = np.asarray(rest.cell_volumes)
     ok = np.isfinite(k)
@@ -334,22 +356,16 @@ def _pinned_report(rest: RestGeometry, y, pinned, log) -> float:
     return kp
 
 
-@jax.jit
-def _n_inverted_j(rest: RestGeometry, y):
-    jt = mapped_jacobians(rest, y)
-    return jnp.sum(is_inverted(singular_values(jt), determinant(jt)))
-
-
 def _n_inverted(rest: RestGeometry, y) -> int:
-    return int(_n_inverted_j(rest, jnp.asarray(y)))
+    """Tets inverted by the measure's rule (its compiled program: no other one per mesh size)."""
+    return int(jnp.sum(compiled_fields(rest, jnp.asarray(y))["inverted_t"]))
 
 
 @jax.jit
-def _monitor(x, param: MapParam, rest: RestGeometry):
-    """K̄, max K, C̄ over the non-inverted vertices, and the inverted tets, of the map at ``x``."""
-    f = distortion_fields(rest, param(x))
+def _monitor(f: dict, cell_volumes):
+    """K̄, max K, C̄ over the non-inverted vertices, and the inverted tets, of the fields ``f``."""
     ok = ~f["inverted_v"]
-    w = jnp.where(ok, rest.cell_volumes, 0.0)
+    w = jnp.where(ok, cell_volumes, 0.0)
     return {
         "K_mean": jnp.sum(w * jnp.where(ok, f["K_v"], 0.0)) / jnp.sum(w),
         "K_max": jnp.max(jnp.where(ok, f["K_v"], -jnp.inf)),

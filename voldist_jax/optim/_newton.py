@@ -196,24 +196,48 @@ class NewtonSystem:
         return sp.csr_matrix((data, self._up_indices, self._up_indptr), shape=(n, n))
 
 
-@eqx.filter_jit
 def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
-    """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s)."""
+    """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s).
+
+    Two compiled programs: :func:`element_hessians` over the Jacobians of every group at once (the
+    3×3 SVD and the eigensystem are traced once, and the program is shared by every system with
+    the same element count: the held and the sliding stage), then :func:`assemble_blocks`.
+    """
+    js, coef = group_jacobians(groups, y, scale)
+    return assemble_blocks(groups, element_hessians(energy, js, coef, params), scale, n_blocks)
+
+
+@eqx.filter_jit
+def group_jacobians(groups: list, y, scale):
+    """J_e(y)/s of every element of every group, concatenated (E, 3, 3), and their weights (E,)."""
     yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
-    out = jnp.zeros((n_blocks + 1, 3, 3), y.dtype)
-    eye = jnp.eye(3, dtype=y.dtype)
+    js = [jnp.einsum("eai,eaj->eij", yp[g.verts], g.grads) for g in groups]
+    return jnp.concatenate(js), jnp.concatenate([g.coef for g in groups])
 
-    def one(j, gr, c):
+
+@eqx.filter_jit
+def element_hessians(energy: str, js, coef, params):
+    """coef_e · ∂²f/∂J² (E, 9, 9), PSD-projected; 0 where det J_e ≤ 0 or coef_e ≤ 0."""
+    eye = jnp.eye(3, dtype=js.dtype)
+
+    def one(j, c):
         ok = (jnp.linalg.det(j) > 0) & (c > 0)
-        h = projected_hessian_j(energy, jnp.where(ok, j, eye), params)  # (9, 9): (i, a) × (k, b)
-        h = h.reshape(3, 3, 3, 3)
-        # element block (a, b) of vertex pair: Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l]
-        eb = jnp.einsum("ijkl,aj,bl->abik", h, gr, gr)
-        return jnp.where(ok, c, 0.0) * eb / scale**2
+        return jnp.where(ok, c, 0.0) * projected_hessian_j(energy, jnp.where(ok, j, eye), params)
 
+    return jax.vmap(one)(js, coef)
+
+
+@eqx.filter_jit
+def assemble_blocks(groups: list, h, scale, n_blocks: int):
+    """Sum the element Hessians ``h`` (E, 9, 9, in J) into the system's blocks: block (a, b) of an element
+    is Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l] / s²."""
+    out = jnp.zeros((n_blocks + 1, 3, 3), h.dtype)
+    start = 0
     for grp in groups:
-        j = jnp.einsum("eai,eaj->eij", yp[grp.verts], grp.grads)
-        eb = jax.vmap(one)(j, grp.grads, grp.coef)
+        e = grp.verts.shape[0]
+        hg = h[start : start + e].reshape(e, 3, 3, 3, 3)
+        start += e
+        eb = jnp.einsum("eijkl,eaj,ebl->eabik", hg, grp.grads, grp.grads) / scale**2
         out = out.at[grp.block.reshape(-1)].add(eb.reshape(-1, 3, 3))
     return out[:n_blocks]
 
@@ -306,9 +330,10 @@ def sphere_tangent_blocks(
     uh = u / norm[:, None]
     p = np.broadcast_to(np.eye(3), (system.n_free, 3, 3)).copy()
     p[system.n_free - nb :] = (radius / norm)[:, None, None] * (np.eye(3) - uh[:, :, None] * uh[:, None, :])
-    b = np.asarray(blocks, np.float64)
+    out = np.array(blocks, np.float64)
     r, c = system.block_rows, system.block_cols
-    out = np.einsum("kji,kjl,klm->kim", p[r], b, p[c])
+    sel = np.flatnonzero((r >= system.n_free - nb) | (c >= system.n_free - nb))  # P = I elsewhere
+    out[sel] = np.swapaxes(p[r[sel]], 1, 2) @ out[sel] @ p[c[sel]]
     diag = out[system.diag_blocks]
     alpha = float(np.mean(np.abs(diag[:, [0, 1, 2], [0, 1, 2]]))) or 1.0
     ids = system.diag_blocks[system.block_rows[system.diag_blocks] >= system.n_free - nb]
@@ -318,18 +343,25 @@ def sphere_tangent_blocks(
     return out
 
 
-def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray):
+def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray, hessian: str = "full"):
     """The element groups of ``level`` and the pieces :func:`run_newton` needs for ``optimize_map``.
 
     ``free``: the vertices whose positions are unknowns (with a sliding boundary: the movable ones,
-    then the boundary ones)."""
+    then the boundary ones). ``hessian='tet'``: the matrix is the per-tet term's Hessian, times the
+    number of terms of ``level`` (a vertex Jacobian is a ring average of tet Jacobians, so the
+    vertex term's curvature is close to the tet term's), on the 1-ring pattern of the tets.
+    On spot (29,113 tets, boundary sliding) it has 82,998 blocks against 362,748, and a step took
+    0.63 s against 1.28 s; 100 steps reached energy 8.909 in 63 s, against 8.882 in 130 s
+    (8.909 after 70 steps, 91 s) with the full Hessian."""
     keep_t = None if args.keep_t is None else np.asarray(args.keep_t)
     keep_v = None if args.keep_v is None else np.asarray(args.keep_v)
     groups = []
-    if level in ("tet", "both"):
+    proxy = hessian == "tet"
+    if level in ("tet", "both") or proxy:
         w = np.asarray(rest.volumes, np.float64) * (1.0 if keep_t is None else keep_t)
-        groups.append(tet_group(rest, w / w.sum()))
-    if level in ("vertex", "both"):
+        terms = 2.0 if (proxy and level == "both") else 1.0
+        groups.append(tet_group(rest, terms * w / w.sum()))
+    if level in ("vertex", "both") and not proxy:
         w = np.asarray(rest.cell_volumes, np.float64) * (1.0 if keep_v is None else keep_v)
         groups += vertex_groups(rest, w / w.sum())
     t0 = time.perf_counter()

@@ -113,10 +113,41 @@ def objective_value(fn: Objective, x, args: ObjectiveArgs):
     return fn(x, args)[0]
 
 
-@eqx.filter_jit
 def start_energy(fn: Objective, y, args: ObjectiveArgs):
     """The energy of image points ``y`` (the start map itself; +inf if it inverts tets)."""
-    return points_energy(fn.energy, fn.level, y, args, fn.sigma_method)
+    return points_value_and_grad(fn, y, points_args(args))[0]
+
+
+def points_args(args: ObjectiveArgs) -> ObjectiveArgs:
+    """``args`` without the map parametrization: what an energy of image points needs. The same for
+    every parametrization of one mesh (held or sliding boundary), so they share compiled programs."""
+    return ObjectiveArgs(args.rest, None, args.params, args.scale, args.keep_t, args.keep_v)  # type: ignore[arg-type]
+
+
+@eqx.filter_jit
+def points_value_and_grad(fn: Objective, y, pargs: ObjectiveArgs):
+    """(E, ∂E/∂y) of image points ``y`` (``pargs`` from :func:`points_args`): compiled once per energy,
+    level and mesh size, whatever the optimization variables are."""
+    TRACES["points"] += 1  # runs only while JAX traces
+    return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method))(y)
+
+
+@eqx.filter_jit
+def image_points(param: MapParam, x):
+    """``param(x)``: the image points of the variables (a small compiled program)."""
+    return param(x)
+
+
+@eqx.filter_jit
+def pull_back(param: MapParam, x, gy):
+    """∂E/∂x from ∂E/∂y by the chain rule through ``param`` (its VJP at ``x``)."""
+    return jax.vjp(param, x)[1](gy)[0]
+
+
+def value_and_grad_x(fn: Objective, x, args: ObjectiveArgs, pargs: ObjectiveArgs | None = None):
+    """(E, ∂E/∂x) of the optimization variables: :func:`points_value_and_grad` at ``param(x)``, pulled back."""
+    e, gy = points_value_and_grad(fn, image_points(args.param, x), pargs or points_args(args))
+    return e, pull_back(args.param, x, gy)
 
 
 def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=None) -> ObjectiveArgs:

@@ -25,6 +25,7 @@ SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxop
 LEVELS = ("vertex", "tet", "both")
 BOUNDARIES = ("fixed", "sphere", "free")
 LINEAR_SOLVERS = ("auto", "pardiso", "cholmod")
+NEWTON_HESSIANS = ("full", "tet")
 
 
 def option(default, help: str, choices=None, check: Callable[[Any], bool] | None = None, must: str = ""):
@@ -85,6 +86,13 @@ class OptimizeOptions:
         "newton's sparse solver: pardiso (MKL, the pardiso extra), cholmod (cholespy), or auto (pardiso if installed)",
         LINEAR_SOLVERS,
     )
+    newton_hessian: str = option(
+        "full",
+        "newton's matrix: full (the PSD-projected Hessian of every term; the Eq. 15 vertex terms couple "
+        "2-ring neighbours) or tet (the per-tet term's, once per term of the level: a 1-ring proxy with "
+        "about 4x fewer blocks, cheaper steps, linear convergence)",
+        NEWTON_HESSIANS,
+    )
     max_steps: int = option(500, "step budget", check=lambda v: v >= 0, must=">= 0")
     rtol: float = option(
         1e-7, "relative tolerance of the solver's stopping test", check=_finite_pos, must="finite and > 0"
@@ -115,6 +123,13 @@ class OptimizeOptions:
         "outer rounds of the global Garanzha untangling (0: none, only the local LP moves and patches)",
         check=lambda v: v >= 0,
         must=">= 0",
+    )
+    untangle_patch_rings: int = option(
+        24,
+        "largest patch of the local untangling, in vertex rings around what is inverted (patches of 2, 6, 12, "
+        "24 rings up to it)",
+        check=lambda v: v >= 1,
+        must=">= 1",
     )
     untangle_eps0: float = option(
         3e-3,

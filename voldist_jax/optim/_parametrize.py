@@ -101,9 +101,24 @@ class ParametrizeOptions:
 # 2.18 in <= 40 steps, against 197, 4.43, 4.09 and 2.6e4 after 100 L-BFGS steps with the boundary sliding
 # (README, "Parametrization"). Holding alone is not enough on a star-shaped volume: on cube_mesh(3) it ended
 # at K̄ 2.01, and the sliding stage then reaches 1.608 (L-BFGS sliding, 157 steps: 1.609).
+# Newton's matrix is the per-tet term's (``newton_hessian='tet'``, a 1-ring proxy): on spot (29,113 tets) a
+# sliding step took 0.63 s against 1.28 s with the full (2-ring) Hessian, for the same energy in 0.7x the
+# time; on cat-02, lion-01, lion_volume and hippo it ended at K̄ 22.7, 38.8, 30.1, 2.41 against 23.1,
+# 40.2, 30.5, 2.39, in about the same time (README, "Parametrization").
 PARAMETRIZE_OPTIMIZE = OptimizeOptions(
-    boundary="sphere", split_boundary_tets=True, max_steps=100, untangle_steps=40, solver="newton"
+    boundary="sphere",
+    split_boundary_tets=True,
+    max_steps=100,
+    untangle_steps=40,
+    solver="newton",
+    newton_hessian="tet",
 )
+
+
+#: Largest untangling patch (in rings) of the tries that refinement follows: where a 6-ring patch leaves tets
+#: inverted, splitting their edges is cheaper than larger patches. lion_volume kept 1 tet through patches of
+#: 6, 12 and 24 rings (66 s); splitting its edges untangled it in 1 s.
+QUICK_PATCH_RINGS = 6
 
 
 @dataclasses.dataclass
@@ -276,7 +291,13 @@ def parametrize(
         t_unt = time.perf_counter()
         while True:
             quick = dataclasses.replace(
-                oopt, boundary="fixed", max_steps=0, untangle_steps=oopt.untangle_steps if full else 0
+                oopt,
+                boundary="fixed",
+                max_steps=0,
+                untangle_steps=oopt.untangle_steps if full else 0,
+                untangle_patch_rings=oopt.untangle_patch_rings
+                if full
+                else min(QUICK_PATCH_RINGS, oopt.untangle_patch_rings),
             )
             unt = optimize_map(mesh, y_unt, quick, progress=log)
             init = unt.init if init is None else init  # the start map on the (all-boundary split) mesh

@@ -42,7 +42,8 @@ def bad_jacobians(j) -> np.ndarray:
 
 def bad_tets(y, tets, grads) -> np.ndarray:
     """:func:`bad_jacobians` of the map ``y`` on ``tets`` (rest barycentric gradients ``grads``)."""
-    return bad_jacobians(np.einsum("mia,mib->mab", np.asarray(y, dtype=np.float64)[tets], np.asarray(grads)))
+    q = np.asarray(y, dtype=np.float64)[tets]
+    return bad_jacobians(np.swapaxes(q, 1, 2) @ np.asarray(grads, dtype=np.float64))
 
 
 def _cofactor(j):
@@ -64,19 +65,19 @@ def garanzha_energy_grad(q, grads, weights, eps, theta: float = THETA):
     >>> round(float(e), 9)
     1.0
     """
-    j = np.einsum("mia,mib->mab", q, grads)
+    j = np.swapaxes(q, 1, 2) @ grads  # J_ab = Σ_i q_ia ∂λ_i/∂x_b
     cof = _cofactor(j)
-    d = np.einsum("mab,mab->m", j, cof) / 3.0
+    d = np.sum(j * cof, axis=(1, 2)) / 3.0
     root = np.sqrt(eps**2 + d**2)
     c = _chi(d, eps)
     dc = c / root
-    fro = np.einsum("mab,mab->m", j, j)
+    fro = np.sum(j * j, axis=(1, 2))
     c23 = c ** (2.0 / 3.0)
     f = (1 - theta) * fro / (3.0 * c23) + theta * (d**2 + 1.0) / (2.0 * c)
     df_dd = (1 - theta) * (-2.0 / 9.0) * fro / (c23 * c) * dc + theta * (d / c - (d**2 + 1.0) * dc / (2.0 * c**2))
     df_dj = (1 - theta) * 2.0 * j / (3.0 * c23[:, None, None]) + df_dd[:, None, None] * cof
     w = weights / weights.sum()
-    gq = np.einsum("mab,mib->mia", df_dj * w[:, None, None], grads)
+    gq = grads @ np.swapaxes(df_dj * w[:, None, None], 1, 2)  # gq_ia = Σ_b (w ∂f/∂J)_ab ∂λ_i/∂x_b
     return float(np.sum(w * f)), gq
 
 
@@ -204,13 +205,15 @@ def untangle_patch(
     lt = local[t]  # (m, 4): -1 where the corner is held
     mov = lt >= 0
 
+    q0 = y[t] / scale  # the held corners; the movable ones are set from x
+
     def corners(x):
-        q = y[t] / scale
+        q = q0.copy()
         q[mov] = x.reshape(-1, 3)[lt[mov]]
         return q
 
     def jacs(x):
-        return np.einsum("mia,mib->mab", corners(x), g)
+        return np.swapaxes(corners(x), 1, 2) @ g
 
     def dets(x):
         return np.linalg.det(jacs(x))
@@ -224,8 +227,8 @@ def untangle_patch(
         if polish and dets(x).min() <= 0:
             return np.inf, np.zeros_like(x)
         e, gq = garanzha_energy_grad(corners(x), g, w, eps)
-        gx = np.zeros((patch.size, 3))
-        np.add.at(gx, lt[mov], gq[mov])
+        gm = gq[mov]
+        gx = np.stack([np.bincount(lt[mov], weights=gm[:, c], minlength=patch.size) for c in range(3)], axis=1)
         return e, gx.ravel()
 
     dof = np.where(mov[:, :, None], 3 * lt[:, :, None] + np.arange(3), -1).reshape(-1, 12)
@@ -291,14 +294,19 @@ def patch_untangle(
     (det −3·10⁻¹⁰ of the rest volume 0.19, a boundary vertex's surface fan folded) through patches of
     2–24 rings started at 10⁻⁶–10⁻² and 40 global rounds; ε = 1 on its 1- or 2-ring patch untangled
     it in one round. On a small patch the damage a large ε can do stays small.
-    A patch's result is kept only if the mesh then has fewer inverted tets. Returns (points, n_inverted).
+    A patch's result is kept only if the mesh then has fewer inverted tets; the restarts are not
+    repeated on a map they already ran on (lion_volume: 1 tet left, the same three restarts after
+    the 6-, 12- and 24-ring patches). Returns (points, n_inverted).
     """
     tets = np.asarray(mesh.tets)
     y = np.array(y, dtype=np.float64)
     bad = np.flatnonzero(bad_tets(y, tets, grads))  # inverted or flat (the measure's rule)
 
+    version = 0  # how often y changed: the small restarts are deterministic, so one try per version
+    small_tried = -1
+
     def attempt(k, start, restart, label):
-        nonlocal y, bad
+        nonlocal y, bad, version
         patch = _rings(tets, np.unique(tets[bad]), movable, k)
         if patch.size == 0:
             return False
@@ -309,12 +317,15 @@ def patch_untangle(
         if log:
             log(f"patch untangle ({k} rings, {patch.size} vertices{label}): inverted {bad.size} → {bad_try.size}")
         if bad_try.size < bad.size:
-            y, bad = y_try, bad_try
+            y, bad, version = y_try, bad_try, version + 1
         return True
 
     for k in rings:
         if bad.size == 0 or not attempt(k, eps0, False, ""):
             break
+        if bad.size and small_tried == version:  # nothing changed since they last ran: the same result
+            continue
+        small_tried = version
         for ks in small_rings if bad.size else ():
             attempt(ks, eps_small, True, f", ε restarted at {eps_small:g}")
             if bad.size == 0:

@@ -220,13 +220,16 @@ def local_untangle(
     return y, int(mask.sum())
 
 
-def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log):
+def untangle_start(
+    mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log, patch_rings: int = 24
+):
     """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha on
     growing patches around what is inverted (:func:`~._patch.patch_untangle`), then, if tets are
     left, global Garanzha rounds (L-BFGS), LP moves and patches again.
 
     The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
-    the boundary); there the boundary only moves by local slides. Returns (x, untangled, rounds).
+    the boundary); there the boundary only moves by local slides. ``patch_rings``: the largest patch
+    (rings 2, 6, 12, 24 up to it). Returns (x, untangled, rounds).
     """
     if param.free.size == 0:
         return x, False, 0
@@ -253,7 +256,10 @@ def untangle_start(mesh, rest, param: MapParam, x, scale, boundary, untangle_ste
 
     def patches(xx):
         """Garanzha by projected Newton on growing patches around what is inverted (stable, local)."""
-        yp, n = patch_untangle(mesh, np.array(param(xx)), movable, rest.grads, rest.volumes, float(scale), log=log)
+        rings = tuple(k for k in (2, 6, 12, 24) if k <= patch_rings) or (patch_rings,)
+        yp, n = patch_untangle(
+            mesh, np.array(param(xx)), movable, rest.grads, rest.volumes, float(scale), rings=rings, log=log
+        )
         return {**xx, "movable": jnp.asarray(yp[free])}, n
 
     x, n_left = repair(x)

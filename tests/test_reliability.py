@@ -395,25 +395,3 @@ def test_signals_interrupt_with_no_output(tmp_path, mode):
     assert "rc 130 0" in r.stdout
     assert "interrupted" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["d.vtu"]
-
-
-@pytest.mark.slow
-def test_abcd_wrench_vertices_left_out_of_the_vertex_energy_rejoin_it(data):
-    """ABCD's wrench (50k tets, 4,792 anchors; about 2.5 min). After the untangling, 5 vertices have an
-    inverted ring-averaged Jacobian with every tet positive, and are left out of the vertex energy;
-    unbounded, one ended at K 4e8 (K̄ 1.24e4 at step 50, against 2.25 at step 40). Those valid again
-    at the end join the energy for a few more steps (K̄ 2.68)."""
-    from voldist_jax.geometry._io import read_vertex_ids
-
-    d = "tets/abcd/"
-    mesh, y0 = vj.read_pair(data(d + "wrench_bended_3d_s.mat"), data(d + "wrench_bended_3d_t.mat"))
-    fixed = read_vertex_ids(data(d + "wrench_bended_3d_anchors.mat"), n_vertices=mesh.n_vertices)
-    logs: list[str] = []
-    res = vj.optimize_map(
-        mesh, y0, boundary="free", fixed=fixed, max_steps=50, untangle_eps0=10.0, progress=logs.append
-    )
-    assert res.untangled and res.n_inverted_after == 0
-    assert any("join the energy" in s for s in logs), logs[-5:]
-    assert res.steps > 50
-    assert vj.measure(res.mesh, res.points).summary["K_mean"] < 10.0
-    np.testing.assert_array_equal(res.points[fixed], y0[fixed])

@@ -13,7 +13,6 @@ The library never prints: progress lines go to ``progress`` (a callable) or, wit
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import logging
 import time
@@ -132,7 +131,6 @@ def optimize_map(
     steps = accepted = 0
     converged = False
     keep_t = None
-    left_out_v = None  # vertices left out of the vertex energy though every tet is positive
     if free.size and opt.max_steps > 0 and (not untangled or opt.level != "tet"):  # the fields decide what is left out
         f = compiled_fields(rest, image_points(param, x))
         frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
@@ -152,12 +150,12 @@ def optimize_map(
                 "is inverted: they are left out of the vertex energy"
             )
             args = make_args(rest, param, opt.lam, opt.delta, scale, None, ~frozen_v)
-            left_out_v = np.asarray(frozen_v)
     history: list = []
-    current = {"pargs": points_args(args)}
+
+    pargs = points_args(args)
 
     def value(xx):  # the energy for the record: one program per mesh size, whatever x is (held or sliding)
-        return points_value_and_grad(fn, image_points(param, xx), current["pargs"])[0]
+        return points_value_and_grad(fn, image_points(param, xx), pargs)[0]
 
     def monitor(xx):
         m = _monitor(compiled_fields(rest, image_points(param, xx)), rest.cell_volumes)
@@ -165,43 +163,20 @@ def optimize_map(
 
     record = recorder(value, monitor, opt.report_every, log, history)
     record(0, 0, x, True)
-    # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
-    cones = jnp.asarray(mesh.boundary_faces) if slide and opt.solver == "newton" else None
-    search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
-
-    def solve(a, xx, budget, done_steps, done_accepted):
-        """Run the solver from ``xx`` for ``budget`` steps on the energy of ``a``; steps are recorded after
-        ``done_steps``."""
-
-        def rec(i, acc, xr, force=False):
-            record(i + done_steps, acc + done_accepted, xr, force)
-
-        o = dataclasses.replace(opt, max_steps=budget)
-        if opt.solver == "newton":
-            return _run_newton(rest, param, fn, a, free, xx, search, o, rec, log)
-        if opt.solver == "jaxopt_lbfgs":
-            return run_jaxopt(lambda z: objective_value(fn, z, a), xx, search, budget, opt.rtol, rec)
-        return run_optimistix(opt.solver, fn, a, xx, search, budget, opt.rtol, opt.atol, rec)
-
     if free.size and opt.max_steps > 0:  # max_steps = 0: untangle only
-        x, steps, accepted, converged = solve(args, x, opt.max_steps, 0, 0)
-        if left_out_v is not None:
-            # the vertices left out because their ring average was inverted are not held to any K: where
-            # one is valid now, it joins the energy for a few more steps (ABCD's wrench: left out, one of 5
-            # ended at K 4e8, K-bar 1.24e4 at step 50 against 2.25 at step 40)
-            f = compiled_fields(rest, image_points(param, x))
-            still = np.asarray(f["inverted_v"] | ~jnp.isfinite(f["K_v"]))
-            back = int(np.sum(left_out_v & ~still))
-            if back:
-                extra = max(10, opt.max_steps // 5)
-                log(
-                    f"{back} of the {int(left_out_v.sum())} vertices left out of the vertex energy have a valid "
-                    f"ring-averaged Jacobian now: they join the energy for at most {extra} more steps"
-                )
-                args = make_args(rest, param, opt.lam, opt.delta, scale, None, jnp.asarray(~still))
-                current["pargs"] = points_args(args)
-                x, s2, a2, converged = solve(args, x, extra, steps, accepted)
-                steps, accepted = steps + s2, accepted + a2
+        # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
+        cones = jnp.asarray(mesh.boundary_faces) if slide and opt.solver == "newton" else None
+        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
+        if opt.solver == "newton":
+            x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
+        elif opt.solver == "jaxopt_lbfgs":
+            x, steps, accepted, converged = run_jaxopt(
+                lambda xx: objective_value(fn, xx, args), x, search, opt.max_steps, opt.rtol, record
+            )
+        else:
+            x, steps, accepted, converged = run_optimistix(
+                opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
+            )
     y = np.array(param(x), dtype=np.float64)
     if opt.boundary != "sphere":
         y[held] = y0[held]  # already equal bitwise; this makes it explicit
@@ -272,6 +247,8 @@ def _max_step(search, x, dx):
 
 def _signature():
     """``optimize_map``'s signature, with every option as a keyword (derived from :class:`OptimizeOptions`)."""
+    import dataclasses
+
     params = [
         inspect.Parameter("source", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation="TetMesh"),
         inspect.Parameter("init", inspect.Parameter.POSITIONAL_OR_KEYWORD),

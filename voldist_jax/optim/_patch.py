@@ -23,6 +23,7 @@ from ..core._stats import flat_tolerance
 from ._garanzha import garanzha_density
 
 THETA = 1.0 / 128
+PATCH_RINGS = (2, 6, 12, 24)  # the growing patches of patch_untangle, in vertex rings
 
 
 def bad_jacobians(j) -> np.ndarray:
@@ -273,7 +274,7 @@ def patch_untangle(
     grads,
     volumes,
     scale,
-    rings=(2, 6, 12, 24),
+    rings=PATCH_RINGS,
     log=None,
     eps0=2e-3,
     max_outer=12,

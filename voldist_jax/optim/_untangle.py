@@ -23,7 +23,7 @@ from ..core._singular import determinant, singular_values
 from ..core._stats import is_inverted
 from ._garanzha import _chi, garanzha_density
 from ._objective import TRACES, MapParam
-from ._patch import bad_tets, patch_untangle, polish_flat_tets
+from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
 
 
 def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
@@ -256,7 +256,7 @@ def untangle_start(
 
     def patches(xx):
         """Garanzha by projected Newton on growing patches around what is inverted (stable, local)."""
-        rings = tuple(k for k in (2, 6, 12, 24) if k <= patch_rings) or (patch_rings,)
+        rings = tuple(k for k in PATCH_RINGS if k <= patch_rings) or (patch_rings,)
         yp, n = patch_untangle(
             mesh, np.array(param(xx)), movable, rest.grads, rest.volumes, float(scale), rings=rings, log=log
         )

@@ -141,16 +141,16 @@ def main(argv=None) -> int:
     if not DATA.is_dir():
         print(f"data not found under {DATA} (set VOLDIST_DATA)", file=sys.stderr)
         return 2
-    compiles: list[float] = []
+    compiles: list[tuple[str, float]] = []
     if args.compile_report:
         import logging
         import re
 
         class _Compiles(logging.Handler):
             def emit(self, record):
-                m = re.search(r"Finished XLA compilation of .* in ([0-9.e+-]+) sec", record.getMessage())
+                m = re.search(r"Finished XLA compilation of (.*) in ([0-9.e+-]+) sec", record.getMessage())
                 if m:
-                    compiles.append(float(m.group(1)))
+                    compiles.append((m.group(1), float(m.group(2))))
 
         jax.config.update("jax_log_compiles", True)
         logging.getLogger("jax").addHandler(_Compiles())
@@ -181,7 +181,13 @@ def main(argv=None) -> int:
         else:
             print("| " + " | ".join(str(r[k]) for k in keys) + " |")
     if args.compile_report:
-        print(f"XLA compilation: {len(compiles)} programs, {sum(compiles):.1f} s")
+        print(f"XLA compilation: {len(compiles)} programs, {sum(t for _, t in compiles):.1f} s")
+        by_name: dict[str, list[float]] = {}
+        for name, t in compiles:
+            by_name.setdefault(name, []).append(t)
+        top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:15]
+        for name, ts in top:
+            print(f"  {sum(ts):6.2f} s  {len(ts):3d}×  {name}")
     ok = [r for r in rows if "error" not in r]
     return 0 if all(r["injective"] for r in ok) else 1
 

@@ -185,15 +185,24 @@ def vertex_energy(
     2.0
     """
     e = element_energies(energy, vertex_jacobians_from_points(rest, y, weights), params, sigma_method)
-    w = rest.cell_volumes.astype(e.dtype)
-    if mask is not None:  # vertices left out (e.g. inverted ones that cannot be repaired)
+    if reduction == "sum":
+        return jnp.sum(e if mask is None else jnp.where(mask, e, 0.0))
+    if reduction == "mean":
+        return weighted_mean(e, rest.cell_volumes, mask)
+    raise VoldistError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
+
+
+def weighted_mean(e: Array, w: Array, mask=None) -> Array:
+    """Σ w e / Σ w over the elements where ``mask`` is True (all if None): Eq. 26–27's cell average.
+
+    >>> float(weighted_mean(jnp.array([1.0, 3.0, 100.0]), jnp.array([1.0, 3.0, 5.0]), jnp.array([True, True, False])))
+    2.5
+    """
+    w = w.astype(e.dtype)
+    if mask is not None:  # elements left out (e.g. inverted vertices that cannot be repaired)
         e = jnp.where(mask, e, 0.0)
         w = jnp.where(mask, w, 0.0)
-    if reduction == "sum":
-        return jnp.sum(e)
-    if reduction == "mean":
-        return jnp.sum(w * e) / jnp.sum(w)
-    raise VoldistError(f"reduction must be 'sum' or 'mean', got {reduction!r}")
+    return jnp.sum(w * e) / jnp.sum(w)
 
 
 @functools.partial(jax.jit, static_argnames=("energy", "sigma_method"))
@@ -209,9 +218,4 @@ def tet_energy(
 
     ``energy`` and ``sigma_method`` are static; the rest is traced.
     """
-    e = element_energies(energy, mapped_jacobians(rest, y), params, sigma_method)
-    w = rest.volumes.astype(e.dtype)
-    if mask is not None:
-        e = jnp.where(mask, e, 0.0)
-        w = jnp.where(mask, w, 0.0)
-    return jnp.sum(w * e) / jnp.sum(w)
+    return weighted_mean(element_energies(energy, mapped_jacobians(rest, y), params, sigma_method), rest.volumes, mask)

@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from ..core._energies import get_energy
 from ..core._jacobian import RestGeometry
-from ..core._svd3 import _svd_parts
+from ..core._svd3 import _svd_parts, signed_det_3x3
 from ._linsolve import solve_spd
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
@@ -221,7 +221,7 @@ def element_hessians(energy: str, js, coef, params):
     eye = jnp.eye(3, dtype=js.dtype)
 
     def one(j, c):
-        ok = (jnp.linalg.det(j) > 0) & (c > 0)
+        ok = (signed_det_3x3(j) > 0) & (c > 0)
         return jnp.where(ok, c, 0.0) * projected_hessian_j(energy, jnp.where(ok, j, eye), params)
 
     return jax.vmap(one)(js, coef)

@@ -15,8 +15,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..core._energies import EnergyParams, tet_energy, vertex_energy
-from ..core._jacobian import RestGeometry, mapped_jacobians
+from ..core._energies import EnergyParams, get_energy, lift, weighted_mean
+from ..core._jacobian import RestGeometry, mapped_jacobians, vertex_jacobians_from_points
 from ..core._singular import determinant, singular_values
 from ..core._stats import is_inverted
 
@@ -77,18 +77,25 @@ class ObjectiveArgs(eqx.Module):
 def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method: str = "jacobi"):
     """The energy of image points ``y``; +inf if any kept tet is inverted (to working precision).
 
-    The energies see the map divided by its mean scale (K is scale-free anyway).
+    The energies see the map divided by its mean scale (K is scale-free anyway). The vertex (Eq. 15)
+    and tet Jacobians go through one singular-value call (one compiled kernel: 8.2 → 5.5 s to
+    compile value and gradient at 29k tets); the same values as ``vertex_energy`` + ``tet_energy``.
     """
     rest = args.rest
     y = y / args.scale
     jt = mapped_jacobians(rest, y)
-    inv = is_inverted(singular_values(jt, sigma_method), determinant(jt))
+    nt = jt.shape[0]
+    vertex = level in ("vertex", "both")
+    jac = jnp.concatenate([jt, vertex_jacobians_from_points(rest, y, "volume")]) if vertex else jt
+    sig, det = singular_values(jac, sigma_method), determinant(jac)
+    inv = is_inverted(jax.lax.stop_gradient(sig[:nt]), det[:nt])
     bad = jnp.any(inv if args.keep_t is None else inv & args.keep_t)
-    e = 0.0
-    if level in ("vertex", "both"):
-        e = e + vertex_energy(rest, y, energy, args.params, mask=args.keep_v, sigma_method=sigma_method)
+    per = lift(get_energy(energy))(sig, det, args.params)
+    e = jnp.zeros((), per.dtype)
+    if vertex:
+        e = e + weighted_mean(per[nt:], rest.cell_volumes, args.keep_v)
     if level in ("tet", "both"):
-        e = e + tet_energy(rest, y, energy, args.params, mask=args.keep_t, sigma_method=sigma_method)
+        e = e + weighted_mean(per[:nt], rest.volumes, args.keep_t)
     return jnp.where(bad, jnp.inf, e)
 
 

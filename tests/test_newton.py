@@ -139,6 +139,34 @@ def test_assembled_hessian_equals_the_dense_hessian_of_the_energy(level):
     np.testing.assert_allclose(up, np.triu(want), atol=1e-9 * np.abs(want).max())
 
 
+@pytest.mark.parametrize(
+    ("energy", "a"),
+    [
+        ("K+lambda*C_smooth", [[2.0, 0.3, 0.0], [0.0, 0.7, 0.1], [0.2, 0.0, 0.4]]),  # indefinite: modes clamped
+        ("K+lambda*C_smooth", [[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]),  # a tie σ1 = σ2
+        ("symmetric_dirichlet", [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),  # a triple tie
+        ("arap", [[0.5, 0.2, 0.0], [-0.1, 0.6, 0.0], [0.0, 0.3, 0.9]]),  # σ < 1: arap's flips are negative
+        ("amips", [[1.5, -0.4, 0.2], [0.3, 1.1, 0.0], [0.0, 0.1, 0.8]]),
+    ],
+)
+def test_compiled_blocks_equal_the_projected_hessian_of_one_tet(energy, a):
+    """The numba loop (:mod:`voldist_jax.optim._blocks`) against :func:`projected_hessian_j` contracted with
+    the tet's gradients by hand: block (a, b) = Σ_jl H[i j, k l] G[a, j] G[b, l]."""
+    mesh = vj.one_tet()
+    rest = vj.rest_geometry(mesh, dtype=jnp.float64)
+    r = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))[0]
+    r = r * np.sign(np.linalg.det(r))
+    y = mesh.points @ (r @ np.asarray(a)).T
+    system = nw.NewtonSystem(mesh.n_vertices, np.arange(4), [nw.tet_group(rest, np.array([0.7]))])
+    h = system.matrix(np.asarray(nw.hessian_blocks(energy, system.groups, jnp.asarray(y), 1.0, P, system.n_blocks)))
+    jt = np.asarray(vj.mapped_jacobians(rest, jnp.asarray(y)))[0]
+    hj = 0.7 * np.asarray(nw.projected_hessian_j(energy, jnp.asarray(jt), P)).reshape(3, 3, 3, 3)
+    g = np.asarray(rest.grads)[0]
+    want = np.einsum("ijkl,aj,bl->aibk", hj, g, g).reshape(12, 12)
+    np.testing.assert_allclose(h.toarray(), want, atol=1e-10 * np.abs(want).max())
+    assert np.linalg.eigvalsh(want).min() >= -1e-10 * np.abs(want).max()  # PSD
+
+
 def test_vertex_groups_rebuild_the_eq15_jacobians():
     mesh = vj.cube_mesh(2)
     rest = vj.rest_geometry(mesh, dtype=jnp.float64)

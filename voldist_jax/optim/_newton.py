@@ -197,14 +197,16 @@ class NewtonSystem:
 
 
 def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
-    """The (n_blocks, 3, 3) PSD-projected Hessian blocks of Σ_groups Σ_e coef_e f(J_e(y)/s).
+    """The (n_blocks, 3, 3) PSD-projected Hessian blocks (NumPy) of Σ_groups Σ_e coef_e f(J_e(y)/s).
 
-    Two compiled programs: :func:`element_hessians` over the Jacobians of every group at once (the
-    3×3 SVD and the eigensystem are traced once, and the program is shared by every system with
-    the same element count: the held and the sliding stage), then :func:`assemble_blocks`.
+    Two steps: :func:`element_parts` (one compiled program over the Jacobians of every group at once:
+    the 3×3 SVD and the energy's σ-derivatives, shared by every system with the same element count),
+    then :func:`~._blocks.blocks_of_groups` (the eigensystem and the sum into the blocks, numba).
     """
+    from ._blocks import blocks_of_groups
+
     js, coef = group_jacobians(groups, y, scale)
-    return assemble_blocks(groups, element_hessians(energy, js, coef, params), scale, n_blocks)
+    return blocks_of_groups(element_parts(energy, js, coef, params), groups, n_blocks, float(scale))
 
 
 @eqx.filter_jit
@@ -216,30 +218,12 @@ def group_jacobians(groups: list, y, scale):
 
 
 @eqx.filter_jit
-def element_hessians(energy: str, js, coef, params):
-    """coef_e · ∂²f/∂J² (E, 9, 9), PSD-projected; 0 where det J_e ≤ 0 or coef_e ≤ 0."""
-    eye = jnp.eye(3, dtype=js.dtype)
-
-    def one(j, c):
-        ok = (signed_det_3x3(j) > 0) & (c > 0)
-        return jnp.where(ok, c, 0.0) * projected_hessian_j(energy, jnp.where(ok, j, eye), params)
-
-    return jax.vmap(one)(js, coef)
-
-
-@eqx.filter_jit
-def assemble_blocks(groups: list, h, scale, n_blocks: int):
-    """Sum the element Hessians ``h`` (E, 9, 9, in J) into the system's blocks: block (a, b) of an element
-    is Σ_{j,l} h[i, j, k, l] G[a, j] G[b, l] / s²."""
-    out = jnp.zeros((n_blocks + 1, 3, 3), h.dtype)
-    start = 0
-    for grp in groups:
-        e = grp.verts.shape[0]
-        hg = h[start : start + e].reshape(e, 3, 3, 3, 3)
-        start += e
-        eb = jnp.einsum("eijkl,eaj,ebl->eabik", hg, grp.grads, grp.grads) / scale**2
-        out = out.at[grp.block.reshape(-1)].add(eb.reshape(-1, 3, 3))
-    return out[:n_blocks]
+def element_parts(energy: str, js, coef, params):
+    """(σ, U, V, ∂g/∂σ, ∂²g/∂σ², coef) of each element (E, ...), coef 0 where det J_e ≤ 0 (or coef ≤ 0)."""
+    ok = (signed_det_3x3(js) > 0) & (coef > 0)
+    sigma, u, v = _svd_parts(jnp.where(ok[:, None, None], js, jnp.eye(3, dtype=js.dtype)))
+    g = _sigma_fn(energy, params)
+    return sigma, u, v, jax.vmap(jax.grad(g))(sigma), jax.vmap(jax.hessian(g))(sigma), jnp.where(ok, coef, 0.0)
 
 
 def _flat(x: dict) -> np.ndarray:

@@ -8,13 +8,15 @@ vertices: m × 3), and Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ added straight into the sys
 
 XLA on the CPU ran this part slowly (batched 3×3 and 9×9 products, a 3×3 ``eigh`` per element, a
 scatter-add of m² blocks per element): 0.14–0.24 s per step at 29,478 tets, and 3.8–4.7 s to compile
-each element count. Here it is one pass over the elements, compiled once per process (numba caches it
-on disk too).
+each element count. Here it is one pass over the elements in two threads (the loop releases the GIL),
+compiled once per install: numba caches it on disk (4.6 s the first time, 0.4 s to load after).
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 
 import numba
 import numpy as np
@@ -56,24 +58,11 @@ def _sym_eig3(h, lam, p):
         lam[i] = a[i, i]
 
 
-@numba.njit(cache=True, parallel=True)
-def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2, n_par=1):  # pragma: no cover
-    """Σ_e coef_e Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ / s² into the (n_blocks, 3, 3) blocks (``block[e, a, b]``; the dump
-    index ``n_blocks`` is skipped). Elements with ``coef_e == 0`` are skipped (det ≤ 0 or left out).
-    The elements are split into ``n_par`` contiguous ranges (threads), each summed into its own blocks."""
-    n_el = grads.shape[0]
-    parts = np.zeros((n_par, n_blocks, 3, 3))
-    for t in numba.prange(n_par):
-        _range_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2,
-                      t * n_el // n_par, (t + 1) * n_el // n_par, parts[t])  # fmt: skip
-    out = parts[0]
-    for t in range(1, n_par):
-        out += parts[t]
-    return out
-
-
-@numba.njit(cache=True)
-def _range_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2, lo, hi, out):  # pragma: no cover
+@numba.njit(cache=True, nogil=True)
+def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2, lo, hi, out):  # pragma: no cover
+    """Add Σ_e coef_e Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ / s² over the elements lo..hi-1 into ``out`` (n_blocks, 3, 3),
+    at ``block[e, a, b]`` (the dump index ``n_blocks`` is skipped). Elements with ``coef_e == 0`` are skipped
+    (det ≤ 0 or left out). Releases the GIL: :func:`blocks_of_groups` runs one range per thread."""
     m = grads.shape[1]
     lam_s = np.empty(3)
     p = np.empty((3, 3))
@@ -139,17 +128,40 @@ def _range_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2,
 
 def blocks_of_groups(parts, groups, n_blocks: int, scale: float) -> np.ndarray:
     """The (n_blocks, 3, 3) blocks of every group: ``parts`` = (σ, U, V, ∇g, ∇²g, coef) over the groups'
-    elements concatenated (coef already 0 where det ≤ 0), ``groups`` the system's :class:`ElementGroup` s."""
+    elements concatenated (coef already 0 where det ≤ 0), ``groups`` the system's :class:`ElementGroup` s.
+    Each group's elements are split into :data:`THREADS` ranges, summed in parallel into separate blocks."""
     sigma, u, v, grad, hess, coef = (np.ascontiguousarray(np.asarray(x, np.float64)) for x in parts)
-    out = np.zeros((n_blocks, 3, 3))
-    start = 0
+    outs = np.zeros((THREADS, n_blocks, 3, 3))
     inv_s2 = 1.0 / float(scale) ** 2
+    jobs, start = [], 0
     for g in groups:
         e = g.verts.shape[0]
-        sl = slice(start, start + e)
+        grads, block = np.asarray(g.grads, np.float64), np.asarray(g.block)
+        for t in range(THREADS):
+            lo, hi = start + t * e // THREADS, start + (t + 1) * e // THREADS
+            sl = slice(lo, hi)
+            jobs.append((t, (sigma[sl], u[sl], v[sl], grad[sl], hess[sl], coef[sl], grads[lo - start : hi - start],
+                             block[lo - start : hi - start], n_blocks, inv_s2, 0, hi - lo)))  # fmt: skip
         start += e
-        out += element_blocks(
-            sigma[sl], u[sl], v[sl], grad[sl], hess[sl], coef[sl],
-            np.asarray(g.grads, np.float64), np.asarray(g.block), n_blocks, inv_s2, numba.get_num_threads(),
-        )  # fmt: skip
-    return out
+
+    def run(t):
+        for tt, args in jobs:
+            if tt == t:
+                element_blocks(*args, outs[t])
+
+    if THREADS == 1:
+        run(0)
+    else:
+        list(_pool().map(run, range(THREADS)))
+    return outs.sum(axis=0)
+
+
+#: Threads of :func:`blocks_of_groups` (the loop releases the GIL).
+THREADS = max(1, min(2, os.cpu_count() or 1))
+
+
+@functools.cache
+def _pool():
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(THREADS, thread_name_prefix="voldist-blocks")

@@ -59,10 +59,11 @@ def _sym_eig3(h, lam, p):
 
 
 @numba.njit(cache=True, nogil=True)
-def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2, lo, hi, out):  # pragma: no cover
+def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2, lo, hi, out, tie):  # pragma: no cover
     """Add Σ_e coef_e Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ / s² over the elements lo..hi-1 into ``out`` (n_blocks, 3, 3),
     at ``block[e, a, b]`` (the dump index ``n_blocks`` is skipped). Elements with ``coef_e == 0`` are skipped
-    (det ≤ 0 or left out). Releases the GIL: :func:`blocks_of_groups` runs one range per thread."""
+    (det ≤ 0 or left out). ``tie``: the relative gap below which σ_i, σ_j are tied (``_newton.TIE``).
+    Releases the GIL: :func:`blocks_of_groups` runs one range per thread."""
     m = grads.shape[1]
     lam_s = np.empty(3)
     p = np.empty((3, 3))
@@ -94,7 +95,7 @@ def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2
                     q[k + 1, a, b] = _R2 * (x + y)  # flip
             lam[k] = (gi + gj) / (si + sj)
             gap = si - sj
-            if abs(gap) <= 1e-7 * sigma[e, 0]:
+            if abs(gap) <= tie * sigma[e, 0]:
                 lam[k + 1] = 0.5 * (hess[e, i, i] + hess[e, j, j]) - hess[e, i, j]
             else:
                 lam[k + 1] = (gi - gj) / gap
@@ -126,28 +127,28 @@ def element_blocks(sigma, u, v, grad, hess, coef, grads, block, n_blocks, inv_s2
                             out[bba, ll, i] += acc
 
 
-def blocks_of_groups(parts, groups, n_blocks: int, scale: float) -> np.ndarray:
+def blocks_of_groups(parts, groups, n_blocks: int, scale: float, tie: float) -> np.ndarray:
     """The (n_blocks, 3, 3) blocks of every group: ``parts`` = (σ, U, V, ∇g, ∇²g, coef) over the groups'
     elements concatenated (coef already 0 where det ≤ 0), ``groups`` the system's :class:`ElementGroup` s.
     Each group's elements are split into :data:`THREADS` ranges, summed in parallel into separate blocks."""
     sigma, u, v, grad, hess, coef = (np.ascontiguousarray(np.asarray(x, np.float64)) for x in parts)
     outs = np.zeros((THREADS, n_blocks, 3, 3))
     inv_s2 = 1.0 / float(scale) ** 2
-    jobs, start = [], 0
+    jobs: list[list] = [[] for _ in range(THREADS)]  # per thread: its range of every group
+    start = 0
     for g in groups:
         e = g.verts.shape[0]
         grads, block = np.asarray(g.grads, np.float64), np.asarray(g.block)
         for t in range(THREADS):
-            lo, hi = start + t * e // THREADS, start + (t + 1) * e // THREADS
-            sl = slice(lo, hi)
-            jobs.append((t, (sigma[sl], u[sl], v[sl], grad[sl], hess[sl], coef[sl], grads[lo - start : hi - start],
-                             block[lo - start : hi - start], n_blocks, inv_s2, 0, hi - lo)))  # fmt: skip
+            lo, hi = t * e // THREADS, (t + 1) * e // THREADS
+            sl = slice(start + lo, start + hi)
+            jobs[t].append((sigma[sl], u[sl], v[sl], grad[sl], hess[sl], coef[sl], grads[lo:hi], block[lo:hi],
+                            n_blocks, inv_s2, 0, hi - lo))  # fmt: skip
         start += e
 
     def run(t):
-        for tt, args in jobs:
-            if tt == t:
-                element_blocks(*args, outs[t])
+        for args in jobs[t]:
+            element_blocks(*args, outs[t], tie)
 
     if THREADS == 1:
         run(0)

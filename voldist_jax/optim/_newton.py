@@ -41,6 +41,9 @@ from ..core._svd3 import _svd_parts, signed_det_3x3
 from ._linsolve import solve_spd
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
+#: σ_i and σ_j count as tied where |σ_i − σ_j| ≤ TIE · σ1: the flip mode's eigenvalue is then the limit
+#: g_ii − g_ij (here and in :mod:`._blocks`).
+TIE = 1e-7
 _TOKENS = itertools.count()
 
 
@@ -56,7 +59,7 @@ def _modes(sigma, u, v, grad, hess):
         q.append(u @ (eij - eji) @ v.T)
         lam.append((grad[i] + grad[j]) / (sigma[i] + sigma[j]))
         gap = sigma[i] - sigma[j]
-        tie = jnp.abs(gap) <= 1e-7 * sigma[0]
+        tie = jnp.abs(gap) <= TIE * sigma[0]
         ratio = (grad[i] - grad[j]) / jnp.where(tie, 1.0, gap)
         q.append(u @ (eij + eji) @ v.T)
         lam.append(jnp.where(tie, 0.5 * (hess[i, i] + hess[j, j]) - hess[i, j], ratio))
@@ -203,10 +206,10 @@ def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
     the 3×3 SVD and the energy's σ-derivatives, shared by every system with the same element count),
     then :func:`~._blocks.blocks_of_groups` (the eigensystem and the sum into the blocks, numba).
     """
-    from ._blocks import blocks_of_groups
+    from ._blocks import blocks_of_groups  # here, not at the top: importing numba's compiled loop costs ~0.5 s
 
     js, coef = group_jacobians(groups, y, scale)
-    return blocks_of_groups(element_parts(energy, js, coef, params), groups, n_blocks, float(scale))
+    return blocks_of_groups(element_parts(energy, js, coef, params), groups, n_blocks, float(scale), TIE)
 
 
 @eqx.filter_jit

@@ -183,3 +183,18 @@ def test_jit_vmap_batch_shapes():
     np.testing.assert_allclose(np.asarray(g), np.asarray([GRAD_SUM(x) for x in j[0]]), rtol=1e-13)
     _, det = jax.jit(sigma_and_det)(j)
     np.testing.assert_allclose(np.asarray(det), np.linalg.det(np.asarray(j)), rtol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_power_of_two_scaling_matches_frexp_and_ldexp(dtype):
+    """The kernel's exact scaling: the bit-pattern exponent is frexp's (normal numbers), 2^e is ldexp(1, e)."""
+    from voldist_jax.core._svd3 import _exponent, _pow2
+
+    fi = np.finfo(dtype)
+    x = np.array([0.75, 1.0, 3.0, 1e-30, 1e30, float(fi.tiny), float(fi.max) / 4, 0.1], dtype=dtype)
+    np.testing.assert_array_equal(np.asarray(_exponent(jnp.asarray(x))), np.frexp(x)[1])
+    # clipped to ±minexp, so that 2^-e is normal too: subnormals and the top two binades
+    edge = np.array([float(fi.tiny) / 8, float(fi.max)], dtype=dtype)
+    assert np.asarray(_exponent(jnp.asarray(edge))).tolist() == [fi.minexp, -fi.minexp]
+    e = np.arange(fi.minexp, -fi.minexp + 1)
+    np.testing.assert_array_equal(np.asarray(_pow2(jnp.asarray(e), dtype)), np.ldexp(np.ones(1, dtype), e))

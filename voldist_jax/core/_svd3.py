@@ -2,7 +2,7 @@
 
 Method (Golub & Van Loan, *Matrix Computations*, 4th ed., §8.5 "Jacobi methods"):
 
-0. J is scaled by a power of two (exact) so that max |J_ij| ∈ [½, 1).
+0. J is scaled by a power of two (exact, built from bit patterns) so that max |J_ij| ∈ [½, 1).
 1. A = JᵀJ is diagonalised by a fixed number of cyclic Jacobi sweeps (rotations (0,1), (0,2), (1,2),
    no branches), accumulating the rotation V. The diagonal of VᵀAV is sorted (columns of V follow,
    V stays a proper rotation).
@@ -49,6 +49,25 @@ def signed_det_3x3(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
     return jnp.sum(j[..., 0, :] * jnp.cross(j[..., 1, :], j[..., 2, :]), axis=-1)
 
 
+def _exponent(x: Float[Array, ...]) -> Array:
+    """e with x = m·2^e, m ∈ [½, 1) (``frexp``'s exponent) for normal x > 0, clipped to ±(the normal range).
+
+    Read off the bit pattern: XLA's ``frexp``/``ldexp`` go through ``pow`` and cost more than the whole
+    scaling needs (0.12 against 0.03 s of the kernel for 490k matrices here).
+    """
+    fi = jnp.finfo(x.dtype)
+    bits = jax.lax.bitcast_convert_type(x, jnp.int64 if fi.bits == 64 else jnp.int32)
+    biased = (bits >> fi.nmant) & (2 * fi.maxexp - 1)
+    return jnp.clip(biased - (fi.maxexp - 2), fi.minexp, -fi.minexp)
+
+
+def _pow2(e: Array, dtype) -> Array:
+    """2^e exactly, for integer e in the normal range (|e| ≤ −minexp; built from its bit pattern)."""
+    fi = jnp.finfo(dtype)
+    it = jnp.int64 if fi.bits == 64 else jnp.int32
+    return jax.lax.bitcast_convert_type((e.astype(it) + (fi.maxexp - 1)) << fi.nmant, dtype)
+
+
 def _rotate(a, v, p, q):
     """One Jacobi rotation zeroing a[p][q] of the symmetric a (nested lists), updating the columns of v."""
     r = 3 - p - q
@@ -84,8 +103,8 @@ def _sort_pair(lam, v, p, q):
 def _svd_parts(j, sweeps=None):
     """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation)."""
     big = jnp.max(jnp.abs(j), axis=(-2, -1))
-    ex = jnp.frexp(jnp.where(big > 0, big, 1.0))[1]  # scale by 2^-ex (exact): no over/underflow in JᵀJ
-    j = jnp.ldexp(j, -ex[..., None, None])
+    ex = _exponent(jnp.where(big > 0, big, 1.0))  # scale by 2^-ex (exact): no over/underflow in JᵀJ
+    j = j * _pow2(-ex, j.dtype)[..., None, None]
     e = [[j[..., a, b] for b in range(3)] for a in range(3)]
     a = [[sum(e[k][p] * e[k][q] for k in range(3)) for q in range(3)] for p in range(3)]
     one, zero = jnp.ones_like(e[0][0]), jnp.zeros_like(e[0][0])
@@ -116,7 +135,7 @@ def _svd_parts(j, sweeps=None):
     u3 = jnp.cross(jnp.stack(u[0], -1), jnp.stack(u[1], -1)) * jnp.where(det < 0, -1.0, 1.0)[..., None]
     uu = jnp.stack([jnp.stack(u[0], -1), jnp.stack(u[1], -1), u3], -1)
     vv = jnp.stack([jnp.stack(v[c], -1) for c in range(3)], -1)
-    return jnp.ldexp(jnp.stack([s1, s2, s3], -1), ex[..., None]), uu, vv
+    return jnp.stack([s1, s2, s3], -1) * _pow2(ex, j.dtype)[..., None], uu, vv
 
 
 def _gap_weights(sigma):

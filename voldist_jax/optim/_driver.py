@@ -111,7 +111,7 @@ def optimize_map(
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
     n_inv_start = _n_inverted(rest, y0)
-    n_inv_now = _n_inverted(rest, param(x))
+    n_inv_now = _n_inverted(rest, image_points(param, x))
     untangled, it_unt = True, 0
     if n_inv_now > 0:
         log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
@@ -177,7 +177,7 @@ def optimize_map(
             x, steps, accepted, converged = run_optimistix(
                 opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
             )
-    y = np.array(param(x), dtype=np.float64)
+    y = np.array(image_points(param, x), dtype=np.float64)
     if opt.boundary != "sphere":
         y[held] = y0[held]  # already equal bitwise; this makes it explicit
     e_after = float(value(x))
@@ -232,7 +232,7 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
         return value_and_grad_x(fn, xx, args, pargs)
 
     def hess(xx):
-        y = param(xx)
+        y = image_points(param, xx)
         h = np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
         return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
 

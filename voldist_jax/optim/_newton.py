@@ -47,6 +47,12 @@ TIE = 1e-7
 _TOKENS = itertools.count()
 
 
+@jax.jit
+def _along(x, dx, t):
+    """x + t·dx over the variables' dict (one compiled program, not one eager op per entry)."""
+    return {k: x[k] + t * dx[k] for k in x}
+
+
 def _modes(sigma, u, v, grad, hess):
     """The 9 eigenpairs (λ (9,), Q (9, 3, 3)) of ∂²f/∂J² at J = U diag(σ) Vᵀ (module docstring)."""
     lam_s, p = jnp.linalg.eigh(hess)
@@ -271,7 +277,7 @@ def run_newton(
         t = min(1.0, 0.8 * float(search_max(x, dx)))
         ok = False
         while t > 1e-12:
-            xn = {k: x[k] + t * dx[k] for k in x}
+            xn = _along(x, dx, t)
             en, gn = value_and_grad(xn)
             en = float(en)
             if np.isfinite(en) and en <= e + 1e-4 * t * slope:

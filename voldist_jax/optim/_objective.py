@@ -41,6 +41,7 @@ class MapParam(eqx.Module):
             y = y.at[self.bnd].set(self.centre + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
         return y
 
+    @eqx.filter_jit  # one program (not a handful of eager ops, each compiled on its own per process)
     def variables(self):
         x = {"movable": self.y0[self.free]}
         if self.slide:
@@ -52,6 +53,7 @@ class MapParam(eqx.Module):
         return MapParam(self(x), self.free, self.bnd, self.centre, self.radius, False)
 
 
+@jax.jit
 def mean_scale(rest: RestGeometry, y) -> jax.Array:
     """(total image volume / total rest volume)^(1/3), the map's mean linear scale."""
     yt = y[rest.tets]

@@ -251,6 +251,27 @@ def test_bounding_sphere_exact_and_k():
     assert r.summary["k"] == pytest.approx(3.0) and r.summary["Cb_mean"] == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize("case", ["sphere_and_inside", "cap", "cap_and_opposite_point"])
+def test_bounding_sphere_of_cospherical_points_matches_miniball(case):
+    """The co-spherical shortcut (centre inside the hull) against miniball itself; off the shortcut (a
+    cap: the centre is outside the hull) miniball answers, and so does the one point that puts it back."""
+    import miniball
+
+    rng = np.random.default_rng(7)
+    d = rng.normal(size=(800, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c0 = np.array([0.3, -1.0, 2.0])
+    pts = {
+        "sphere_and_inside": np.vstack([1.5 * d + c0, c0 + 0.5 * d[:200] * rng.uniform(0, 1, (200, 1))]),
+        "cap": 1.5 * d[d[:, 2] > 0.5] + c0,
+        "cap_and_opposite_point": np.vstack([1.5 * d[d[:, 2] > 0.5] + c0, c0 - [0.0, 0.0, 1.5]]),
+    }[case]
+    c, r = vj.smallest_enclosing_sphere(pts)
+    cm, r2 = miniball.get_bounding_ball(pts, rng=np.random.default_rng(0))
+    assert r == pytest.approx(float(np.sqrt(r2)), rel=1e-12) and np.allclose(c, cm, atol=1e-12)
+    assert np.max(np.linalg.norm(pts - c, axis=1)) <= r * (1 + 1e-15)
+
+
 def test_measure_under_jit_and_grad():
     m = cube6(2)
     rest = vj.rest_geometry(m)

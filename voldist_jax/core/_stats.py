@@ -202,15 +202,26 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
 
 
 def smallest_enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Exact smallest enclosing sphere (center, radius) of a point set (miniball, on hull vertices)."""
+    """Exact smallest enclosing sphere (center, radius) of a point set (miniball, on hull vertices).
+
+    Points that all lie on one sphere with its centre inside their hull (a ball map's image) are answered
+    without miniball, whose recursion is slow on co-spherical points (0.26 s against 0.01 s for 3,000):
+    for c in the hull, c = Σ w_i p_i, any centre c' has max_i |p_i − c'|² ≥ Σ w_i |p_i − c'|² ≥ min_i
+    |p_i − c|², so that sphere is the smallest to within its spread (≤ 1e-12 relative).
+    """
     import miniball
     from scipy.spatial import ConvexHull, QhullError
 
     p = np.asarray(points, dtype=np.float64)
     try:
-        p = p[ConvexHull(p).vertices]
+        hull = ConvexHull(p)
     except (QhullError, ValueError):
-        pass  # flat or tiny point sets: use them all
+        hull = None  # flat or tiny point sets: use them all
+    if hull is not None:
+        p = p[hull.vertices]
+        fit = _cospherical_centre(p, hull.equations)
+        if fit is not None:
+            return fit
     # miniball's Welzl recursion solves small linear systems that are singular for some orders of
     # co-spherical support points (seen on cube→ball images); it randomizes the order, so retry.
     err = None
@@ -223,6 +234,23 @@ def smallest_enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
         c = np.asarray(c)
         return c, float(np.sqrt(np.max(np.sum((p - c) ** 2, axis=1))))
     raise VoldistError(f"smallest_enclosing_sphere: miniball failed on {len(p)} hull points ({err})")
+
+
+def _cospherical_centre(p: np.ndarray, equations: np.ndarray, rtol: float = 1e-12):
+    """(centre, radius) of the least-squares sphere through ``p`` if every point is on it to ``rtol`` and
+    its centre is strictly inside the hull (facet planes ``equations``: n·x + b ≤ 0 inside); else None."""
+    if len(p) < 5:
+        return None
+    a = np.hstack([2.0 * p, np.ones((len(p), 1))])
+    sol = np.linalg.lstsq(a, np.sum(p * p, axis=1), rcond=None)[0]
+    c = sol[:3]
+    d = np.sqrt(np.sum((p - c) ** 2, axis=1))
+    r = float(d.max())
+    if not (r > 0 and r - float(d.min()) <= rtol * r):
+        return None
+    if not np.all(equations[:, :3] @ c + equations[:, 3] < -rtol * r):
+        return None
+    return c, r
 
 
 @dataclasses.dataclass

@@ -162,12 +162,14 @@ def test_cli_parametrize_defaults_to_newton_held_then_sliding(tmp_path, monkeypa
 
 @pytest.mark.slow
 def test_sumner_cat_reference_comes_out_injective(data, tmp_path, monkeypatch):
-    # the conformal sphere map crowds the legs into caps of 1e-15 of their area share; relaxed and
-    # refined where the untangling stalls, it is injective (about 8 minutes on 2 cores)
+    # the conformal sphere map crowds the legs into small caps (once 1e-15 of their area share; with the
+    # Möbius normalization now 1.5e-3), the relaxation spreads them (to 0.074), and refined where the
+    # untangling stalls, the map is injective (about 3 minutes on 2 cores)
     from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
 
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     mesh, _, _ = mesh_surface_keeping_topology(data("surfaces/sumner-cat/cat-reference.obj"), 0.04, target_tets=8000)
     res = parametrize(mesh, progress=lambda s: None)
-    assert res.stages["sphere_relax"]["area_share_min"][1] > 1e3 * res.stages["sphere_relax"]["area_share_min"][0]
+    before, after = res.stages["sphere_relax"]["area_share_min"]
+    assert after > max(10.0 * before, 1e-2)
     assert res.injective and res.n_inverted_after == 0 and res.folded_boundary_after == 0

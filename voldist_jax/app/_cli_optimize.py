@@ -46,6 +46,7 @@ def _cmd_optimize(args) -> int:
     from rich.console import Console
 
     from .._errors import MeshFormatError, VoldistError
+    from ..core._jacobian import rest_geometry
     from ..core._mesh import OrientationNotice, TetMesh
     from ..core._stats import measure
     from ..geometry._io import read_pair, read_raw, read_vertex_ids, write_mesh, write_text
@@ -80,8 +81,9 @@ def _cmd_optimize(args) -> int:
         start = "start map: radial ball map (Eq. 24, a=1, centre origin, radius 1)"
         con.print(f"{start}: {rep}")
     res = optimize_map(mesh, init, opts, progress=None if args.quiet else con.print, fixed=fixed)
-    before = measure(res.mesh, res.init).summary
-    after = measure(res.mesh, res.points).summary
+    rest = rest_geometry(res.mesh)  # one rest geometry for both measures
+    before = measure(res.mesh, res.init, rest=rest).summary
+    after = measure(res.mesh, res.points, rest=rest).summary
     print_summary(before, title="before (start map)", console=con)
     print_summary(after, title="after optimization", console=con)
     con.print(

@@ -49,6 +49,11 @@ def signed_det_3x3(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
     return jnp.sum(j[..., 0, :] * jnp.cross(j[..., 1, :], j[..., 2, :]), axis=-1)
 
 
+def _same_width_int(fi: jnp.finfo):
+    """The integer type as wide as the float of ``fi`` (for its bit pattern)."""
+    return jnp.int64 if fi.bits == 64 else jnp.int32
+
+
 def _exponent(x: Float[Array, ...]) -> Array:
     """e with x = m·2^e, m ∈ [½, 1) (``frexp``'s exponent) for normal x > 0, clipped to ±(the normal range).
 
@@ -56,7 +61,7 @@ def _exponent(x: Float[Array, ...]) -> Array:
     scaling needs (0.12 against 0.03 s of the kernel for 490k matrices here).
     """
     fi = jnp.finfo(x.dtype)
-    bits = jax.lax.bitcast_convert_type(x, jnp.int64 if fi.bits == 64 else jnp.int32)
+    bits = jax.lax.bitcast_convert_type(x, _same_width_int(fi))
     biased = (bits >> fi.nmant) & (2 * fi.maxexp - 1)
     return jnp.clip(biased - (fi.maxexp - 2), fi.minexp, -fi.minexp)
 
@@ -64,8 +69,7 @@ def _exponent(x: Float[Array, ...]) -> Array:
 def _pow2(e: Array, dtype) -> Array:
     """2^e exactly, for integer e in the normal range (|e| ≤ −minexp; built from its bit pattern)."""
     fi = jnp.finfo(dtype)
-    it = jnp.int64 if fi.bits == 64 else jnp.int32
-    return jax.lax.bitcast_convert_type((e.astype(it) + (fi.maxexp - 1)) << fi.nmant, dtype)
+    return jax.lax.bitcast_convert_type((e.astype(_same_width_int(fi)) + (fi.maxexp - 1)) << fi.nmant, dtype)
 
 
 def _rotate(a, v, p, q):

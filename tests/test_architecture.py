@@ -149,3 +149,31 @@ def test_package_import_sizes_the_xla_cpu_pool():
     env["NPROC"] = "3"  # a user's own setting wins
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "None"
+
+
+def test_an_eager_parametrization_call_is_one_program():
+    """``MapParam(x)`` outside jit compiles one program (not one per eager op: 20 before), then none."""
+    from jax import monitoring
+
+    from voldist_jax.optim._objective import MapParam
+
+    compiles: list[str] = []
+    monitoring.register_event_duration_secs_listener(
+        lambda ev, d, **kw: compiles.append(ev) if ev == "/jax/core/compile/backend_compile_duration" else None
+    )
+    m = vj.cube_mesh(4)
+    y = jnp.asarray(vj.cube_ball_map(m.points))
+    bnd = np.flatnonzero(m.is_boundary_vertex)[:41]  # sizes no other test uses: nothing cached in-process
+    free = np.flatnonzero(~m.is_boundary_vertex)[:23]
+    p = MapParam(y, jnp.asarray(free), jnp.asarray(bnd), jnp.zeros(3), jnp.asarray(1.0), True)
+    x = p.variables()
+    compiles.clear()
+    y1 = p(x)
+    assert len(compiles) <= 1
+    compiles.clear()
+    y2 = p(x)
+    assert compiles == []
+    np.testing.assert_allclose(np.asarray(y1), np.asarray(y2))
+    np.testing.assert_allclose(np.asarray(y1)[free], np.asarray(y)[free])
+    r = np.linalg.norm(np.asarray(y1)[bnd], axis=1)  # the sliding rows are put on the unit sphere
+    np.testing.assert_allclose(r, 1.0, rtol=1e-12)

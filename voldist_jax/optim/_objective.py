@@ -34,6 +34,7 @@ class MapParam(eqx.Module):
     radius: jax.Array
     slide: bool = eqx.field(static=True)
 
+    @eqx.filter_jit  # one program when called outside jit (inside jit it is inlined), not one eager op per line
     def __call__(self, x):
         y = self.y0.at[self.free].set(x["movable"])
         if self.slide:
@@ -141,9 +142,8 @@ def points_value_and_grad(fn: Objective, y, pargs: ObjectiveArgs):
     return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method))(y)
 
 
-@eqx.filter_jit
 def image_points(param: MapParam, x):
-    """``param(x)``: the image points of the variables (a small compiled program)."""
+    """``param(x)``: the image points of the variables (``MapParam.__call__`` is itself one compiled program)."""
     return param(x)
 
 

@@ -67,6 +67,7 @@ class SphereRepair:
 class _UnitSphereParam(eqx.Module):
     """Variables → points: the centre (row 0), then the boundary directions normalized onto the unit sphere."""
 
+    @eqx.filter_jit  # one program when called outside jit, as MapParam
     def __call__(self, x):
         v = x["boundary"]
         return jnp.concatenate([jnp.zeros((1, 3), v.dtype), v / jnp.linalg.norm(v, axis=1, keepdims=True)])

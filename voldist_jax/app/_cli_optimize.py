@@ -46,7 +46,6 @@ def _cmd_optimize(args) -> int:
     from rich.console import Console
 
     from .._errors import MeshFormatError, VoldistError
-    from ..core._jacobian import rest_geometry
     from ..core._mesh import OrientationNotice, TetMesh
     from ..core._stats import measure
     from ..geometry._io import read_pair, read_raw, read_vertex_ids, write_mesh, write_text
@@ -81,7 +80,7 @@ def _cmd_optimize(args) -> int:
         start = "start map: radial ball map (Eq. 24, a=1, centre origin, radius 1)"
         con.print(f"{start}: {rep}")
     res = optimize_map(mesh, init, opts, progress=None if args.quiet else con.print, fixed=fixed)
-    rest = rest_geometry(res.mesh)  # one rest geometry for both measures
+    rest = res.rest  # the optimizer's rest geometry of res.mesh serves both measures
     before = measure(res.mesh, res.init, rest=rest).summary
     after = measure(res.mesh, res.points, rest=rest).summary
     print_summary(before, title="before (start map)", console=con)

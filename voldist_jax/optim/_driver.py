@@ -211,6 +211,7 @@ def optimize_map(
         K_max_pinned=k_pinned,
         history=history,
         message=msg,
+        rest=rest,
     )
 
 

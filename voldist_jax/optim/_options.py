@@ -189,6 +189,7 @@ class OptimizeResult:
     K_max_pinned: float = report()  # their largest K (a floor for max K; nan if there are none)
     history: list = report(json=False)
     message: str = report()
+    rest: Any = report(json=False)  # the RestGeometry of ``mesh`` (float64) the optimizer used: measure(..., rest=)
 
     def as_dict(self) -> dict:
         """The JSON-able fields (``sphere_repair`` as its counts), plus ``options``."""

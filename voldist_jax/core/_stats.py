@@ -29,6 +29,7 @@ from ._jacobian import (
 )
 from ._mesh import TetMesh
 from ._singular import SIGMA_METHODS, determinant, sampled_singular_values, singular_values, sphere_directions
+from ._svd3 import same_width_int
 
 Sigma = Literal["exact", "sampled"]
 DetFrom = Literal["jacobian", "volume"]
@@ -170,7 +171,7 @@ def percentiles(values: Array, valid: Array, qs) -> Array:
     >>> [float(p) for p in percentiles(jnp.array([3., 1., -2., 10.]), valid, (0, 50, 100))]
     [-2.0, 1.0, 3.0]
     """
-    itype = jnp.int64 if values.dtype == jnp.float64 else jnp.int32
+    itype = same_width_int(values.dtype)
     key = jnp.sort(jnp.where(valid, _order_key(jax.lax.bitcast_convert_type(values, itype)), jnp.iinfo(itype).max))
     k = jnp.sum(valid)
     pos = jnp.asarray(qs, values.dtype) / 100.0 * jnp.maximum(k - 1, 0).astype(values.dtype)

@@ -49,9 +49,10 @@ def signed_det_3x3(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
     return jnp.sum(j[..., 0, :] * jnp.cross(j[..., 1, :], j[..., 2, :]), axis=-1)
 
 
-def _same_width_int(fi: jnp.finfo):
-    """The integer type as wide as the float of ``fi`` (for its bit pattern)."""
-    return jnp.int64 if fi.bits == 64 else jnp.int32
+def same_width_int(dtype):
+    """The signed integer type as wide as the float ``dtype`` (for its bit pattern: here, and the
+    percentiles' integer sort in :mod:`._stats`)."""
+    return {64: jnp.int64, 32: jnp.int32, 16: jnp.int16}[jnp.finfo(dtype).bits]
 
 
 def _exponent(x: Float[Array, ...]) -> Array:
@@ -61,7 +62,7 @@ def _exponent(x: Float[Array, ...]) -> Array:
     scaling needs (0.12 against 0.03 s of the kernel for 490k matrices here).
     """
     fi = jnp.finfo(x.dtype)
-    bits = jax.lax.bitcast_convert_type(x, _same_width_int(fi))
+    bits = jax.lax.bitcast_convert_type(x, same_width_int(x.dtype))
     biased = (bits >> fi.nmant) & (2 * fi.maxexp - 1)
     return jnp.clip(biased - (fi.maxexp - 2), fi.minexp, -fi.minexp)
 
@@ -69,7 +70,7 @@ def _exponent(x: Float[Array, ...]) -> Array:
 def _pow2(e: Array, dtype) -> Array:
     """2^e exactly, for integer e in the normal range (|e| ≤ −minexp; built from its bit pattern)."""
     fi = jnp.finfo(dtype)
-    return jax.lax.bitcast_convert_type((e.astype(_same_width_int(fi)) + (fi.maxexp - 1)) << fi.nmant, dtype)
+    return jax.lax.bitcast_convert_type((e.astype(same_width_int(dtype)) + (fi.maxexp - 1)) << fi.nmant, dtype)
 
 
 def _rotate(a, v, p, q):

@@ -120,6 +120,12 @@ PARAMETRIZE_OPTIMIZE = OptimizeOptions(
 #: 6, 12 and 24 rings (66 s); splitting its edges untangled it in 1 s.
 QUICK_PATCH_RINGS = 6
 
+#: Stopping test of the held-boundary stage (relative energy decrease of a step), which only starts the
+#: sliding one. At 1e-4 spot (29,113 tets) took 20 held steps, the last 8 of them half steps that won
+#: 0.1 of 14.8; at 1e-3 it took 11, and after the 100 sliding steps the energy was 8.9049 against
+#: 8.9016 (K-bar 2.026 / 2.023). hippo: 12 against 17 held steps, energy 10.362 against 10.364.
+HELD_RTOL = 1e-3
+
 
 @dataclasses.dataclass
 class ParametrizeResult:
@@ -185,7 +191,7 @@ def shape_descriptors(summary: dict) -> dict:
 def _verdict(res, centre) -> tuple[dict, int, bool]:
     """An optimize result's measure summary, folded boundary triangles, and whether it is injective (no
     inverted tet by its own count nor by the relative rule, no folded boundary triangle)."""
-    summary = measure(res.mesh, res.points).summary
+    summary = measure(res.mesh, res.points, rest=res.rest).summary  # the optimizer's rest geometry of res.mesh
     fold = folded_boundary(res.mesh, res.points, centre)
     return summary, fold, res.n_inverted_after == 0 and summary["n_inverted"] == 0 and fold == 0
 
@@ -302,7 +308,7 @@ def parametrize(
             unt = optimize_map(mesh, y_unt, quick, progress=log)
             init = unt.init if init is None else init  # the start map on the (all-boundary split) mesh
             mesh, y_unt = unt.mesh, unt.points
-            bad = np.flatnonzero(np.asarray(measure(mesh, y_unt).fields["inverted_t"]))
+            bad = np.flatnonzero(np.asarray(measure(mesh, y_unt, rest=unt.rest).fields["inverted_t"]))
             if bad.size == 0 or full:
                 break
             if bad.size > 1000:  # too many to refine: one more try, with the global rounds
@@ -318,7 +324,7 @@ def parametrize(
         stages["untangle_held"] = {"seconds": time.perf_counter() - t_unt, "tries": tries + 1}
         # then ΣK + λC with the boundary held (a start for the sliding stage: a looser stopping test)
         held_opt = dataclasses.replace(
-            oopt, boundary="fixed", rtol=max(oopt.rtol, 1e-4), split_boundary_tets=False, untangle_steps=0
+            oopt, boundary="fixed", rtol=max(oopt.rtol, HELD_RTOL), split_boundary_tets=False, untangle_steps=0
         )
         held = optimize_map(mesh, y_unt, held_opt, progress=log)
         held = dataclasses.replace(held, init=init)

@@ -198,3 +198,19 @@ def test_power_of_two_scaling_matches_frexp_and_ldexp(dtype):
     assert np.asarray(_exponent(jnp.asarray(edge))).tolist() == [fi.minexp, -fi.minexp]
     e = np.arange(fi.minexp, -fi.minexp + 1)
     np.testing.assert_array_equal(np.asarray(_pow2(jnp.asarray(e), dtype)), np.ldexp(np.ones(1, dtype), e))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_unrolled_sweeps_match_the_loop(dtype):
+    """``unroll=True`` (the measure's straight-line sweeps) gives the looped kernel's σ and derivative."""
+    rng = np.random.default_rng(7)
+    special = [m for m in SPECIAL.values() if np.all(np.abs(m) < np.finfo(dtype).max)]  # huge_entries: f64 only
+    j = np.concatenate([rng.normal(size=(64, 3, 3)), np.stack(special)]).astype(dtype)
+    looped = np.asarray(jax.jit(_sv)(jnp.asarray(j)))
+    unrolled = np.asarray(jax.jit(lambda x: _sv(x, True))(jnp.asarray(j)))
+    rtol = 1e-13 if dtype == np.float64 else 1e-5
+    np.testing.assert_allclose(unrolled, looped, rtol=rtol, atol=rtol * np.abs(looped).max())
+    dj = rng.normal(size=j.shape).astype(dtype)
+    t_loop = jax.jvp(_sv, (jnp.asarray(j),), (jnp.asarray(dj),))[1]
+    t_unr = jax.jvp(lambda x: _sv(x, True), (jnp.asarray(j),), (jnp.asarray(dj),))[1]
+    np.testing.assert_allclose(np.asarray(t_unr), np.asarray(t_loop), rtol=rtol, atol=rtol * np.abs(looped).max())

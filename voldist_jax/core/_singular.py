@@ -30,15 +30,16 @@ def determinant(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
     return signed_det_3x3(j)
 
 
-@functools.partial(jax.jit, static_argnames=("method",))
-def singular_values(j: Float[Array, "... 3 3"], method: str = "jacobi") -> Float[Array, "... 3"]:
-    """Exact singular values σ1 ≥ σ2 ≥ σ3 (``method``: ``"jacobi"`` or ``"lapack"``).
+@functools.partial(jax.jit, static_argnames=("method", "unroll"))
+def singular_values(j: Float[Array, "... 3 3"], method: str = "jacobi", unroll: bool = False) -> Float[Array, "... 3"]:
+    """Exact singular values σ1 ≥ σ2 ≥ σ3 (``method``: ``"jacobi"`` or ``"lapack"``; ``unroll``: the
+    Jacobi sweeps as straight-line code, faster in the large measure programs, the same values).
 
     >>> singular_values(jnp.diag(jnp.array([1., 3., 2.]))).tolist()
     [3.0, 2.0, 1.0]
     """
     if method == "jacobi":
-        return singular_values_3x3(j)
+        return singular_values_3x3(j, unroll)
     if method == "lapack":
         return jnp.linalg.svd(j, compute_uv=False)
     raise VoldistError(f"sigma_method must be one of {list(SIGMA_METHODS)}, got {method!r}")

@@ -31,6 +31,8 @@ Array(6., dtype=float32)
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -105,8 +107,13 @@ def _sort_pair(lam, v, p, q):
     return lam, v
 
 
-def _svd_parts(j, sweeps=None):
-    """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation)."""
+def _svd_parts(j, sweeps=None, unroll: bool = False):
+    """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation).
+
+    ``unroll``: the sweeps as straight-line code instead of an XLA loop. The measure uses it: σ of
+    413,526 tet + 74,088 vertex Jacobians took 0.28 s against 0.31–0.33 s, and compiled as fast;
+    in the optimizer's programs (29k tets) it ran no faster and compiled up to 0.4 s longer.
+    """
     big = jnp.max(jnp.abs(j), axis=(-2, -1))
     ex = _exponent(jnp.where(big > 0, big, 1.0))  # scale by 2^-ex (exact): no over/underflow in JᵀJ
     j = j * _pow2(-ex, j.dtype)[..., None, None]
@@ -115,14 +122,14 @@ def _svd_parts(j, sweeps=None):
     one, zero = jnp.ones_like(e[0][0]), jnp.zeros_like(e[0][0])
     v = [[one if i == k else zero for i in range(3)] for k in range(3)]  # v[k] = column k
 
-    def sweep(_, state):  # one cyclic sweep; a loop (not unrolled) keeps compile time low
+    def sweep(_, state):  # one cyclic sweep
         a, v = [list(r) for r in state[0]], [list(r) for r in state[1]]
         for p, q in ((0, 1), (0, 2), (1, 2)):
             a, v = _rotate(a, v, p, q)
         return tuple(map(tuple, a)), tuple(map(tuple, v))
 
     n = _sweeps(j.dtype) if sweeps is None else sweeps
-    a_t, v_t = jax.lax.fori_loop(0, n, sweep, (tuple(map(tuple, a)), tuple(map(tuple, v))))
+    a_t, v_t = jax.lax.fori_loop(0, n, sweep, (tuple(map(tuple, a)), tuple(map(tuple, v))), unroll=unroll or None)
     a, v = [list(r) for r in a_t], [list(r) for r in v_t]
     lam = [a[0][0], a[1][1], a[2][2]]
     for p, q in ((0, 1), (1, 2), (0, 1)):
@@ -153,16 +160,17 @@ def _gap_weights(sigma):
     return off + jnp.eye(3, dtype=sigma.dtype) * (1.0 - jnp.sum(off, axis=-1))[..., None]
 
 
-@jax.custom_jvp
-def singular_values_3x3(j: Float[Array, "... 3 3"]) -> Float[Array, "... 3"]:
-    """σ1 ≥ σ2 ≥ σ3 ≥ 0 of each 3×3 matrix (see the module docstring for method and derivative)."""
-    return _svd_parts(j)[0]
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
+def singular_values_3x3(j: Float[Array, "... 3 3"], unroll: bool = False) -> Float[Array, "... 3"]:
+    """σ1 ≥ σ2 ≥ σ3 ≥ 0 of each 3×3 matrix (see the module docstring for method and derivative;
+    ``unroll``: see :func:`_svd_parts`, the same values)."""
+    return _svd_parts(j, unroll=unroll)[0]
 
 
 @singular_values_3x3.defjvp
-def _singular_values_jvp(primals, tangents):
+def _singular_values_jvp(unroll, primals, tangents):
     (j,), (dj,) = primals, tangents
-    sigma, u, v = _svd_parts(j)
+    sigma, u, v = _svd_parts(j, unroll=unroll)
     m = jnp.einsum("...ai,...ab,...bi->...i", u, dj, v)  # m_i = u_iᵀ dJ v_i
     return sigma, jnp.einsum("...ij,...j->...i", _gap_weights(sigma), m)
 

@@ -129,7 +129,7 @@ def _svd_parts(j, sweeps=None, unroll: bool = False):
         return tuple(map(tuple, a)), tuple(map(tuple, v))
 
     n = _sweeps(j.dtype) if sweeps is None else sweeps
-    a_t, v_t = jax.lax.fori_loop(0, n, sweep, (tuple(map(tuple, a)), tuple(map(tuple, v))), unroll=unroll or None)
+    a_t, v_t = jax.lax.fori_loop(0, n, sweep, (tuple(map(tuple, a)), tuple(map(tuple, v))), unroll=unroll)
     a, v = [list(r) for r in a_t], [list(r) for r in v_t]
     lam = [a[0][0], a[1][1], a[2][2]]
     for p, q in ((0, 1), (1, 2), (0, 1)):

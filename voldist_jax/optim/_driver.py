@@ -33,7 +33,6 @@ from ._newton import hessian_blocks, newton_parts, run_newton, sphere_tangent_bl
 from ._objective import (
     MapParam,
     Objective,
-    image_points,
     make_args,
     mean_scale,
     objective_value,
@@ -111,7 +110,7 @@ def optimize_map(
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
     n_inv_start = _n_inverted(rest, y0)
-    n_inv_now = _n_inverted(rest, image_points(param, x))
+    n_inv_now = _n_inverted(rest, param(x))
     untangled, it_unt = True, 0
     if n_inv_now > 0:
         log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
@@ -132,7 +131,7 @@ def optimize_map(
     converged = False
     keep_t = None
     if free.size and opt.max_steps > 0 and (not untangled or opt.level != "tet"):  # the fields decide what is left out
-        f = compiled_fields(rest, image_points(param, x))
+        f = compiled_fields(rest, param(x))
         frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
         if not untangled:
             # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
@@ -155,10 +154,10 @@ def optimize_map(
     pargs = points_args(args)
 
     def value(xx):  # the energy for the record: one program per mesh size, whatever x is (held or sliding)
-        return points_value_and_grad(fn, image_points(param, xx), pargs)[0]
+        return points_value_and_grad(fn, param(xx), pargs)[0]
 
     def monitor(xx):
-        m = _monitor(compiled_fields(rest, image_points(param, xx)), rest.cell_volumes)
+        m = _monitor(compiled_fields(rest, param(xx)), rest.cell_volumes)
         return {k: (int(v) if k == "n_inverted" else float(v)) for k, v in m.items()}
 
     record = recorder(value, monitor, opt.report_every, log, history)
@@ -177,7 +176,7 @@ def optimize_map(
             x, steps, accepted, converged = run_optimistix(
                 opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
             )
-    y = np.array(image_points(param, x), dtype=np.float64)
+    y = np.array(param(x), dtype=np.float64)
     if opt.boundary != "sphere":
         y[held] = y0[held]  # already equal bitwise; this makes it explicit
     e_after = float(value(x))
@@ -233,7 +232,7 @@ def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
         return value_and_grad_x(fn, xx, args, pargs)
 
     def hess(xx):
-        y = image_points(param, xx)
+        y = param(xx)
         h = np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
         return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
 

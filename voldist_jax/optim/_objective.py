@@ -142,11 +142,6 @@ def points_value_and_grad(fn: Objective, y, pargs: ObjectiveArgs):
     return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method))(y)
 
 
-def image_points(param: MapParam, x):
-    """``param(x)``: the image points of the variables (``MapParam.__call__`` is itself one compiled program)."""
-    return param(x)
-
-
 @eqx.filter_jit
 def pull_back(param: MapParam, x, gy):
     """∂E/∂x from ∂E/∂y by the chain rule through ``param`` (its VJP at ``x``)."""
@@ -155,7 +150,7 @@ def pull_back(param: MapParam, x, gy):
 
 def value_and_grad_x(fn: Objective, x, args: ObjectiveArgs, pargs: ObjectiveArgs | None = None):
     """(E, ∂E/∂x) of the optimization variables: :func:`points_value_and_grad` at ``param(x)``, pulled back."""
-    e, gy = points_value_and_grad(fn, image_points(args.param, x), pargs or points_args(args))
+    e, gy = points_value_and_grad(fn, args.param(x), pargs or points_args(args))
     return e, pull_back(args.param, x, gy)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from .._errors import VoldistError
 from ..core._energies import ENERGIES
+from ..core._jacobian import RestGeometry
 from ..core._mesh import TetMesh
 from ..core._singular import SIGMA_METHODS
 
@@ -189,7 +190,7 @@ class OptimizeResult:
     K_max_pinned: float = report()  # their largest K (a floor for max K; nan if there are none)
     history: list = report(json=False)
     message: str = report()
-    rest: Any = report(json=False)  # the RestGeometry of ``mesh`` (float64) the optimizer used: measure(..., rest=)
+    rest: RestGeometry | None = report(json=False)  # ``mesh``'s rest geometry (float64) the optimizer used
 
     def as_dict(self) -> dict:
         """The JSON-able fields (``sphere_repair`` as its counts), plus ``options``."""

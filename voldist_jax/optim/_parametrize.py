@@ -42,7 +42,7 @@ import numpy as np
 from .._errors import MapError
 from ..core._mesh import TetMesh
 from ..core._precision import in_float64
-from ..core._stats import measure, smallest_enclosing_sphere
+from ..core._stats import compiled_fields, measure, smallest_enclosing_sphere
 from ..geometry._harmonic import harmonic_extension
 from ..geometry._maps import ball_map, resolve_center
 from ..geometry._sphere_map import area_share, sphere_map
@@ -308,7 +308,7 @@ def parametrize(
             unt = optimize_map(mesh, y_unt, quick, progress=log)
             init = unt.init if init is None else init  # the start map on the (all-boundary split) mesh
             mesh, y_unt = unt.mesh, unt.points
-            bad = np.flatnonzero(np.asarray(measure(mesh, y_unt, rest=unt.rest).fields["inverted_t"]))
+            bad = np.flatnonzero(np.asarray(compiled_fields(unt.rest, y_unt)["inverted_t"]))  # fields only
             if bad.size == 0 or full:
                 break
             if bad.size > 1000:  # too many to refine: one more try, with the global rounds

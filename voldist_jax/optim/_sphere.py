@@ -31,7 +31,6 @@ from .._errors import MapError
 from ..core._jacobian import RestGeometry, barycentric_gradients
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._precision import in_float64
-from ._objective import image_points
 from ._untangle import untangle
 
 
@@ -230,7 +229,7 @@ def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, 
         inner_steps=inner_steps,
         log=lambda m: log("sphere " + m),
     )
-    return np.asarray(image_points(param, x)), it
+    return np.asarray(param(x)), it
 
 
 @in_float64

@@ -22,7 +22,7 @@ from ..core._mesh import TetMesh, signed_volumes
 from ..core._singular import determinant, singular_values
 from ..core._stats import is_inverted
 from ._garanzha import _chi, garanzha_density
-from ._objective import TRACES, MapParam, image_points
+from ._objective import TRACES, MapParam
 from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
 
 
@@ -243,7 +243,7 @@ def untangle_start(
 
     def repair(xx):
         """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
-        yl = np.array(image_points(param, xx))
+        yl = np.array(param(xx))
         g = np.asarray(rest.grads)
         yl, n = local_untangle(mesh, yl, movable, log=log, grads=g)
         if n and slide:
@@ -259,7 +259,7 @@ def untangle_start(
         rings = tuple(k for k in PATCH_RINGS if k <= patch_rings) or (patch_rings,)
         yp, n = patch_untangle(
             mesh,
-            np.array(image_points(param, xx)),
+            np.array(param(xx)),
             movable,
             rest.grads,
             rest.volumes,
@@ -299,8 +299,6 @@ def untangle_start(
     if n_left:
         log(f"could not untangle: {n_left} tets still inverted after {it} rounds")
     else:  # lift what the single-vertex moves left nearly flat
-        yp = polish_flat_tets(
-            mesh, np.array(image_points(param, x)), movable, rest.grads, rest.volumes, float(scale), log=log
-        )
+        yp = polish_flat_tets(mesh, np.array(param(x)), movable, rest.grads, rest.volumes, float(scale), log=log)
         x = {**x, "movable": jnp.asarray(yp[free])}
     return x, n_left == 0, it

@@ -155,12 +155,22 @@ def test_an_eager_parametrization_call_is_one_program():
     """``MapParam(x)`` outside jit compiles one program (not one per eager op: 20 before), then none."""
     from jax import monitoring
 
+    compiles: list[str] = []
+
+    def listener(ev, d, **kw):
+        if ev == "/jax/core/compile/backend_compile_duration":
+            compiles.append(ev)
+
+    monitoring.register_event_duration_secs_listener(listener)
+    try:
+        _check_one_program(compiles)
+    finally:  # the listener would outlive the test, appending for every later compile
+        monitoring.unregister_event_duration_listener(listener)
+
+
+def _check_one_program(compiles: list[str]) -> None:
     from voldist_jax.optim._objective import MapParam
 
-    compiles: list[str] = []
-    monitoring.register_event_duration_secs_listener(
-        lambda ev, d, **kw: compiles.append(ev) if ev == "/jax/core/compile/backend_compile_duration" else None
-    )
     m = vj.cube_mesh(4)
     y = jnp.asarray(vj.cube_ball_map(m.points))
     bnd = np.flatnonzero(m.is_boundary_vertex)[:41]  # sizes no other test uses: nothing cached in-process

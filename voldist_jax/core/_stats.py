@@ -124,6 +124,23 @@ def flat_tolerance(dtype) -> float:
     return float(jnp.finfo(dtype).eps) ** 0.75
 
 
+def count_true(mask: Array) -> Array:
+    """The number of True entries of ``mask`` (an integer array), summed as floats.
+
+    Exact: the partial sums are integers below 2^53 (float64) or 2^24 (float32; larger masks are
+    summed as integers). XLA's CPU backend compiles an integer or boolean reduction 5× slower than a
+    float one (0.09–0.13 s against 0.02 s each here), and :func:`summarize` has ten of them.
+
+    >>> int(count_true(jnp.array([True, False, True])))
+    2
+    """
+    ftype = jnp.result_type(float)
+    if mask.size >= 2 ** (jnp.finfo(ftype).nmant + 1):
+        return jnp.sum(mask, dtype=jnp.int64 if ftype == jnp.float64 else jnp.int32)
+    itype = jnp.int64 if ftype == jnp.float64 else jnp.int32
+    return jnp.sum(jnp.where(mask, 1.0, 0.0).astype(ftype)).astype(itype)
+
+
 def cell_average(values: Array, cell_volumes: Array, valid: Array | None = None) -> Array:
     """Eq. 26–27: Σ F(v)·vol(Cent(v)) / Σ vol(Cent(v)) over the ``valid`` vertices.
 
@@ -141,7 +158,7 @@ def _stats(prefix, fields, sfx, weight):
     # det <= 0: inverted. det > 0 but so small that K overflows (a numerically flat image):
     # counted as degenerate. Both are left out of the statistics (and counted).
     valid = ~fields[f"inverted_{sfx}"] & jnp.isfinite(fields[f"K_{sfx}"]) & jnp.isfinite(fields[f"C_{sfx}"])
-    out = {f"n_degenerate{prefix if prefix else '_vertices'}": jnp.sum(~valid & ~fields[f"inverted_{sfx}"])}
+    out = {f"n_degenerate{prefix if prefix else '_vertices'}": count_true(~valid & ~fields[f"inverted_{sfx}"])}
     for q in ("K", "C", "H"):
         v = fields[f"{q}_{sfx}"]
         out[f"{q}{prefix}_mean"] = cell_average(v, weight, valid)
@@ -173,7 +190,7 @@ def percentiles(values: Array, valid: Array, qs) -> Array:
     """
     itype = same_width_int(values.dtype)
     key = jnp.sort(jnp.where(valid, _order_key(jax.lax.bitcast_convert_type(values, itype)), jnp.iinfo(itype).max))
-    k = jnp.sum(valid)
+    k = count_true(valid)
     pos = jnp.asarray(qs, values.dtype) / 100.0 * jnp.maximum(k - 1, 0).astype(values.dtype)
     lo = jnp.floor(pos).astype(k.dtype)
     hi = jnp.minimum(lo + 1, jnp.maximum(k - 1, 0))
@@ -194,8 +211,8 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
     out = {
         "n_vertices": jnp.asarray(rest.n_vertices),
         "n_tets": jnp.asarray(rest.n_tets),
-        "n_inverted": jnp.sum(fields["inverted_t"]),
-        "n_inverted_vertices": jnp.sum(fields["inverted_v"]),
+        "n_inverted": count_true(fields["inverted_t"]),
+        "n_inverted_vertices": count_true(fields["inverted_v"]),
     }
     out.update(_stats("", fields, "v", rest.cell_volumes))
     out.update(_stats("_tet", fields, "t", rest.volumes))

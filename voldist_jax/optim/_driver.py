@@ -26,7 +26,7 @@ import numpy as np
 from ..core._jacobian import RestGeometry, rest_geometry
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._precision import in_float64
-from ..core._stats import compiled_fields
+from ..core._stats import compiled_fields, count_true
 from ._linesearch import FlipAvoidingBacktracking
 from ._linsolve import linear_solver_name
 from ._newton import hessian_blocks, newton_parts, run_newton, sphere_tangent_blocks
@@ -358,7 +358,7 @@ def _pinned_report(rest: RestGeometry, y, pinned, log) -> float:
 
 def _n_inverted(rest: RestGeometry, y) -> int:
     """Tets inverted by the measure's rule (its compiled program: no other one per mesh size)."""
-    return int(jnp.sum(compiled_fields(rest, jnp.asarray(y))["inverted_t"]))
+    return int(np.count_nonzero(np.asarray(compiled_fields(rest, jnp.asarray(y))["inverted_t"])))  # no eager program
 
 
 @jax.jit
@@ -370,5 +370,5 @@ def _monitor(f: dict, cell_volumes):
         "K_mean": jnp.sum(w * jnp.where(ok, f["K_v"], 0.0)) / jnp.sum(w),
         "K_max": jnp.max(jnp.where(ok, f["K_v"], -jnp.inf)),
         "C_mean": jnp.sum(w * jnp.where(ok, f["C_v"], 0.0)) / jnp.sum(w),
-        "n_inverted": jnp.sum(f["inverted_t"]),
+        "n_inverted": count_true(f["inverted_t"]),
     }

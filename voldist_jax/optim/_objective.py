@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from ..core._energies import EnergyParams, get_energy, lift, weighted_mean
 from ..core._jacobian import RestGeometry, mapped_jacobians, vertex_jacobians_from_points
 from ..core._singular import determinant, singular_values
-from ..core._stats import is_inverted
+from ..core._stats import count_true, is_inverted
 
 TRACES: collections.Counter = collections.Counter()  # how often each jitted piece was traced (tests)
 
@@ -92,7 +92,7 @@ def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method:
     jac = jnp.concatenate([jt, vertex_jacobians_from_points(rest, y, "volume")]) if vertex else jt
     sig, det = singular_values(jac, sigma_method), determinant(jac)
     inv = is_inverted(jax.lax.stop_gradient(sig[:nt]), det[:nt])
-    bad = jnp.any(inv if args.keep_t is None else inv & args.keep_t)
+    bad = count_true(inv if args.keep_t is None else inv & args.keep_t) > 0
     per = lift(get_energy(energy))(sig, det, args.params)
     e = jnp.zeros((), per.dtype)
     if vertex:

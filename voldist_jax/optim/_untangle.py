@@ -20,7 +20,7 @@ import optimistix as optx
 from ..core._jacobian import RestGeometry, mapped_jacobians
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._singular import determinant, singular_values
-from ..core._stats import is_inverted
+from ..core._stats import count_true, is_inverted
 from ._garanzha import _chi, garanzha_density
 from ._objective import TRACES, MapParam
 from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
@@ -53,7 +53,7 @@ _untangle_value = jax.jit(_untangle_objective)
 def _inverted(x, args: UntangleArgs):
     jt = mapped_jacobians(args.rest, args.param(x) / args.scale)
     d = determinant(jt)
-    return jnp.sum(is_inverted(singular_values(jt), d)), jnp.min(d)
+    return count_true(is_inverted(singular_values(jt), d)), jnp.min(d)
 
 
 def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None, eps0: float | None = None):

@@ -67,3 +67,25 @@ def test_percentiles_equal_numpy_nanpercentile(values, mask, dtype):
     scale = max(1.0, float(np.max(np.abs(v[m]))))
     tol = 1e-12 if dtype == np.float64 else 1e-5
     np.testing.assert_allclose(got, want, rtol=tol, atol=tol * scale)
+
+
+@pytest.mark.parametrize(
+    "mask",
+    [
+        np.zeros(0, bool),
+        np.array([True]),
+        np.array([False]),
+        np.ones(4097, bool),
+        np.random.default_rng(3).random(10_001) < 0.3,
+    ],
+    ids=["empty", "one-true", "one-false", "all-true", "random"],
+)
+def test_count_true_is_the_exact_integer_count(mask):
+    """``count_true`` (a float sum, cheaper to compile than an integer one) gives np.count_nonzero, as an integer."""
+    from voldist_jax.core._stats import count_true
+
+    got = jax.jit(count_true)(jnp.asarray(mask))
+    assert jnp.issubdtype(got.dtype, jnp.integer)
+    assert int(got) == int(np.count_nonzero(mask))
+    batched = jax.vmap(count_true)(jnp.asarray(np.stack([mask, ~mask])))
+    assert [int(b) for b in batched] == [int(np.count_nonzero(mask)), int(np.count_nonzero(~mask))]

@@ -24,6 +24,7 @@ True
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
@@ -79,9 +80,9 @@ def build_rings(
 def make_rings(verts, coef, order, dtype, index_dtype) -> VertexRings:
     """The JAX pytree of :func:`build_rings`' arrays."""
     return VertexRings(
-        tuple(jnp.asarray(v, index_dtype) for v in verts),
+        tuple(jax.device_put(np.asarray(v, np.dtype(index_dtype))) for v in verts),  # cast on the host: no program
         tuple(jnp.asarray(c, dtype) for c in coef),
-        jnp.asarray(order, index_dtype),
+        jax.device_put(np.asarray(order, np.dtype(index_dtype))),
     )
 
 

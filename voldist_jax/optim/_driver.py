@@ -132,15 +132,17 @@ def optimize_map(
     keep_t = None
     if free.size and opt.max_steps > 0 and (not untangled or opt.level != "tet"):  # the fields decide what is left out
         f = compiled_fields(rest, param(x))
-        frozen_t, frozen_v = f["inverted_t"], f["inverted_v"] | ~jnp.isfinite(f["K_v"])
+        # the masks on the host: eager jnp ops would each compile a program
+        frozen_t = np.asarray(f["inverted_t"])
+        frozen_v = np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
         if not untangled:
             # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
             log(
                 f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
                 "vertices are left out of the energy"
             )
-            keep_t = ~frozen_t
-            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, ~frozen_v)
+            keep_t = jnp.asarray(~frozen_t)
+            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, jnp.asarray(~frozen_v))
         elif bool(frozen_v.any()) and opt.level != "tet":
             # every tet is positive, but a ring average (Eq. 15) of positive Jacobians can still be
             # inverted; its vertex energy is +inf and would stop every step
@@ -148,7 +150,7 @@ def optimize_map(
                 f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
                 "is inverted: they are left out of the vertex energy"
             )
-            args = make_args(rest, param, opt.lam, opt.delta, scale, None, ~frozen_v)
+            args = make_args(rest, param, opt.lam, opt.delta, scale, None, jnp.asarray(~frozen_v))
     history: list = []
 
     pargs = points_args(args)

@@ -38,18 +38,17 @@ def face_area_normals(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
     return jnp.where(away < 0, -s, s)
 
 
+@jax.jit
 def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
     """∇λ_j = -s_j / (3 m(τ)) for each tet (the coefficients of Eq. 14).
 
-    ``m(τ)`` is the unsigned volume; Σ_j ∇λ_j = 0 and Σ_j x_j ⊗ ∇λ_j = I.
+    ``m(τ)`` is the unsigned volume; Σ_j ∇λ_j = 0 and Σ_j x_j ⊗ ∇λ_j = I. Jitted: called eagerly it is
+    one compiled program per shape, not one per op (inside jit it is inlined).
     """
     s = face_area_normals(xt)
     e = xt[:, 1:] - xt[:, :1]
     vol = jnp.abs(jnp.sum(e[:, 0] * jnp.cross(e[:, 1], e[:, 2]), axis=-1)) / 6.0
     return -s / (3.0 * vol[:, None, None])
-
-
-_barycentric_gradients_jit = jax.jit(barycentric_gradients)  # one compiled program, not op-by-op dispatch
 
 
 def tet_jacobians_from_gradients(
@@ -110,7 +109,7 @@ def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry
     """
     t = mesh.tets
     with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
-        grads = np.asarray(_barycentric_gradients_jit(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
+        grads = np.asarray(barycentric_gradients(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
     vol = mesh.volumes
     n = mesh.n_vertices
     flat = t.ravel()

@@ -81,7 +81,7 @@ def make_rings(verts, coef, order, dtype, index_dtype) -> VertexRings:
     """The JAX pytree of :func:`build_rings`' arrays."""
     return VertexRings(
         tuple(jax.device_put(np.asarray(v, np.dtype(index_dtype))) for v in verts),  # cast on the host: no program
-        tuple(jnp.asarray(c, dtype) for c in coef),
+        tuple(jax.device_put(np.asarray(c, np.dtype(dtype))) for c in coef),
         jax.device_put(np.asarray(order, np.dtype(index_dtype))),
     )
 

@@ -135,9 +135,9 @@ def count_true(mask: Array) -> Array:
     2
     """
     ftype = jnp.result_type(float)
+    itype = same_width_int(ftype)
     if mask.size >= 2 ** (jnp.finfo(ftype).nmant + 1):
-        return jnp.sum(mask, dtype=jnp.int64 if ftype == jnp.float64 else jnp.int32)
-    itype = jnp.int64 if ftype == jnp.float64 else jnp.int32
+        return jnp.sum(mask, dtype=itype)
     return jnp.sum(jnp.where(mask, 1.0, 0.0).astype(ftype)).astype(itype)
 
 

@@ -141,8 +141,8 @@ def optimize_map(
                 f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
                 "vertices are left out of the energy"
             )
-            keep_t = jnp.asarray(~frozen_t)
-            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, jnp.asarray(~frozen_v))
+            keep_t = jax.device_put(~frozen_t)
+            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, jax.device_put(~frozen_v))
         elif bool(frozen_v.any()) and opt.level != "tet":
             # every tet is positive, but a ring average (Eq. 15) of positive Jacobians can still be
             # inverted; its vertex energy is +inf and would stop every step
@@ -150,7 +150,7 @@ def optimize_map(
                 f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
                 "is inverted: they are left out of the vertex energy"
             )
-            args = make_args(rest, param, opt.lam, opt.delta, scale, None, jnp.asarray(~frozen_v))
+            args = make_args(rest, param, opt.lam, opt.delta, scale, None, jax.device_put(~frozen_v))
     history: list = []
 
     pargs = points_args(args)

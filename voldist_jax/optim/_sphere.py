@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import MapError
-from ..core._jacobian import RestGeometry, _barycentric_gradients_jit
+from ..core._jacobian import RestGeometry, barycentric_gradients
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._precision import in_float64
 from ._untangle import untangle
@@ -280,13 +280,13 @@ def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
 def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:
     """A RestGeometry of ``tets`` whose reference corners are ``xt`` (t, 4, 3) with volumes ``vol``
     (tets that share no rest mesh: cone tets); no vertex weights (the per-tet energy needs none)."""
-    # one compiled program for the gradients, transfers for the rest: called eagerly, every jnp op here was a
-    # program of its own (13 compiles, 1.3 s on a cube_mesh(6) parametrize), and jnp.asarray of a NumPy
-    # array compiles one too (a "stage" program per shape and dtype); jax.device_put compiles nothing
+    # transfers, not jnp: called eagerly, every jnp op was a program of its own (13 compiles with the
+    # gradients, 1.3 s on a cube_mesh(6) parametrize), and jnp.asarray of a NumPy array compiles one too
+    # (a "stage" program per shape and dtype); jax.device_put compiles nothing
     put = jax.device_put
     return RestGeometry(
         tets=put(tets.astype(np.int32)),
-        grads=_barycentric_gradients_jit(put(np.asarray(xt, np.float64))),
+        grads=barycentric_gradients(put(np.asarray(xt, np.float64))),
         volumes=put(np.asarray(vol, np.float64)),
         w_volume=put(np.zeros(tets.shape)),
         w_uniform=put(np.zeros(tets.shape)),

@@ -205,3 +205,74 @@ def test_patch_untangle_restarts_small_patches_at_a_large_eps_where_the_rule_sta
     assert n == 0 and not _patch.bad_tets(y2, m.tets, g).any()
     assert any("ε restarted at 1" in s for s in lines)
     np.testing.assert_array_equal(y2[~movable], y[~movable])
+
+
+#: cube_mesh(1) (6 tets, all around vertex 0) under a map found by a search (SLSQP, minimizing vertex 0's
+#: det(J_v)/σ1³ with every tet kept positive): each tet is positive (det 0.03 to 1.15), but vertex 0's
+#: Eq. 15 ring average has det −0.38 (a second vertex's is inverted too). The average of positive Jacobians
+#: need not be positive.
+TWISTED_CORNER = np.array(
+    [
+        [-1.8704, -0.8874, 0.8529],
+        [-0.6363, -0.3834, 0.1778],
+        [-0.8314, -0.0532, 0.1829],
+        [0.2149, 0.3232, 0.8657],
+        [-0.9739, -0.3827, 1.9757],
+        [2.0569, -1.7111, -2.6941],
+        [-0.6761, 3.0, -2.6251],
+        [1.1805, 0.8762, 1.4267],
+    ]
+)
+
+
+def test_an_inverted_ring_average_is_untangled_not_left_out():
+    m = vj.cube_mesh(1, split=6)
+    y = TWISTED_CORNER
+    start = vj.measure(m, y).summary
+    n0 = start["n_inverted_vertices"]
+    assert start["n_inverted"] == 0 and n0 >= 1  # the fixture is what it says
+    lines: list[str] = []
+    res = vj.optimize_map(m, y, boundary="free", max_steps=30, progress=lines.append)
+    after = vj.measure(res.mesh, res.points).summary
+    assert any(f"ring untangling: inverted ring averages {n0} → 0" in s for s in lines), lines
+    assert not any("left out of the vertex energy" in s for s in lines)
+    assert after["n_inverted"] == 0 and after["n_inverted_vertices"] == 0
+    assert np.isfinite(after["K_max"]) and after["K_max"] < 100  # every vertex is in the energy: K bounded
+
+
+def test_untangle_rings_keeps_the_map_when_it_cannot_help():
+    """A vertex whose ring average no movable vertex can change is not counted; nothing to do, nothing moves."""
+    from voldist_jax.optim._objective import MapParam
+    from voldist_jax.optim._ring_untangle import untangle_rings
+
+    m = vj.cube_mesh(1, split=6)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    free = np.arange(1, 8)  # vertex 0 held; the others move but vertex 0 is not counted
+    none = jnp.asarray(np.zeros(0, int))
+    param = MapParam(jnp.asarray(TWISTED_CORNER), jnp.asarray(free), none, jnp.zeros(3), jnp.asarray(1.0), False)
+    x = param.variables()
+    lines: list[str] = []
+    counted = np.zeros(8, bool)
+    x2 = untangle_rings(rest, param, x, 1.0, counted, lines.append)
+    np.testing.assert_array_equal(np.asarray(x2["movable"]), np.asarray(x["movable"]))
+    assert any("no movable vertex changes" in s for s in lines), lines
+
+
+def test_untangle_rings_keeps_the_map_if_a_tet_would_invert(monkeypatch):
+    from voldist_jax.optim import _ring_untangle
+    from voldist_jax.optim._objective import MapParam
+
+    m = vj.cube_mesh(1, split=6)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    none = jnp.asarray(np.zeros(0, int))
+    param = MapParam(jnp.asarray(TWISTED_CORNER), jnp.arange(8), none, jnp.zeros(3), jnp.asarray(1.0), False)
+    x = param.variables()
+
+    def folding(rest, param, x, scale, *a, **k):  # "untangles" the rings by mirroring the map: every tet inverts
+        return {"movable": -x["movable"]}, 0, 1
+
+    monkeypatch.setattr(_ring_untangle, "untangle", folding)
+    lines: list[str] = []
+    x2 = _ring_untangle.untangle_rings(rest, param, x, 1.0, np.ones(8, bool), lines.append)
+    np.testing.assert_array_equal(np.asarray(x2["movable"]), np.asarray(x["movable"]))
+    assert any("kept the map as it was (6 tets would invert" in s for s in lines), lines

@@ -43,6 +43,7 @@ from ._objective import (
 )
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets
+from ._ring_untangle import untangle_rings
 from ._solvers import recorder, run_jaxopt, run_optimistix
 from ._sphere import fit_boundary_sphere, report_folded_boundary, untangle_boundary_on_sphere
 from ._untangle import untangle_start
@@ -103,6 +104,8 @@ def optimize_map(
     x = param.variables()
     movable = np.zeros(mesh.n_vertices, bool)
     movable[free] = True
+    slide_only = np.zeros(mesh.n_vertices, bool)  # the sliding boundary: held while untangling
+    slide_only[bnd] = slide
     movable[bnd] |= slide
     pinned = pinned_vertices(mesh, movable)
     k_pinned = _pinned_report(rest, ybase, pinned, log) if opt.level != "tet" else float("nan")
@@ -148,9 +151,15 @@ def optimize_map(
             # inverted; its vertex energy is +inf and would stop every step
             log(
                 f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
-                "is inverted: they are left out of the vertex energy"
+                "is inverted: untangling them with the tets (Garanzha rounds)"
             )
-            args = make_args(rest, param, opt.lam, opt.delta, scale, None, jax.device_put(~frozen_v))
+            x = untangle_rings(rest, param, x, scale, ~pinned_vertices(mesh, movable & ~slide_only), log)
+            f = compiled_fields(rest, param(x))
+            frozen_v = np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
+            if bool(frozen_v.any()):
+                n_v = int(frozen_v.sum())
+                log(f"{n_v} vertices keep an inverted ring average: they are left out of the vertex energy")
+                args = make_args(rest, param, opt.lam, opt.delta, scale, None, jax.device_put(~frozen_v))
     history: list = []
 
     pargs = points_args(args)

@@ -1,6 +1,7 @@
 """Untangling: make every tet of an inverted start map positive.
 
-Two tools, used in turn by :func:`untangle_start`:
+Two tools, used in turn by :func:`untangle_start` (and, for the Eq. 15 ring averages, by
+:func:`~._ring_untangle.untangle_rings`):
 - :func:`untangle`: the regularized barrier energy of Garanzha et al. 2021 ("Foldover-free maps in
   50 lines of code") with their decreasing-ε rule, minimized by optimistix L-BFGS;
 - :func:`local_untangle`: single-vertex moves — a small LP that maximizes the smallest det of a
@@ -17,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ..core._jacobian import RestGeometry, mapped_jacobians
+from ..core._jacobian import RestGeometry, mapped_jacobians, vertex_jacobians_from_points
 from ..core._mesh import TetMesh, signed_volumes
 from ..core._singular import determinant, singular_values
 from ..core._stats import count_true, is_inverted
@@ -26,11 +27,16 @@ from ._objective import TRACES, MapParam
 from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
 
 
-def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128):
-    """Σ vol · :func:`garanzha_density` / Σ vol over the tets of the map ``y``."""
+def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128, vertex_weights=None):
+    """Σ vol · :func:`garanzha_density` / Σ vol over the tets of the map ``y``; with ``vertex_weights``
+    (n_vertices,), plus Σ w_v · density / Σ w_v over the vertices' Eq. 15 Jacobians (volume weights)."""
     f = garanzha_density(mapped_jacobians(rest, y), eps, theta)
     w = rest.volumes.astype(f.dtype)
-    return jnp.sum(w * f) / jnp.sum(w)
+    e = jnp.sum(w * f) / jnp.sum(w)
+    if vertex_weights is not None:
+        fv = garanzha_density(vertex_jacobians_from_points(rest, y), eps, theta)
+        e = e + jnp.sum(vertex_weights * fv) / jnp.sum(vertex_weights)
+    return e
 
 
 class UntangleArgs(eqx.Module):
@@ -38,12 +44,13 @@ class UntangleArgs(eqx.Module):
     param: Any  # an eqx.Module: variables → image points
     scale: jax.Array
     eps: jax.Array
+    vertex_weights: jax.Array | None = None  # the ring averages' terms (None: tets only)
 
 
 def _untangle_objective(x, args: UntangleArgs):
     """``fn(x, args)``: the Garanzha energy of the map ``args.param(x) / args.scale`` at ``args.eps``."""
     TRACES["untangle"] += 1
-    return untangle_energy(args.rest, args.param(x) / args.scale, args.eps)
+    return untangle_energy(args.rest, args.param(x) / args.scale, args.eps, vertex_weights=args.vertex_weights)
 
 
 _untangle_value = jax.jit(_untangle_objective)
@@ -51,13 +58,35 @@ _untangle_value = jax.jit(_untangle_objective)
 
 @jax.jit
 def _inverted(x, args: UntangleArgs):
-    jt = mapped_jacobians(args.rest, args.param(x) / args.scale)
+    """(inverted tets, and vertices of positive weight whose Eq. 15 Jacobian is inverted; the smallest det)."""
+    y = args.param(x) / args.scale
+    jt = mapped_jacobians(args.rest, y)
     d = determinant(jt)
-    return count_true(is_inverted(singular_values(jt), d)), jnp.min(d)
+    n, dmin = count_true(is_inverted(singular_values(jt), d)), jnp.min(d)
+    if args.vertex_weights is not None:
+        jv = vertex_jacobians_from_points(args.rest, y)
+        dv = determinant(jv)
+        counted = args.vertex_weights > 0
+        n = n + count_true(is_inverted(singular_values(jv), dv) & counted)
+        dmin = jnp.minimum(dmin, jnp.min(jnp.where(counted, dv, jnp.inf)))
+    return n, dmin
 
 
-def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300, log=None, eps0: float | None = None):
+def untangle(
+    rest,
+    param,
+    x,
+    scale,
+    max_outer: int = 40,
+    inner_steps: int = 300,
+    log=None,
+    eps0: float | None = None,
+    vertex_weights=None,
+):
     """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations).
+
+    ``vertex_weights`` (n_vertices,): also every vertex of positive weight's Eq. 15 Jacobian (its
+    density, weighted, joins the energy; its inverted ones join the count and the ε rule).
 
     ``param`` maps the variables ``x`` to image points (an ``eqx.Module``, so the compiled inner
     solve is reused across calls). The first ε is Garanzha et al.'s rule ε₀ = √(10⁻¹² + 0.04 min(det, 0)²)
@@ -65,7 +94,8 @@ def untangle(rest, param, x, scale, max_outer: int = 40, inner_steps: int = 300,
     Keep ``eps0`` well below θ: a tet collapsed to a point costs θ/ε, less than the identity's 1 for
     ε > θ, so a large ε flattens thousands of tets (a Sumner cat, ε₀ = 0.01: 462 → 9,644 inverted).
     """
-    args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64))
+    vw = None if vertex_weights is None else jax.device_put(np.asarray(vertex_weights, np.float64))
+    args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64), vw)
 
     def n_inv(x):
         n, dmin = _inverted(x, args)

@@ -12,6 +12,7 @@ from voldist_jax._errors import VoldistError
 from voldist_jax.core._energies import EnergyParams, get_energy
 from voldist_jax.optim import _linsolve as ls
 from voldist_jax.optim import _newton as nw
+from voldist_jax.optim import _sliding as sl
 from voldist_jax.optim._objective import MapParam
 
 jax.config.update("jax_enable_x64", True)
@@ -264,7 +265,8 @@ def test_sphere_tangent_blocks_are_the_gauss_newton_hessian_in_the_sliding_varia
     system = nw.NewtonSystem(mesh.n_vertices, unknowns, [nw.tet_group(rest, np.asarray(rest.volumes))])
     yx = param(x)
     blocks = np.asarray(nw.hessian_blocks("arap", system.groups, yx, 1.0, P, system.n_blocks))
-    got = system.matrix(nw.sphere_tangent_blocks(system, blocks, u0, r)).toarray()
+    framed = sl.sphere_tangent_blocks(system, blocks, u0, r)
+    got = system.matrix(framed.global_blocks(system)).toarray()
 
     # want: Jᵀ H_y J (J = dy/dx over the unknown rows) + α ûûᵀ + μα (I − ûûᵀ) on the boundary diagonal
     hy = system.matrix(blocks).toarray()
@@ -277,9 +279,42 @@ def test_sphere_tangent_blocks_are_the_gauss_newton_hessian_in_the_sliding_varia
     for k in range(bnd.size):
         i = 3 * (free.size + k)
         rad = np.outer(uh[k], uh[k])
-        want[i : i + 3, i : i + 3] += alpha * rad + nw.TANGENT_DAMPING * alpha * (np.eye(3) - rad)
+        want[i : i + 3, i : i + 3] += alpha * rad + sl.TANGENT_DAMPING * alpha * (np.eye(3) - rad)
     np.testing.assert_allclose(got, want, atol=1e-10 * np.abs(want).max())
     assert np.linalg.eigvalsh(got).min() > -1e-10 * np.abs(want).max()
+    # in the frames the radial unknowns couple to nothing: exact zeros off their diagonal
+    loc = system.matrix(framed.blocks).toarray()
+    radial = 3 * (free.size + np.arange(bnd.size)) + 2
+    off = loc[radial].copy()
+    off[np.arange(bnd.size), radial] = 0.0
+    assert not off.any()
+
+
+@pytest.mark.parametrize("backend", ["pardiso", "cholmod"])
+def test_framed_blocks_solve_the_sliding_system_with_the_radial_unknowns_left_out(backend):
+    """The frames change the basis, not the system: the solution is the global-frame solve's; PARDISO's
+    pattern leaves the radial unknowns' (zero) couplings out."""
+    if backend == "pardiso":
+        pytest.importorskip("pypardiso", reason="pypardiso (MKL PARDISO) is not installed: pip install .[pardiso]")
+    mesh, rest, y, free, groups = _stretch_problem("tet")
+    bnd = mesh.boundary_vertices
+    u0 = (y[bnd] - 0.5) * np.random.default_rng(2).uniform(0.5, 2.0, (bnd.size, 1))
+    unknowns = np.concatenate([free, bnd])
+    system = nw.NewtonSystem(mesh.n_vertices, unknowns, [nw.tet_group(rest, np.asarray(rest.volumes))])
+    blocks = np.asarray(nw.hessian_blocks("arap", system.groups, jnp.asarray(y), 1.0, P, system.n_blocks))
+    framed = sl.sphere_tangent_blocks(system, blocks, u0, 0.9)
+    h = system.matrix(framed.global_blocks(system))
+    rhs = np.random.default_rng(3).standard_normal(h.shape[0])
+    x = nw.solve_spd(system, framed, rhs, mu=0.0, backend=backend)
+    assert np.linalg.norm(h @ x - rhs) <= 1e-9 * np.linalg.norm(rhs)
+    full, reduced = system.upper(framed.blocks).tocoo(), system.upper(framed.blocks, radial=bnd.size)
+    rad = np.zeros(full.shape[0], bool)
+    rad[3 * free.size + 2 :: 3] = True
+    dropped = (rad[full.row] | rad[full.col]) & (full.row != full.col)
+    assert dropped.sum() > 0 and not full.data[dropped].any()  # only exact zeros are left out
+    assert reduced.nnz == full.nnz - dropped.sum()
+    np.testing.assert_array_equal(reduced.toarray(), full.toarray())
+    assert system.token_for(bnd.size) != system.token_for(0) == system.token
 
 
 def test_newton_slides_the_boundary_on_the_sphere_to_the_lbfgs_minimum():

@@ -29,7 +29,8 @@ from ..core._precision import in_float64
 from ..core._stats import compiled_fields, count_true
 from ._linesearch import FlipAvoidingBacktracking
 from ._linsolve import linear_solver_name
-from ._newton import hessian_blocks, newton_parts, run_newton, sphere_tangent_blocks
+from ._newton import hessian_blocks, newton_parts, run_newton
+from ._sliding import sphere_tangent_blocks
 from ._objective import (
     MapParam,
     Objective,
@@ -227,7 +228,7 @@ def optimize_map(
 
 def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
     """Projected Newton (:mod:`._newton`) on ``fn``'s energy and level; with a sliding boundary its
-    vertices are unknowns too, in the sphere's tangent directions (:func:`~._newton.sphere_tangent_blocks`)."""
+    vertices are unknowns too, in the sphere's tangent directions (:func:`~._sliding.sphere_tangent_blocks`)."""
     slide = "boundary" in x
     unknowns = np.concatenate([free, np.asarray(param.bnd)]) if slide else free
     system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)

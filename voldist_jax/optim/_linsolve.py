@@ -92,8 +92,10 @@ def linear_solver_name(choice: str = "auto") -> str:
         return "cholmod"
 
 
-def solve_spd(system, blocks: np.ndarray, rhs: np.ndarray, mu: float = 1e-10, backend: str = "auto") -> np.ndarray:
+def solve_spd(system, blocks, rhs: np.ndarray, mu: float = 1e-10, backend: str = "auto") -> np.ndarray:
     """Solve (H + μ diag(H)) x = rhs for the symmetric PSD H of ``blocks`` (more damping if a factorization fails).
+
+    ``blocks``: (n_blocks, 3, 3), or a :class:`~._sliding.FramedBlocks` (then μ scales the diagonal in its frames).
 
     ``system`` is the :class:`~._newton.NewtonSystem` the blocks belong to (not imported here: no cycle).
 
@@ -101,20 +103,26 @@ def solve_spd(system, blocks: np.ndarray, rhs: np.ndarray, mu: float = 1e-10, ba
     than CHOLMOD on a 36k-unknown 3-D Hessian here), else CHOLMOD through ``cholespy``.
     """
     backend = linear_solver_name(backend)
+    framed = hasattr(blocks, "frames")  # a _sliding.FramedBlocks: solve in its frames
+    radial = blocks.frames.shape[0] if framed else 0
+    if framed:
+        rhs, back, blocks = blocks.to_local(rhs), blocks.to_global, blocks.blocks
+    else:
+        back = np.asarray
     for _ in range(6):
         try:
             if backend == "pardiso":
-                x = _pardiso().solve(system.upper(blocks, mu), rhs, system.token)
+                x = _pardiso().solve(system.upper(blocks, mu, radial), rhs, system.token_for(radial))
             else:
                 h = system.matrix(blocks)
                 x = _cholmod(h + sp.diags(mu * h.diagonal()), rhs)
             if np.all(np.isfinite(x)):
-                return x
+                return back(x)
         except (ValueError, RuntimeError, _pardiso_error()):
             _forget_pattern()
         mu = max(100.0 * mu, 1e-8)
     diag = np.asarray(blocks)[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]].reshape(-1)
-    return rhs / np.maximum(diag, 1e-300)  # a diagonal step: still a descent direction
+    return back(rhs / np.maximum(diag, 1e-300))  # a diagonal step: still a descent direction
 
 
 def _cholmod(a, rhs: np.ndarray) -> np.ndarray:

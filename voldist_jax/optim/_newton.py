@@ -189,6 +189,7 @@ class NewtonSystem:
         self._up_indptr, self._up_indices = up.indptr, up.indices
         up_rows = np.repeat(np.arange(up.shape[0]), np.diff(up.indptr))
         self._up_diag = np.flatnonzero(up_rows == up.indices)
+        self._patterns: dict[int, tuple] = {}
 
     def _bsr(self, blocks):
         return sp.bsr_matrix((blocks, self.indices, self.indptr), shape=(3 * self.n_free,) * 2)
@@ -197,12 +198,37 @@ class NewtonSystem:
         """The (3 n_free)² CSR matrix of the (n_blocks, 3, 3) block values."""
         return self._bsr(blocks).tocsr()
 
-    def upper(self, blocks: np.ndarray, mu: float = 0.0) -> sp.csr_matrix:
-        """The upper triangle of (H + μ diag(H)) in CSR with sorted indices, its pattern fixed per system."""
-        data = np.asarray(blocks, np.float64).reshape(-1)[self._up_gather]
-        data[self._up_diag] *= 1.0 + mu
+    def upper(self, blocks: np.ndarray, mu: float = 0.0, radial: int = 0) -> sp.csr_matrix:
+        """The upper triangle of (H + μ diag(H)) in CSR with sorted indices, its pattern fixed per system.
+
+        ``radial``: the last ``radial`` unknown vertices' blocks are in local frames whose third unknown
+        couples to nothing (:class:`~._sliding.FramedBlocks`): their off-diagonal entries are left out of the pattern.
+        """
+        gather, indices, indptr, diag, _ = self._pattern(radial)
+        data = np.asarray(blocks, np.float64).reshape(-1)[gather]
+        data[diag] *= 1.0 + mu
         n = 3 * self.n_free
-        return sp.csr_matrix((data, self._up_indices, self._up_indptr), shape=(n, n))
+        return sp.csr_matrix((data, indices, indptr), shape=(n, n))
+
+    def token_for(self, radial: int = 0) -> int:
+        """The name of :meth:`upper`'s pattern with ``radial`` decoupled unknowns (for PARDISO's analysis)."""
+        return self._pattern(radial)[4]
+
+    def _pattern(self, radial: int):
+        if radial not in self._patterns:
+            n = 3 * self.n_free
+            rows = np.repeat(np.arange(n), np.diff(self._up_indptr))
+            cols = self._up_indices
+            rad = np.zeros(n, bool)
+            rad[3 * (self.n_free - radial) + 2 :: 3] = radial > 0
+            keep = ~((rad[rows] | rad[cols]) & (rows != cols))
+            indptr = np.concatenate([[0], np.cumsum(np.bincount(rows[keep], minlength=n))]).astype(
+                self._up_indptr.dtype
+            )
+            token = self.token if radial == 0 else next(_TOKENS)
+            diag = np.flatnonzero(rows[keep] == cols[keep])
+            self._patterns[radial] = (self._up_gather[keep], cols[keep], indptr, diag, token)
+        return self._patterns[radial]
 
 
 def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
@@ -296,44 +322,6 @@ def run_newton(
             break
     record(i, accepted, x, True)
     return x, i, accepted, converged
-
-
-#: Levenberg–Marquardt damping of the sliding boundary's tangent moves, relative to the mean diagonal.
-#: With the boundary sliding, a rotation of the whole map about the sphere's centre leaves the energy
-#: unchanged: the Hessian is singular along the 3 rotations, and the Newton step got a large
-#: rotation component. Taken along straight lines (interior vertices) and projected back on the
-#: sphere (boundary ones), that component is no rigid motion: the flip-free bound cut every step to
-#: 0.4-0.8% of it (spot, 9,253 tets, 40 sliding steps: energy 15.22 -> 13.47, K-bar 4.51). Damped
-#: by 1e-2: full steps, energy 10.02, K-bar 2.58 (1e-3: 11.15; 1e-1: 10.46).
-TANGENT_DAMPING = 1e-2
-
-
-def sphere_tangent_blocks(
-    system: NewtonSystem, blocks: np.ndarray, u: np.ndarray, radius: float, damping: float = TANGENT_DAMPING
-) -> np.ndarray:
-    """The Hessian blocks in the sliding variables: a boundary vertex is y = c + r u/|u| (``MapParam``), so
-    with P = dy/du = (r/|u|)(I − ûûᵀ) the blocks become Pᵀ H P (the Gauss–Newton part; the sphere's
-    curvature term is left out). The boundary unknowns are the system's last ``len(u)``; each gets α ûûᵀ
-    on its diagonal block (α: the mean diagonal), so the radial direction, along which the energy does
-    not change, is not singular, and the step stays tangent (∇_u E ⟂ û); and
-    ``damping`` · α (I − ûûᵀ), which bounds the step along the rotations of the whole map."""
-    u = np.asarray(u, np.float64)
-    nb = u.shape[0]
-    norm = np.linalg.norm(u, axis=1)
-    uh = u / norm[:, None]
-    p = np.broadcast_to(np.eye(3), (system.n_free, 3, 3)).copy()
-    p[system.n_free - nb :] = (radius / norm)[:, None, None] * (np.eye(3) - uh[:, :, None] * uh[:, None, :])
-    out = np.array(blocks, np.float64)
-    r, c = system.block_rows, system.block_cols
-    sel = np.flatnonzero((r >= system.n_free - nb) | (c >= system.n_free - nb))  # P = I elsewhere
-    out[sel] = np.swapaxes(p[r[sel]], 1, 2) @ out[sel] @ p[c[sel]]
-    diag = out[system.diag_blocks]
-    alpha = float(np.mean(np.abs(diag[:, [0, 1, 2], [0, 1, 2]]))) or 1.0
-    ids = system.diag_blocks[system.block_rows[system.diag_blocks] >= system.n_free - nb]
-    rows = system.block_rows[ids] - (system.n_free - nb)
-    radial = uh[rows, :, None] * uh[rows, None, :]
-    out[ids] += alpha * radial + damping * alpha * (np.eye(3) - radial)
-    return out
 
 
 def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray, hessian: str = "full"):

@@ -313,11 +313,12 @@ def relax_surface_on_sphere(
     of the boundary triangles had under 10⁻⁹ of their share of the sphere's area after cMCF), and no
     interior then fits under them. This minimizes ``energy`` (default symmetric Dirichlet, which grows
     like 1/area as a triangle shrinks) over the cone tets of :func:`cone_rest_geometry` by projected
-    Newton, the vertices sliding on the unit sphere (:func:`~._newton.sphere_tangent_blocks`) with a
+    Newton, the vertices sliding on the unit sphere (:func:`~._sliding.sphere_tangent_blocks`) with a
     flip-free line search on the cone tets, so no triangle folds. Returns (u, Newton steps).
     """
     from ..core._energies import EnergyParams
-    from ._newton import NewtonSystem, hessian_blocks, run_newton, sphere_tangent_blocks, tet_group
+    from ._newton import NewtonSystem, hessian_blocks, run_newton, tet_group
+    from ._sliding import sphere_tangent_blocks
 
     log = log or (lambda s: None)
     f = np.asarray(faces, np.int64)

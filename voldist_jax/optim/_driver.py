@@ -30,7 +30,6 @@ from ..core._stats import compiled_fields, count_true
 from ._linesearch import FlipAvoidingBacktracking
 from ._linsolve import linear_solver_name
 from ._newton import hessian_blocks, newton_parts, run_newton
-from ._sliding import sphere_tangent_blocks
 from ._objective import (
     MapParam,
     Objective,
@@ -45,6 +44,7 @@ from ._objective import (
 from ._options import OptimizeOptions, OptimizeResult
 from ._refine import pinned_vertices, refine_all_boundary_tets
 from ._ring_untangle import untangle_rings
+from ._sliding import sphere_tangent_blocks
 from ._solvers import recorder, run_jaxopt, run_optimistix
 from ._sphere import fit_boundary_sphere, report_folded_boundary, untangle_boundary_on_sphere
 from ._untangle import untangle_start

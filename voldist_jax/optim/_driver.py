@@ -105,8 +105,7 @@ def optimize_map(
     x = param.variables()
     movable = np.zeros(mesh.n_vertices, bool)
     movable[free] = True
-    slide_only = np.zeros(mesh.n_vertices, bool)  # the sliding boundary: held while untangling
-    slide_only[bnd] = slide
+    held_bnd_movable = movable.copy()  # the sliding boundary is held while untangling
     movable[bnd] |= slide
     pinned = pinned_vertices(mesh, movable)
     k_pinned = _pinned_report(rest, ybase, pinned, log) if opt.level != "tet" else float("nan")
@@ -154,7 +153,7 @@ def optimize_map(
                 f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
                 "is inverted: untangling them with the tets (Garanzha rounds)"
             )
-            x = untangle_rings(rest, param, x, scale, ~pinned_vertices(mesh, movable & ~slide_only), log)
+            x = untangle_rings(rest, param, x, scale, ~pinned_vertices(mesh, held_bnd_movable), log)
             f = compiled_fields(rest, param(x))
             frozen_v = np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
             if bool(frozen_v.any()):

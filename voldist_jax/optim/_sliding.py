@@ -39,15 +39,17 @@ class FramedBlocks(NamedTuple):
     frames: np.ndarray
 
     def to_local(self, v: np.ndarray) -> np.ndarray:
-        out = np.array(v, np.float64).reshape(-1, 3)
-        nb = self.frames.shape[0]
-        out[out.shape[0] - nb :] = np.einsum("kab,ka->kb", self.frames, out[out.shape[0] - nb :])
-        return out.reshape(-1)
+        """Rᵀ v for the framed vertices' 3-vectors of the flat ``v``."""
+        return self._turn(v, "kab,ka->kb")
 
     def to_global(self, v: np.ndarray) -> np.ndarray:
+        """R v for the framed vertices' 3-vectors of the flat ``v``."""
+        return self._turn(v, "kab,kb->ka")
+
+    def _turn(self, v: np.ndarray, spec: str) -> np.ndarray:
         out = np.array(v, np.float64).reshape(-1, 3)
-        nb = self.frames.shape[0]
-        out[out.shape[0] - nb :] = np.einsum("kab,kb->ka", self.frames, out[out.shape[0] - nb :])
+        k = out.shape[0] - self.frames.shape[0]
+        out[k:] = np.einsum(spec, self.frames, out[k:])
         return out.reshape(-1)
 
     def global_blocks(self, system: NewtonSystem) -> np.ndarray:

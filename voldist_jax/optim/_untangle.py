@@ -58,18 +58,20 @@ _untangle_value = jax.jit(_untangle_objective)
 
 @jax.jit
 def _inverted(x, args: UntangleArgs):
-    """(inverted tets, and vertices of positive weight whose Eq. 15 Jacobian is inverted; the smallest det)."""
+    """(n, smallest det, n over the tets, smallest tet det): n counts the inverted tets and the vertices of
+    positive weight whose Eq. 15 Jacobian is inverted, the smallest det is over both."""
     y = args.param(x) / args.scale
     jt = mapped_jacobians(args.rest, y)
     d = determinant(jt)
-    n, dmin = count_true(is_inverted(singular_values(jt), d)), jnp.min(d)
+    n_t, dmin_t = count_true(is_inverted(singular_values(jt), d)), jnp.min(d)
+    n, dmin = n_t, dmin_t
     if args.vertex_weights is not None:
         jv = vertex_jacobians_from_points(args.rest, y)
         dv = determinant(jv)
         counted = args.vertex_weights > 0
         n = n + count_true(is_inverted(singular_values(jv), dv) & counted)
         dmin = jnp.minimum(dmin, jnp.min(jnp.where(counted, dv, jnp.inf)))
-    return n, dmin
+    return n, dmin, n_t, dmin_t
 
 
 def untangle(
@@ -98,7 +100,7 @@ def untangle(
     args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64), vw)
 
     def n_inv(x):
-        n, dmin = _inverted(x, args)
+        n, dmin, _, _ = _inverted(x, args)
         return int(n), float(dmin)
 
     solver: Any = optx.LBFGS(rtol=1e-8, atol=1e-10)

@@ -137,7 +137,7 @@ def optimize_map(
         f = compiled_fields(rest, param(x))
         # the masks on the host: eager jnp ops would each compile a program
         frozen_t = np.asarray(f["inverted_t"])
-        frozen_v = np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
+        frozen_v = _frozen_vertices(f)
         if not untangled:
             # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
             log(
@@ -154,8 +154,7 @@ def optimize_map(
                 "is inverted: untangling them with the tets (Garanzha rounds)"
             )
             x = untangle_rings(rest, param, x, scale, ~pinned_vertices(mesh, held_bnd_movable), log)
-            f = compiled_fields(rest, param(x))
-            frozen_v = np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
+            frozen_v = _frozen_vertices(compiled_fields(rest, param(x)))
             if bool(frozen_v.any()):
                 n_v = int(frozen_v.sum())
                 log(f"{n_v} vertices keep an inverted ring average: they are left out of the vertex energy")
@@ -365,6 +364,11 @@ def _pinned_report(rest: RestGeometry, y, pinned, log) -> float:
         "(split_boundary_tets gives them interior neighbours)"
     )
     return kp
+
+
+def _frozen_vertices(f: dict) -> np.ndarray:
+    """Vertices whose Eq. 15 Jacobian is inverted or whose K overflows (their vertex energy is +inf), on the host."""
+    return np.asarray(f["inverted_v"]) | ~np.isfinite(np.asarray(f["K_v"]))
 
 
 def _n_inverted(rest: RestGeometry, y) -> int:

@@ -7,22 +7,36 @@ ordering and symbolic factorization for as long as the sparsity pattern stays th
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
 import glob
 import os
 import sys
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from .._errors import VoldistError
 
+REFINE_TOL = 1e-8  # relative residual a single-precision factorization's refined solution must reach
+REFINE_STEPS = 3
+
 
 class _Pardiso:
     """MKL PARDISO (through ``pypardiso``) for SPD matrices of one sparsity pattern: the ordering and
-    symbolic factorization (phase 11) once, then numeric factorization and solve (phase 23) per matrix."""
+    symbolic factorization (phase 11) once, then numeric factorization and solve per matrix.
 
-    def __init__(self):
+    ``single``: factor in single precision (MKL's ``iparm[27] = 1``) and refine the solution in double
+    precision (x += A⁻¹(b − A x) with the float64 matrix) until ‖b − A x‖ ≤ ``REFINE_TOL`` ‖b‖, at most
+    ``REFINE_STEPS`` times; if it fails there, or the factorization fails, the double-precision
+    factorization solves. On spot's sliding Newton system (18,918 unknowns, 4.26 M nonzeros in the
+    factor) the single factorization took 60–74 ms against 105–119 ms, and one refinement step reached
+    a relative residual of 10⁻⁸–10⁻¹⁰.
+    """
+
+    def __init__(self, single: bool = True):
         # reproducible factorizations: MKL_CBWR is set on the package's import (voldist_jax/__init__.py)
         if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches sys.prefix recursively (0.5 s)
             found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
@@ -30,26 +44,97 @@ class _Pardiso:
                 os.environ["PYPARDISO_MKL_RT"] = found[0]
         import pypardiso
 
-        self.ps = pypardiso.PyPardisoSolver(mtype=2)
-        self.pattern: tuple | None = None
         self.error = pypardiso.pardiso_wrapper.PyPardisoError
+        self.single = single
+        self.handles: dict[bool, Any] = {}
+        self.patterns: dict[bool, tuple | None] = {False: None, True: None}
+        self._handle(single)  # finding MKL now: a missing library is an ImportError/OSError here
 
-    def solve(self, up: sp.csr_matrix, rhs: np.ndarray, pattern: int) -> np.ndarray:
-        """Solve with the upper triangle ``up``; ``pattern`` names its sparsity pattern (a system's token)."""
-        ps = self.ps
-        ps._check_A(up)
-        b = ps._check_b(up, rhs)
+    def _handle(self, single: bool):
+        if single not in self.handles:
+            import pypardiso
+
+            ps = pypardiso.PyPardisoSolver(mtype=2)
+            if single:
+                # pypardiso leaves iparm at 0, where MKL ignores every entry; fill MKL's defaults first
+                init = ps.libmkl.pardisoinit
+                init.restype = None
+                init(
+                    ctypes.c_void_p(ps.pt.ctypes.data),
+                    ctypes.byref(ctypes.c_int32(2)),
+                    ctypes.c_void_p(ps.iparm.ctypes.data),
+                )
+                ps.iparm[27] = 1  # single precision: a, b and x are float32
+            self.handles[single] = ps
+        return self.handles[single]
+
+    def forget(self) -> None:
+        """Release every factorization (phase -1): the next matrix is analysed afresh."""
+        for single, ps in self.handles.items():
+            if self.patterns[single] is not None:
+                ps.free_memory(everything=True)
+                self.patterns[single] = None
+
+    def _factor_solve(self, single: bool, up: sp.csr_matrix, b: np.ndarray, pattern: int) -> np.ndarray:
+        ps = self._handle(single)
         key = (pattern, up.shape[0], up.nnz)
-        if key != self.pattern:
-            if self.pattern is not None:
+        if key != self.patterns[single]:
+            if self.patterns[single] is not None:
                 # MKL: a new structure needs phase -1 (release everything) before its phase 11; analysing a
                 # matrix of another size on a handle that still holds the old factorization corrupts memory
                 ps.free_memory(everything=True)
+            self.patterns[single] = None
             ps.set_phase(11)
             ps._call_pardiso(up, b)
-            self.pattern = key
+            self.patterns[single] = key
         ps.set_phase(23)
         return ps._call_pardiso(up, b)
+
+    def solve(self, up: sp.csr_matrix, rhs: np.ndarray, pattern: int) -> np.ndarray:
+        """Solve with the upper triangle ``up``; ``pattern`` names its sparsity pattern (a system's token)."""
+        ps = self._handle(False) if not self.single else self.handles[True]
+        ps._check_A(up)
+        b = ps._check_b(up, rhs)
+        if self.single:
+            x = self._solve_refined(up, b, pattern)
+            if x is not None:
+                return x
+        return self._factor_solve(False, up, b, pattern)
+
+    def _solve_refined(self, up: sp.csr_matrix, b: np.ndarray, pattern: int) -> np.ndarray | None:
+        """The single-precision factorization's solution refined in double precision, or None."""
+        up32 = sp.csr_matrix((up.data.astype(np.float32), up.indices, up.indptr), shape=up.shape)
+        try:
+            x = self._factor_solve(True, up32, b.astype(np.float32), pattern).astype(np.float64)
+        except self.error:
+            return None
+        d = up.diagonal()
+        norm_b = float(np.linalg.norm(b))
+        ps = self.handles[True]
+        for _ in range(REFINE_STEPS):
+            r = b - (up @ x + up.T @ x - d * x)
+            if not np.all(np.isfinite(r)):
+                return None
+            if float(np.linalg.norm(r)) <= REFINE_TOL * norm_b:
+                return x
+            ps.set_phase(33)
+            x = x + ps._call_pardiso(up32, r.astype(np.float32)).astype(np.float64)
+        r = b - (up @ x + up.T @ x - d * x)
+        return x if float(np.linalg.norm(r)) <= REFINE_TOL * norm_b else None
+
+
+@contextlib.contextmanager
+def openblas_one_thread():
+    """numpy's and scipy's OpenBLAS on one thread inside the block (``threadpoolctl``; MKL keeps its threads).
+
+    After each call OpenBLAS's idle threads spin for a while, and on 2 cores they took the cores from
+    the PARDISO factorization that follows (and from XLA's programs): a factorization and refined solve
+    of spot's sliding system took a median 116–157 ms with them and 72–88 ms without.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    with ThreadpoolController().select(internal_api="openblas").limit(limits=1):
+        yield
 
 
 @functools.cache
@@ -70,9 +155,7 @@ def _forget_pattern() -> None:
         p = _pardiso()
     except (ImportError, OSError):
         return
-    if p.pattern is not None:
-        p.ps.free_memory(everything=True)
-        p.pattern = None
+    p.forget()
 
 
 def linear_solver_name(choice: str = "auto") -> str:

@@ -38,7 +38,7 @@ import scipy.sparse as sp
 from ..core._energies import get_energy
 from ..core._jacobian import RestGeometry
 from ..core._svd3 import _svd_parts, signed_det_3x3
-from ._linsolve import solve_spd
+from ._linsolve import openblas_one_thread, solve_spd
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
 #: σ_i and σ_j count as tied where |σ_i − σ_j| ≤ TIE · σ1: the flip mode's eigenvalue is then the limit
@@ -285,6 +285,11 @@ def run_newton(
     ``value_and_grad(x)`` → (E, ∇E); ``search_max(x, dx)`` → the first flip along dx. Returns
     (x, steps, accepted, converged).
     """
+    with openblas_one_thread():
+        return _run_newton(system, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend)
+
+
+def _run_newton(system, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend):
     e, g = value_and_grad(x)
     e = float(e)
     i = accepted = 0

@@ -81,25 +81,22 @@ def sphere_tangent_blocks(
     Returned in each boundary vertex's frame (t1, t2, û) (:class:`FramedBlocks`): there PR has a zero
     third column, so the radial unknown couples to nothing and the solver leaves it out of the pattern.
     """
+    from ._blocks import congruence_blocks  # here: importing numba costs ~0.5 s (see _newton.hessian_blocks)
+
     u = np.asarray(u, np.float64)
     nb = u.shape[0]
     nf = system.n_free
     norm = np.linalg.norm(u, axis=1)
     uh = u / norm[:, None]
     frames = tangent_frames(uh)
-    q = np.broadcast_to(np.eye(3), (nf, 3, 3)).copy()  # P R
-    q[nf - nb :] = (radius / norm)[:, None, None] * frames * np.array([1.0, 1.0, 0.0])
+    q = np.ascontiguousarray((radius / norm)[:, None, None] * frames * np.array([1.0, 1.0, 0.0]))  # P R
     out = np.array(blocks, np.float64)
-    r, c = system.block_rows, system.block_cols
-    sel = np.flatnonzero((r >= nf - nb) | (c >= nf - nb))  # P R = I elsewhere
-    out[sel] = np.swapaxes(q[r[sel]], 1, 2) @ out[sel] @ q[c[sel]]
-    # α from the diagonal in the global frame (Pᵀ H P), as before the frames: the same damping
+    congruence_blocks(out, system.block_rows, system.block_cols, q, nf - nb)  # (P R)ᵀ B (P R); I elsewhere
+    # α: the mean diagonal entry in the global frame (Pᵀ H P), as before the frames. The diagonal blocks are
+    # PSD, so their diagonal entries are ≥ 0 and sum to the trace, which the frames' rotation keeps.
     diag = out[system.diag_blocks]
+    alpha = float(np.mean(np.abs(np.einsum("kii->k", diag)))) / 3.0 or 1.0
     on_bnd = system.block_rows[system.diag_blocks] >= nf - nb
-    rb = frames[system.block_rows[system.diag_blocks][on_bnd] - (nf - nb)]
-    glob = diag.copy()
-    glob[on_bnd] = rb @ diag[on_bnd] @ np.swapaxes(rb, 1, 2)
-    alpha = float(np.mean(np.abs(glob[:, [0, 1, 2], [0, 1, 2]]))) or 1.0
     ids = system.diag_blocks[on_bnd]
     out[ids] += np.diag([damping * alpha, damping * alpha, alpha])
     return FramedBlocks(out, frames)

@@ -40,14 +40,18 @@ def test_single_precision_factorization_is_refined_to_double_precision_accuracy(
     _pardiso_or_skip()
     up, b = _laplacian_upper(60, 1e-2)
     single, double = ls._Pardiso(single=True), ls._Pardiso(single=False)
-    for _ in range(2):  # twice: the symbolic factorization is kept for the same pattern
-        x = single.solve(up, b, 7)
-        assert np.linalg.norm(b - _full(up) @ x) <= ls.REFINE_TOL * np.linalg.norm(b)
-    assert single.handles[True].iparm[27] == 1  # MKL's single-precision switch, with its defaults filled in
-    assert single.handles[True].iparm[0] == 1
-    assert False not in single.handles  # no fallback was needed: the double-precision handle never opened
-    want = double.solve(up, b, 7)
-    assert np.linalg.norm(x - want) <= 1e-6 * np.linalg.norm(want)
+    try:
+        for scale in (1.0, 1.0, 1e-40):  # twice: the symbolic factorization is kept; 1e-40: below float32's range
+            x = single.solve(up, scale * b, 7)
+            assert np.linalg.norm(scale * b - _full(up) @ x) <= ls.REFINE_TOL * np.linalg.norm(scale * b)
+        assert single.handles[True].iparm[27] == 1  # MKL's single-precision switch, with its defaults filled in
+        assert single.handles[True].iparm[0] == 1
+        assert False not in single.handles  # no fallback was needed: the double-precision handle never opened
+        want = double.solve(up, b, 7)
+        assert np.linalg.norm(x / 1e-40 - want) <= 1e-6 * np.linalg.norm(want)
+    finally:
+        single.forget()
+        double.forget()
 
 
 def test_too_ill_conditioned_for_single_precision_falls_back_to_double():
@@ -58,6 +62,7 @@ def test_too_ill_conditioned_for_single_precision_falls_back_to_double():
     p = ls._Pardiso(single=True)
     x = p.solve(up, b, 8)
     assert p.patterns[False] is not None  # the double-precision factorization was used
+    p.forget()
     a = _full(up)
     assert np.linalg.norm(b - a @ x) <= 1e-12 * sp.linalg.norm(a) * np.linalg.norm(x)
 
@@ -76,14 +81,17 @@ def test_a_new_pattern_is_analysed_afresh_on_both_handles():
 
 def test_openblas_runs_on_one_thread_inside_newton_runs_and_is_restored():
     threadpoolctl = pytest.importorskip("threadpoolctl")
-    ctl = threadpoolctl.ThreadpoolController().select(internal_api="openblas")
-    if not ctl.lib_controllers:
+    if not threadpoolctl.ThreadpoolController().select(internal_api="openblas").lib_controllers:
         pytest.skip("no OpenBLAS loaded (numpy and scipy use another BLAS here)")
-    before = [c.num_threads for c in ctl.lib_controllers]
-    with ls.openblas_one_thread():
-        inside = threadpoolctl.ThreadpoolController().select(internal_api="openblas")
-        assert [c.num_threads for c in inside.lib_controllers] == [1] * len(before)
-        others = threadpoolctl.ThreadpoolController().select(internal_api=["mkl", "openmp"])
-        assert all(c.num_threads >= 1 for c in others.lib_controllers)  # MKL's threads are not limited
-    after = threadpoolctl.ThreadpoolController().select(internal_api="openblas")
-    assert [c.num_threads for c in after.lib_controllers] == before
+
+    def openblas_threads():
+        return [
+            c.num_threads for c in threadpoolctl.ThreadpoolController().select(internal_api="openblas").lib_controllers
+        ]
+
+    with threadpoolctl.ThreadpoolController().select(internal_api="openblas").limit(limits=2):  # even on 1 core
+        before = openblas_threads()
+        assert before == [2] * len(before)
+        with ls.openblas_one_thread():
+            assert openblas_threads() == [1] * len(before)
+        assert openblas_threads() == before

@@ -22,6 +22,7 @@ from .._errors import VoldistError
 
 REFINE_TOL = 1e-8  # relative residual a single-precision factorization's refined solution must reach
 REFINE_STEPS = 3
+_FAILED = ()  # a handle's pattern while its analysis has not succeeded
 
 
 class _Pardiso:
@@ -65,6 +66,10 @@ class _Pardiso:
                     ctypes.c_void_p(ps.iparm.ctypes.data),
                 )
                 ps.iparm[27] = 1  # single precision: a, b and x are float32
+                # no refinement inside MKL (in float32 it cannot pass float32's accuracy): _solve_refined
+                # refines in float64. With MKL's default 2 steps a factorization and refined solve of spot's
+                # systems took 91 and 134 ms, without them 71 and 109 ms.
+                ps.iparm[7] = 0
             self.handles[single] = ps
         return self.handles[single]
 
@@ -83,7 +88,7 @@ class _Pardiso:
                 # MKL: a new structure needs phase -1 (release everything) before its phase 11; analysing a
                 # matrix of another size on a handle that still holds the old factorization corrupts memory
                 ps.free_memory(everything=True)
-            self.patterns[single] = None
+            self.patterns[single] = _FAILED  # until the analysis succeeds: a failed one is released first too
             ps.set_phase(11)
             ps._call_pardiso(up, b)
             self.patterns[single] = key
@@ -102,25 +107,29 @@ class _Pardiso:
         return self._factor_solve(False, up, b, pattern)
 
     def _solve_refined(self, up: sp.csr_matrix, b: np.ndarray, pattern: int) -> np.ndarray | None:
-        """The single-precision factorization's solution refined in double precision, or None."""
+        """The single-precision factorization's solution refined in double precision, or None.
+
+        Every float32 right-hand side is scaled to unit norm (no underflow of tiny residuals)."""
+        norm_b = float(np.linalg.norm(b))
+        if b.ndim != 1 or not (0.0 < norm_b < np.inf):
+            return None
         up32 = sp.csr_matrix((up.data.astype(np.float32), up.indices, up.indptr), shape=up.shape)
+        d = up.diagonal()
+        ps = self._handle(True)
         try:
-            x = self._factor_solve(True, up32, b.astype(np.float32), pattern).astype(np.float64)
+            x = norm_b * self._factor_solve(True, up32, (b / norm_b).astype(np.float32), pattern).astype(np.float64)
+            for step in range(REFINE_STEPS + 1):
+                r = b - (up @ x + up.T @ x - d * x)
+                norm_r = float(np.linalg.norm(r))
+                if not np.isfinite(norm_r) or step == REFINE_STEPS and norm_r > REFINE_TOL * norm_b:
+                    return None
+                if norm_r <= REFINE_TOL * norm_b:
+                    return x
+                ps.set_phase(33)
+                x = x + norm_r * ps._call_pardiso(up32, (r / norm_r).astype(np.float32)).astype(np.float64)
         except self.error:
             return None
-        d = up.diagonal()
-        norm_b = float(np.linalg.norm(b))
-        ps = self.handles[True]
-        for _ in range(REFINE_STEPS):
-            r = b - (up @ x + up.T @ x - d * x)
-            if not np.all(np.isfinite(r)):
-                return None
-            if float(np.linalg.norm(r)) <= REFINE_TOL * norm_b:
-                return x
-            ps.set_phase(33)
-            x = x + ps._call_pardiso(up32, r.astype(np.float32)).astype(np.float64)
-        r = b - (up @ x + up.T @ x - d * x)
-        return x if float(np.linalg.norm(r)) <= REFINE_TOL * norm_b else None
+        return None
 
 
 @contextlib.contextmanager

@@ -140,20 +140,18 @@ def congruence_blocks(blocks, rows, cols, q, first):  # pragma: no cover
         if r < first and c < first:
             continue
         b = blocks[k]
-        for i in range(3):
-            for j in range(3):
-                if c >= first:
-                    qc = q[c - first]
+        if c >= first:  # b ← b Q_c
+            qc = q[c - first]
+            for i in range(3):
+                for j in range(3):
                     tmp[i, j] = b[i, 0] * qc[0, j] + b[i, 1] * qc[1, j] + b[i, 2] * qc[2, j]
-                else:
-                    tmp[i, j] = b[i, j]
-        for i in range(3):
-            for j in range(3):
-                if r >= first:
-                    qr = q[r - first]
-                    b[i, j] = qr[0, i] * tmp[0, j] + qr[1, i] * tmp[1, j] + qr[2, i] * tmp[2, j]
-                else:
-                    b[i, j] = tmp[i, j]
+            b[:, :] = tmp
+        if r >= first:  # b ← Q_rᵀ b
+            qr = q[r - first]
+            for i in range(3):
+                for j in range(3):
+                    tmp[i, j] = qr[0, i] * b[0, j] + qr[1, i] * b[1, j] + qr[2, i] * b[2, j]
+            b[:, :] = tmp
 
 
 def blocks_of_groups(parts, groups, n_blocks: int, scale: float, tie: float) -> np.ndarray:

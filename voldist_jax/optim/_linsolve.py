@@ -97,7 +97,7 @@ class _Pardiso:
 
     def solve(self, up: sp.csr_matrix, rhs: np.ndarray, pattern: int) -> np.ndarray:
         """Solve with the upper triangle ``up``; ``pattern`` names its sparsity pattern (a system's token)."""
-        ps = self._handle(False) if not self.single else self.handles[True]
+        ps = self._handle(self.single)
         ps._check_A(up)
         b = ps._check_b(up, rhs)
         if self.single:
@@ -121,10 +121,10 @@ class _Pardiso:
             for step in range(REFINE_STEPS + 1):
                 r = b - (up @ x + up.T @ x - d * x)
                 norm_r = float(np.linalg.norm(r))
-                if not np.isfinite(norm_r) or step == REFINE_STEPS and norm_r > REFINE_TOL * norm_b:
-                    return None
                 if norm_r <= REFINE_TOL * norm_b:
                     return x
+                if not np.isfinite(norm_r) or step == REFINE_STEPS:
+                    return None
                 ps.set_phase(33)
                 x = x + norm_r * ps._call_pardiso(up32, (r / norm_r).astype(np.float32)).astype(np.float64)
         except self.error:

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 import voldist_jax as vj
+from voldist_jax._xla_flags import FLAG, installed_jaxlib, tuned_xla_flags
 
 PKG = Path(vj.__file__).resolve().parent
-LAYERS = {"_errors": 0, "core": 1, "geometry": 2, "optim": 3, "app": 4, "experiments": 5}
+LAYERS = {"_errors": 0, "_xla_flags": 0, "core": 1, "geometry": 2, "optim": 3, "app": 4, "experiments": 5}
 
 
 def _modules():
@@ -149,6 +150,43 @@ def test_package_import_sizes_the_xla_cpu_pool():
     env["NPROC"] = "3"  # a user's own setting wins
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "None"
+
+
+@pytest.mark.parametrize(
+    "environ, jaxlib, expected",
+    [
+        ({}, "0.10.2", FLAG),
+        ({"XLA_FLAGS": "--xla_force_host_platform_device_count=4"}, "0.10.0",
+         f"--xla_force_host_platform_device_count=4 {FLAG}"),
+        ({"XLA_FLAGS": "--xla_cpu_use_fusion_emitters=true"}, "0.10.2", None),  # the user's own choice
+        ({"VOLDIST_XLA_FLAGS": "0"}, "0.10.2", None),  # switched off
+        ({"VOLDIST_XLA_FLAGS": "off", "XLA_FLAGS": "--a=1"}, "0.10.2", None),
+        ({}, "0.11.0", None),  # untested jaxlib: XLA would abort on a flag it no longer knows
+        ({}, "0.9.1", None),
+        ({}, "0.10.dev20260101", FLAG),
+        ({}, "x.y", None),
+        ({}, None, None),  # no jaxlib
+    ],
+)  # fmt: skip
+def test_tuned_xla_flags(environ, jaxlib, expected):
+    assert tuned_xla_flags(environ, jaxlib) == expected
+
+
+def test_package_import_adds_the_xla_flag_and_xla_accepts_it():
+    """On the installed jaxlib: importing the package sets the flag where it is tested, and XLA then starts
+    and runs a program (an unknown flag would abort the process)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "VOLDIST_XLA_FLAGS")}
+    code = (
+        "import os, voldist_jax, jax.numpy as jnp; x = float(jnp.ones(3).sum()); print(os.environ.get('XLA_FLAGS'), x)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    flags, total = out.stdout.split()
+    assert total == "3.0"
+    assert flags == (FLAG if tuned_xla_flags({}, installed_jaxlib()) else "None")
+    env["VOLDIST_XLA_FLAGS"] = "0"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split()[0] == "None"
 
 
 def test_an_eager_parametrization_call_is_one_program():

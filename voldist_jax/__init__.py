@@ -21,6 +21,10 @@ pool leaves threads for the chunks. It only takes effect if JAX's CPU backend ha
 It also sets ``MKL_CBWR=AUTO`` (MKL's conditional numerical reproducibility) unless set: without it
 the Newton solver's PARDISO factorizations differ run to run in the last bits, and the untangling,
 which branches on signs, then takes other paths. MKL reads it once, at its first call.
+
+On jaxlib 0.10 it adds ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAGS`` (XLA's CPU backend then
+compiles the package's programs about 35% faster, with the same speed once compiled), unless
+``XLA_FLAGS`` already sets that flag or ``VOLDIST_XLA_FLAGS=0``; see :mod:`voldist_jax._xla_flags`.
 """
 
 import os as _os
@@ -28,6 +32,12 @@ import os as _os
 if "PJRT_NPROC" not in _os.environ and "NPROC" not in _os.environ:  # a user's own setting wins
     _os.environ["PJRT_NPROC"] = str(max(8, _os.cpu_count() or 1))
 _os.environ.setdefault("MKL_CBWR", "AUTO")
+
+from ._xla_flags import installed_jaxlib as _installed_jaxlib
+from ._xla_flags import tuned_xla_flags as _tuned_xla_flags
+
+if (_flags := _tuned_xla_flags(_os.environ, _installed_jaxlib())) is not None:
+    _os.environ["XLA_FLAGS"] = _flags
 
 from ._errors import ConfigError as ConfigError
 from ._errors import MapError as MapError

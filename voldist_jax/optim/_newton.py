@@ -167,7 +167,11 @@ class NewtonSystem:
         self.diag_blocks = np.flatnonzero(self.block_rows == self.block_cols)
         self.groups = []
         for verts, grads, coef, _ in groups:
+            # elements in the order of their first unknown: the block sums of blocks_of_groups then write
+            # to nearby blocks (spot's 29,113 tets: 41 against 73 ms in one thread, in TetGen's order)
             d = dof[verts]
+            order = np.argsort(np.min(np.where(d >= 0, d, free.size), axis=1), kind="stable")
+            verts, grads, coef, d = verts[order], np.asarray(grads)[order], np.asarray(coef)[order], d[order]
             m = d.shape[1]
             r, c = np.repeat(d, m, axis=1).reshape(-1), np.tile(d, (1, m)).reshape(-1)
             ok = (r >= 0) & (c >= 0)

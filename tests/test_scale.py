@@ -30,8 +30,11 @@ SHARDED = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     jax.config.update("jax_enable_x64", True)
     import voldist_jax as vj
+    from voldist_jax.core import _svd3
+    from voldist_jax.core._jacobian import mapped_jacobians
     from voldist_jax.core._scale import shard_rest_geometry
     assert len(jax.devices()) == 4
+    _svd3.BLOCK, _svd3.BLOCKED_ABOVE = 8, 16  # the tets' σ go block by block (as on large meshes)
     m = vj.cube_mesh(3, split=5)  # 135 tets: not a multiple of 4, so the tet axis is padded
     rest = vj.rest_geometry(m, dtype=jnp.float64)
     y = jnp.asarray(vj.cube_ball_map(m.points))
@@ -43,6 +46,9 @@ SHARDED = textwrap.dedent(
     e4, g4 = vg(sharded, y)
     assert abs(float(e4 - e1)) <= 1e-12 * abs(float(e1)), (float(e1), float(e4))
     assert float(jnp.max(jnp.abs(g4 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g1))), float(jnp.max(jnp.abs(g4 - g1)))
+    sigma = jax.jit(lambda r, y: _svd3.singular_values_3x3(mapped_jacobians(r, y)))
+    assert sigma(sharded, y).sharding.spec == jax.sharding.PartitionSpec("tets"), sigma(sharded, y).sharding  # kept
+    assert "all-gather" not in sigma.lower(sharded, y).compile().as_text()
     print("ok")
     """
 )

@@ -214,3 +214,37 @@ def test_unrolled_sweeps_match_the_loop(dtype):
     t_loop = jax.jvp(_sv, (jnp.asarray(j),), (jnp.asarray(dj),))[1]
     t_unr = jax.jvp(lambda x: _sv(x, True), (jnp.asarray(j),), (jnp.asarray(dj),))[1]
     np.testing.assert_allclose(np.asarray(t_unr), np.asarray(t_loop), rtol=rtol, atol=rtol * np.abs(looped).max())
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("shape", [(37,), (5, 13)])  # 37: padded to 5 blocks of 8; (5, 13): a batch of batches
+def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
+    """Block by block (:func:`_svd3.blocked`, here blocks of 8 above 16 matrices) gives the one-piece σ,
+    derivative and gradient, on random matrices and the special ones (ties, rank-deficient, reflections)."""
+    rng = np.random.default_rng(11)
+    special = [m for m in SPECIAL.values() if np.all(np.abs(m) < np.finfo(dtype).max)]
+    n = int(np.prod(shape))
+    j = np.concatenate([np.stack(special), rng.normal(size=(n - len(special), 3, 3))]).astype(dtype)
+    j = jnp.asarray(rng.permutation(j).reshape(shape + (3, 3)))
+    dj = jnp.asarray(rng.normal(size=j.shape).astype(dtype))
+
+    def parts(x):
+        weighted = jax.grad(lambda m: jnp.sum(_sv(m) * jnp.array([1.0, 2.0, 3.0], m.dtype)))
+        return _sv(x), jax.jvp(_sv, (x,), (dj,))[1], weighted(x)
+
+    one = [np.asarray(a) for a in jax.jit(lambda x: parts(x))(j)]
+    monkeypatch.setattr(_svd3, "BLOCK", 8)
+    monkeypatch.setattr(_svd3, "BLOCKED_ABOVE", 16)
+    calls = []
+    real = _svd3._svd_parts
+    monkeypatch.setattr(_svd3, "_svd_parts", lambda m, **kw: calls.append(m.shape) or real(m, **kw))
+    blocks = [np.asarray(a) for a in jax.jit(lambda x: parts(x))(j)]  # a new function: traced again
+    assert calls and all(s == (8, 3, 3) for s in calls), calls  # it did go block by block
+    rtol = 1e-14 if dtype == np.float64 else 1e-6
+    # In float32 the rank-deficient ones (rank1, singular, zero) get σ2 or σ3 = ‖J v‖ of pure round-off, so
+    # their u and the subgradient there depend on how XLA rounds (the unblocked kernel alike): compare σ only.
+    full_rank = (one[0][..., 2] > 1e-3 * one[0][..., 0]) | (dtype == np.float64)
+    for k, (a, b) in enumerate(zip(blocks, one)):
+        assert a.shape == b.shape
+        a, b = (a, b) if k == 0 else (a[full_rank], b[full_rank])
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())

@@ -92,11 +92,11 @@ def distortion_fields(
     jv = vertex_jacobians_from_points(rest, y, weights) if weights == "volume" else vertex_jacobians(rest, jt, weights)
     det_v = determinant(jv) if det_from == "jacobian" else vertex_average(rest, det_t, weights)
     if sigma == "exact":  # one kernel for both (one compiled copy of it)
-        both = singular_values(jnp.concatenate([jv, jt]), sigma_method, unroll=True)
+        both = singular_values(jnp.concatenate([jv, jt]), sigma_method)
         sig_v, sig_t = both[: jv.shape[0]], both[jv.shape[0] :]
     else:
         sig_v = sampled_singular_values(jv, jnp.asarray(sphere_directions(int(directions or 0))), det=det_v)
-        sig_t = singular_values(jt, sigma_method, unroll=True)
+        sig_t = singular_values(jt, sigma_method)
     out = {"sigma_v": sig_v, "det_v": det_v, "sigma_t": sig_t, "det_t": det_t}
     for sfx, s, d in (("v", sig_v, det_v), ("t", sig_t, det_t)):
         out[f"K_{sfx}"] = qc_dilatation(s, d)

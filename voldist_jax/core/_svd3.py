@@ -18,6 +18,8 @@ Method (Golub & Van Loan, *Matrix Computations*, 4th ed., §8.5 "Jacobi methods"
    cluster: a subgradient that is linear in dJ and finite everywhere (also for J = 0). Because W is
    doubly stochastic, d(σ1 + σ2 + σ3) = tr(Uᵀ dJ V) exactly (= ⟨R, dJ⟩ at a rotation R). Higher
    derivatives are not meaningful (W and V are treated as constants of J).
+4. Batches of more than :data:`BLOCKED_ABOVE` matrices are evaluated :data:`BLOCK` at a time in an
+   XLA loop (:func:`blocked`), so that the sweeps' intermediates stay in the CPU's cache.
 
 Negative det: σ ≥ 0 always; the sign is in :func:`signed_det_3x3` (see :func:`sigma_and_det`).
 
@@ -32,6 +34,7 @@ Array(6., dtype=float32)
 from __future__ import annotations
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -110,9 +113,9 @@ def _sort_pair(lam, v, p, q):
 def _svd_parts(j, sweeps=None, unroll: bool = False):
     """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation).
 
-    ``unroll``: the sweeps as straight-line code instead of an XLA loop. The measure uses it: σ of
-    413,526 tet + 74,088 vertex Jacobians took 0.28 s against 0.31–0.33 s, and compiled as fast;
-    in the optimizer's programs (29k tets) it ran no faster and compiled up to 0.4 s longer.
+    ``unroll``: the sweeps as straight-line code instead of an XLA loop (the same values). The
+    measure used it until its σ went block by block (:func:`blocked`): in blocks the loop ran faster
+    (σ of 487,614 matrices: 64–71 against 80–138 ms) and compiled in 0.3 against 0.55 s.
     """
     big = jnp.max(jnp.abs(j), axis=(-2, -1))
     ex = _exponent(jnp.where(big > 0, big, 1.0))  # scale by 2^-ex (exact): no over/underflow in JᵀJ
@@ -150,6 +153,52 @@ def _svd_parts(j, sweeps=None, unroll: bool = False):
     return jnp.stack([s1, s2, s3], -1) * _pow2(ex, j.dtype)[..., None], uu, vv
 
 
+BLOCK = 2048
+"""Matrices per block of :func:`blocked` (one block's intermediates stay in the CPU's cache)."""
+BLOCKED_ABOVE = 2**17
+"""Batches of more matrices than this go block by block (smaller ones fit the cache whole)."""
+
+
+def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int | None = None):
+    """``fn(j)`` for a function of a batch of 3×3 matrices whose outputs have the batch's leading axis,
+    evaluated ``block`` matrices at a time in an XLA loop when the batch has more than ``above``
+    (default: :data:`BLOCK` and :data:`BLOCKED_ABOVE`, read at trace time).
+
+    The kernel is a few dozen elementwise passes whose intermediates XLA writes to memory. Over a large
+    batch they spill out of the cache: σ of 488,000 matrices took 275 ns a matrix in one piece against
+    115–130 ns for 16k–65k (2 cores, AMD EPYC), and 61–71 ms against 104 ms in blocks of 2,048–4,096;
+    up to ~125k matrices one piece was as fast or faster. Block b holds matrices b, b + nb, b + 2·nb, …
+    (nb blocks): the batch axis keeps its leading position, so a batch sharded across devices
+    (:func:`voldist_jax.shard_rest_geometry`) stays sharded (contiguous blocks would be gathered onto
+    every device). The batch is padded with identity matrices to ``block``·nb.
+
+    >>> import jax.numpy as jnp
+    >>> j = jnp.broadcast_to(jnp.diag(jnp.array([1.0, 3.0, 2.0])), (10, 3, 3))
+    >>> blocked(lambda m: _svd_parts(m)[0], j, block=4, above=8)[-1].tolist()
+    [3.0, 2.0, 1.0]
+    """
+    block = BLOCK if block is None else block
+    above = BLOCKED_ABOVE if above is None else above
+    batch = j.shape[:-2]
+    m = math.prod(batch)
+    if m <= max(above, block):
+        return fn(j)
+    nb = -(-m // block)
+    flat = j.reshape(m, 3, 3)
+    if nb * block > m:
+        flat = jnp.concatenate([flat, jnp.broadcast_to(jnp.eye(3, dtype=j.dtype), (nb * block - m, 3, 3))])
+    xs = flat.reshape(block, nb, 3, 3)
+    shapes = jax.eval_shape(fn, xs[:, 0])
+    init = jax.tree.map(lambda s: jnp.zeros((block, nb) + s.shape[1:], s.dtype), shapes)
+
+    def body(b, out):
+        res = fn(jax.lax.dynamic_index_in_dim(xs, b, axis=1, keepdims=False))
+        return jax.tree.map(lambda o, r: jax.lax.dynamic_update_index_in_dim(o, r, b, axis=1), out, res)
+
+    out = jax.lax.fori_loop(0, nb, body, init)
+    return jax.tree.map(lambda o: o.reshape((nb * block,) + o.shape[2:])[:m].reshape(batch + o.shape[2:]), out)
+
+
 def _gap_weights(sigma):
     """The doubly stochastic (..., 3, 3) matrix W of the module docstring."""
     fi = jnp.finfo(sigma.dtype)
@@ -164,13 +213,13 @@ def _gap_weights(sigma):
 def singular_values_3x3(j: Float[Array, "... 3 3"], unroll: bool = False) -> Float[Array, "... 3"]:
     """σ1 ≥ σ2 ≥ σ3 ≥ 0 of each 3×3 matrix (see the module docstring for method and derivative;
     ``unroll``: see :func:`_svd_parts`, the same values)."""
-    return _svd_parts(j, unroll=unroll)[0]
+    return blocked(lambda m: _svd_parts(m, unroll=unroll)[0], j)
 
 
 @singular_values_3x3.defjvp
 def _singular_values_jvp(unroll, primals, tangents):
     (j,), (dj,) = primals, tangents
-    sigma, u, v = _svd_parts(j, unroll=unroll)
+    sigma, u, v = blocked(lambda m: _svd_parts(m, unroll=unroll), j)
     m = jnp.einsum("...ai,...ab,...bi->...i", u, dj, v)  # m_i = u_iᵀ dJ v_i
     return sigma, jnp.einsum("...ij,...j->...i", _gap_weights(sigma), m)
 

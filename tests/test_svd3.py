@@ -219,8 +219,9 @@ def test_unrolled_sweeps_match_the_loop(dtype):
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 @pytest.mark.parametrize("shape", [(37,), (5, 13)])  # 37: padded to 5 blocks of 8; (5, 13): a batch of batches
 def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
-    """Block by block (:func:`_svd3.blocked`, here blocks of 8 above 16 matrices) gives the one-piece σ,
-    derivative and gradient, on random matrices and the special ones (ties, rank-deficient, reflections)."""
+    """Block by block (:func:`_svd3.blocked`, here blocks of 8 above 12 matrices) gives the one-piece σ,
+    derivative, gradient and vmapped σ, on random matrices and the special ones (ties, rank-deficient,
+    reflections)."""
     rng = np.random.default_rng(11)
     special = [m for m in SPECIAL.values() if np.all(np.abs(m) < np.finfo(dtype).max)]
     n = int(np.prod(shape))
@@ -230,11 +231,12 @@ def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
 
     def parts(x):
         weighted = jax.grad(lambda m: jnp.sum(_sv(m) * jnp.array([1.0, 2.0, 3.0], m.dtype)))
-        return _sv(x), jax.jvp(_sv, (x,), (dj,))[1], weighted(x)
+        rows = x.reshape((shape[0] if len(shape) > 1 else 1, -1, 3, 3))  # vmapped: each row its own batch
+        return _sv(x), jax.jvp(_sv, (x,), (dj,))[1], weighted(x), jax.vmap(_sv)(rows).reshape(x.shape[:-1])
 
     one = [np.asarray(a) for a in jax.jit(lambda x: parts(x))(j)]
     monkeypatch.setattr(_svd3, "BLOCK", 8)
-    monkeypatch.setattr(_svd3, "BLOCKED_ABOVE", 16)
+    monkeypatch.setattr(_svd3, "BLOCKED_ABOVE", 12)
     calls = []
     real = _svd3._svd_parts
     monkeypatch.setattr(_svd3, "_svd_parts", lambda m, **kw: calls.append(m.shape) or real(m, **kw))
@@ -246,5 +248,5 @@ def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
     full_rank = (one[0][..., 2] > 1e-3 * one[0][..., 0]) | (dtype == np.float64)
     for k, (a, b) in enumerate(zip(blocks, one)):
         assert a.shape == b.shape
-        a, b = (a, b) if k == 0 else (a[full_rank], b[full_rank])
+        a, b = (a, b) if k in (0, 3) else (a[full_rank], b[full_rank])
         np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())

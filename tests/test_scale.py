@@ -34,7 +34,8 @@ SHARDED = textwrap.dedent(
     from voldist_jax.core._jacobian import mapped_jacobians
     from voldist_jax.core._scale import shard_rest_geometry
     assert len(jax.devices()) == 4
-    _svd3.BLOCK, _svd3.BLOCKED_ABOVE = 8, 16  # the tets' σ go block by block (as on large meshes)
+    # the tets' σ go block by block (as on large meshes); 136 = 8 · 17 padded tets: gcd 8, groups padded 17 → 18
+    _svd3.BLOCK, _svd3.BLOCKED_ABOVE = 16, 16
     m = vj.cube_mesh(3, split=5)  # 135 tets: not a multiple of 4, so the tet axis is padded
     rest = vj.rest_geometry(m, dtype=jnp.float64)
     y = jnp.asarray(vj.cube_ball_map(m.points))
@@ -47,8 +48,19 @@ SHARDED = textwrap.dedent(
     assert abs(float(e4 - e1)) <= 1e-12 * abs(float(e1)), (float(e1), float(e4))
     assert float(jnp.max(jnp.abs(g4 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g1))), float(jnp.max(jnp.abs(g4 - g1)))
     sigma = jax.jit(lambda r, y: _svd3.singular_values_3x3(mapped_jacobians(r, y)))
+    collectives = ("all-gather", "all-to-all", "collective-permute", "all-reduce")
     assert sigma(sharded, y).sharding.spec == jax.sharding.PartitionSpec("tets"), sigma(sharded, y).sharding  # kept
-    assert "all-gather" not in sigma.lower(sharded, y).compile().as_text()
+    hlo = sigma.lower(sharded, y).compile().as_text()
+    assert not [c for c in collectives if c in hlo], [c for c in collectives if c in hlo]
+    spec = jax.sharding.NamedSharding(sharded.tets.sharding.mesh, jax.sharding.PartitionSpec("tets"))
+    for m in (132, 140, 136):  # gcd with 16: 4, 4, 8; all padded inside their groups
+        j = jax.device_put(jnp.asarray(np.random.default_rng(m).normal(size=(m, 3, 3))), spec)
+        s = jax.jit(lambda j: _svd3.singular_values_3x3(j))
+        assert s(j).sharding.spec == jax.sharding.PartitionSpec("tets"), (m, s(j).sharding)
+        hlo = s.lower(j).compile().as_text()
+        assert not [c for c in collectives if c in hlo], (m, [c for c in collectives if c in hlo])
+        ref = np.linalg.svd(np.asarray(j), compute_uv=False)
+        assert np.max(np.abs(np.asarray(s(j)) - ref)) <= 1e-13 * np.max(ref), m
     print("ok")
     """
 )

@@ -250,3 +250,22 @@ def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
         assert a.shape == b.shape
         a, b = (a, b) if k in (0, 3) else (a[full_rank], b[full_rank])
         np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())
+
+
+def test_blocks_only_on_the_cpu(monkeypatch):
+    """On another default backend (an accelerator) :func:`_svd3.blocked` evaluates the batch in one piece."""
+    monkeypatch.setattr(_svd3, "BLOCK", 8)
+    monkeypatch.setattr(_svd3, "BLOCKED_ABOVE", 12)
+    seen = []
+
+    def first_columns(m):
+        seen.append(m.shape)
+        return m[..., 0]
+
+    j = jnp.asarray(np.random.default_rng(3).normal(size=(40, 3, 3)))
+    np.testing.assert_array_equal(np.asarray(_svd3.blocked(first_columns, j)), np.asarray(j[..., 0]))
+    assert set(seen) == {(8, 3, 3)}, seen
+    seen.clear()
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    np.testing.assert_array_equal(np.asarray(_svd3.blocked(first_columns, j)), np.asarray(j[..., 0]))
+    assert seen == [(40, 3, 3)], seen

@@ -162,15 +162,21 @@ BLOCKED_ABOVE = 2**17
 def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int | None = None):
     """``fn(j)`` for a function of a batch of 3×3 matrices whose outputs have the batch's leading axis,
     evaluated ``block`` matrices at a time in an XLA loop when the batch has more than ``above``
-    (default: :data:`BLOCK` and :data:`BLOCKED_ABOVE`, read at trace time).
+    (default: :data:`BLOCK` and :data:`BLOCKED_ABOVE`, read when a program is traced) and JAX's
+    default backend is the CPU (on an accelerator, one piece).
 
     The kernel is a few dozen elementwise passes whose intermediates XLA writes to memory. Over a large
-    batch they spill out of the cache: σ of 488,000 matrices took 275 ns a matrix in one piece against
-    115–130 ns for 16k–65k (2 cores, AMD EPYC), and 61–71 ms against 104 ms in blocks of 2,048–4,096;
-    up to ~125k matrices one piece was as fast or faster. Block b holds matrices b, b + nb, b + 2·nb, …
-    (nb blocks): the batch axis keeps its leading position, so a batch sharded across devices
-    (:func:`voldist_jax.shard_rest_geometry`) stays sharded (contiguous blocks would be gathered onto
-    every device). The batch is padded with identity matrices to ``block``·nb.
+    batch they spill out of the CPU's cache: σ of 488,000 matrices took 275 ns a matrix in one piece
+    against 115–130 ns for 16k–65k (2 cores, AMD EPYC), and 61–72 ms against 104–134 ms in blocks of
+    2,048; up to ~125k matrices one piece was as fast or faster.
+
+    Layout: with r = gcd(m, ``block``) for m matrices, the batch is cut into r contiguous groups of
+    m / r, each padded at its end with identity matrices to (``block`` / r)·nb (nb blocks), and block b
+    takes column b of every group's (``block`` / r, nb) grid. So the batch axis keeps its leading
+    position and the padding stays inside each group: a batch sharded across a device count that
+    divides r (:func:`voldist_jax.shard_rest_geometry` pads the tets to a multiple of it; any power of
+    two up to the largest one dividing m) stays sharded with no collective. Other device counts get
+    the batch gathered (the values are the same).
 
     >>> import jax.numpy as jnp
     >>> j = jnp.broadcast_to(jnp.diag(jnp.array([1.0, 3.0, 2.0])), (10, 3, 3))
@@ -181,22 +187,25 @@ def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int
     above = BLOCKED_ABOVE if above is None else above
     batch = j.shape[:-2]
     m = math.prod(batch)
-    if m <= max(above, block):
+    if m <= max(above, block) or jax.default_backend() != "cpu":
         return fn(j)
     nb = -(-m // block)
-    flat = j.reshape(m, 3, 3)
-    if nb * block > m:
-        flat = jnp.concatenate([flat, jnp.broadcast_to(jnp.eye(3, dtype=j.dtype), (nb * block - m, 3, 3))])
-    xs = flat.reshape(block, nb, 3, 3)
+    r = math.gcd(m, block)
+    per, cols = m // r, (block // r) * nb  # cols ≥ per, since block · nb ≥ m
+    groups = j.reshape(r, per, 3, 3)
+    if cols > per:
+        pad = jnp.broadcast_to(jnp.eye(3, dtype=j.dtype), (r, cols - per, 3, 3))
+        groups = jnp.concatenate([groups, pad], axis=1)
+    xs = groups.reshape(block, nb, 3, 3)
     shapes = jax.eval_shape(fn, xs[:, 0])
     init = jax.tree.map(lambda s: jnp.zeros((block, nb) + s.shape[1:], s.dtype), shapes)
 
     def body(b, out):
         res = fn(jax.lax.dynamic_index_in_dim(xs, b, axis=1, keepdims=False))
-        return jax.tree.map(lambda o, r: jax.lax.dynamic_update_index_in_dim(o, r, b, axis=1), out, res)
+        return jax.tree.map(lambda o, x: jax.lax.dynamic_update_index_in_dim(o, x, b, axis=1), out, res)
 
     out = jax.lax.fori_loop(0, nb, body, init)
-    return jax.tree.map(lambda o: o.reshape((nb * block,) + o.shape[2:])[:m].reshape(batch + o.shape[2:]), out)
+    return jax.tree.map(lambda o: o.reshape((r, cols) + o.shape[2:])[:, :per].reshape(batch + o.shape[2:]), out)
 
 
 def _gap_weights(sigma):

@@ -217,7 +217,9 @@ def test_unrolled_sweeps_match_the_loop(dtype):
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-@pytest.mark.parametrize("shape", [(37,), (5, 13)])  # 37: padded to 5 blocks of 8; (5, 13): a batch of batches
+# blocks of 8: 37 and 5·13 = 65 (gcd 1) padded at the end; 36 (gcd 4: 4 groups of 9 padded to 10) and 3·14 = 42
+# (gcd 2: 2 groups of 21 padded to 24; its vmapped rows of 14: 2 groups of 7 padded to 8) padded inside groups
+@pytest.mark.parametrize("shape", [(37,), (5, 13), (36,), (3, 14)])
 def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
     """Block by block (:func:`_svd3.blocked`, here blocks of 8 above 12 matrices) gives the one-piece σ,
     derivative, gradient and vmapped σ, on random matrices and the special ones (ties, rank-deficient,

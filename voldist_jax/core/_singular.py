@@ -33,8 +33,8 @@ def determinant(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
 @functools.partial(jax.jit, static_argnames=("method", "unroll"))
 def singular_values(j: Float[Array, "... 3 3"], method: str = "jacobi", unroll: bool = False) -> Float[Array, "... 3"]:
     """Exact singular values σ1 ≥ σ2 ≥ σ3 (``method``: ``"jacobi"`` or ``"lapack"``; ``unroll``: the
-    Jacobi sweeps as straight-line code, the same values; batches of more than
-    :data:`._svd3.BLOCKED_ABOVE` matrices go block by block, see :func:`._svd3.blocked`).
+    Jacobi sweeps as straight-line code, the same values; on the CPU, batches of
+    more than :data:`._svd3.BLOCKED_ABOVE` matrices go block by block, see :func:`._svd3.blocked`).
 
     >>> singular_values(jnp.diag(jnp.array([1., 3., 2.]))).tolist()
     [3.0, 2.0, 1.0]

@@ -18,8 +18,8 @@ Method (Golub & Van Loan, *Matrix Computations*, 4th ed., §8.5 "Jacobi methods"
    cluster: a subgradient that is linear in dJ and finite everywhere (also for J = 0). Because W is
    doubly stochastic, d(σ1 + σ2 + σ3) = tr(Uᵀ dJ V) exactly (= ⟨R, dJ⟩ at a rotation R). Higher
    derivatives are not meaningful (W and V are treated as constants of J).
-4. Batches of more than :data:`BLOCKED_ABOVE` matrices are evaluated :data:`BLOCK` at a time in an
-   XLA loop (:func:`blocked`), so that the sweeps' intermediates stay in the CPU's cache.
+4. On the CPU, batches of more than :data:`BLOCKED_ABOVE` matrices are evaluated :data:`BLOCK` at a
+   time in an XLA loop (:func:`blocked`), so that the sweeps' intermediates stay in the cache.
 
 Negative det: σ ≥ 0 always; the sign is in :func:`signed_det_3x3` (see :func:`sigma_and_det`).
 

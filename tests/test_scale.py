@@ -47,18 +47,19 @@ SHARDED = textwrap.dedent(
     e4, g4 = vg(sharded, y)
     assert abs(float(e4 - e1)) <= 1e-12 * abs(float(e1)), (float(e1), float(e4))
     assert float(jnp.max(jnp.abs(g4 - g1))) <= 1e-12 * float(jnp.max(jnp.abs(g1))), float(jnp.max(jnp.abs(g4 - g1)))
+    def collectives(f, *args):  # the cross-device operations in f's compiled program
+        hlo = f.lower(*args).compile().as_text()
+        return [c for c in ("all-gather", "all-to-all", "collective-permute", "all-reduce") if c in hlo]
+
     sigma = jax.jit(lambda r, y: _svd3.singular_values_3x3(mapped_jacobians(r, y)))
-    collectives = ("all-gather", "all-to-all", "collective-permute", "all-reduce")
     assert sigma(sharded, y).sharding.spec == jax.sharding.PartitionSpec("tets"), sigma(sharded, y).sharding  # kept
-    hlo = sigma.lower(sharded, y).compile().as_text()
-    assert not [c for c in collectives if c in hlo], [c for c in collectives if c in hlo]
+    assert not collectives(sigma, sharded, y), collectives(sigma, sharded, y)
     spec = jax.sharding.NamedSharding(sharded.tets.sharding.mesh, jax.sharding.PartitionSpec("tets"))
     for m in (132, 140, 136):  # gcd with 16: 4, 4, 8; all padded inside their groups
         j = jax.device_put(jnp.asarray(np.random.default_rng(m).normal(size=(m, 3, 3))), spec)
         s = jax.jit(lambda j: _svd3.singular_values_3x3(j))
         assert s(j).sharding.spec == jax.sharding.PartitionSpec("tets"), (m, s(j).sharding)
-        hlo = s.lower(j).compile().as_text()
-        assert not [c for c in collectives if c in hlo], (m, [c for c in collectives if c in hlo])
+        assert not collectives(s, j), (m, collectives(s, j))
         ref = np.linalg.svd(np.asarray(j), compute_uv=False)
         assert np.max(np.abs(np.asarray(s(j)) - ref)) <= 1e-13 * np.max(ref), m
     print("ok")

@@ -34,7 +34,7 @@ CASES = [  # (label, stem, anchors file or None)
 
 def run_case(label, stem, anchors, max_steps, level, untangle_steps=20, untangle_eps0=0.01, verbose=False):
     import voldist_jax as vj
-    from voldist_jax.geometry._io import read_vertex_ids
+    from voldist_jax.geometry import read_vertex_ids
 
     mesh, y0 = vj.read_pair(DATA / f"{stem}_s.mat", DATA / f"{stem}_t.mat")
     fixed = read_vertex_ids(DATA / anchors, n_vertices=mesh.n_vertices) if anchors else None

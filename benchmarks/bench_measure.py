@@ -341,7 +341,7 @@ def run_size(label, n, repeats, log):
     return row
 
 
-def _fmt(v, spec):
+def format_value(v, spec):
     return "n/a" if v is None else format(v, spec)
 
 
@@ -364,12 +364,14 @@ def print_table(rows, info):
         svd = "n/a"
         if r.get("jax_svd_s") and r.get("jax_measure_s") and r.get("numpy_measure_s"):
             svd = f"{r['jax_svd_s'] / r['jax_measure_s']:.0%}, {r['numpy_svd_s'] / r['numpy_measure_s']:.0%}"
-        comp = f"{_fmt(r.get('jax_measure_compile_s'), '.1f')}, {_fmt(r.get('jax_vg_compile_s'), '.1f')}"
+        comp = (
+            f"{format_value(r.get('jax_measure_compile_s'), '.1f')}, {format_value(r.get('jax_vg_compile_s'), '.1f')}"
+        )
         print(
-            f"{r['size']:>5} {r['n_tets']:>8} | {_fmt(r.get('jax_measure_tets_per_s'), '15.3e')} "
-            f"{_fmt(r.get('numpy_measure_tets_per_s'), '17.3e')} {_fmt(r.get('ratio_jax_over_numpy'), '9.2f')} | "
-            f"{_fmt(r.get('jax_vg_tets_per_s'), '19.3e')} {_fmt(r.get('naive_vg_tets_per_s'), '10.3e')} "
-            f"{_fmt(r.get('ratio_vg_over_naive'), '10.2f')} | {comp:>21} | {_fmt(r.get('max_rel_diff'), '12.1e')} | {svd:>20}"
+            f"{r['size']:>5} {r['n_tets']:>8} | {format_value(r.get('jax_measure_tets_per_s'), '15.3e')} "
+            f"{format_value(r.get('numpy_measure_tets_per_s'), '17.3e')} {format_value(r.get('ratio_jax_over_numpy'), '9.2f')} | "
+            f"{format_value(r.get('jax_vg_tets_per_s'), '19.3e')} {format_value(r.get('naive_vg_tets_per_s'), '10.3e')} "
+            f"{format_value(r.get('ratio_vg_over_naive'), '10.2f')} | {comp:>21} | {format_value(r.get('max_rel_diff'), '12.1e')} | {svd:>20}"
         )
         for k in ("jax_measure_error", "numpy_measure_error", "jax_vg_error", "error"):
             if k in r:

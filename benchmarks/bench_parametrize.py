@@ -31,7 +31,7 @@ SURFACES = (
 )
 
 
-def _fmt(s) -> str:
+def format_value(s) -> str:
     return f"{s['K_mean']:.3g} / {s['K_max']:.3g} / {s['C_mean']:.3g}"
 
 
@@ -51,9 +51,9 @@ def row(
     newton_hessian=None,
 ) -> dict:
     import voldist_jax as vj
-    from voldist_jax.app._config import MESHERS
-    from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
-    from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, parametrize
+    from voldist_jax.app import MESHERS
+    from voldist_jax.geometry import mesh_surface_keeping_topology
+    from voldist_jax.parametrization import PARAMETRIZE_OPTIMIZE, parametrize
 
     t0 = time.perf_counter()
     try:
@@ -75,7 +75,7 @@ def row(
             warnings.simplefilter("ignore")
             yr = vj.ball_map(mesh, center="centroid", radius=vj.smallest_enclosing_sphere(mesh.points)[1])
         radial = vj.measure(mesh, yr).summary
-        radial_s = f"{_fmt(radial)} ({radial['n_inverted']} inv)"
+        radial_s = f"{format_value(radial)} ({radial['n_inverted']} inv)"
     except vj.VoldistError as e:
         radial_s = f"none: {str(e).splitlines()[0][:60]}"
     t1 = time.perf_counter()
@@ -106,7 +106,7 @@ def row(
         "inv after": res.n_inverted_after,
         "folded after": res.folded_boundary_after,
         "injective": res.injective,
-        "K̄/maxK/C̄": _fmt(res.summary),
+        "K̄/maxK/C̄": format_value(res.summary),
         "area share min (sphere map → relaxed)": _share(res.stages.get("sphere_relax")),
         "refined": sum(r["new_vertices"] for r in res.stages.get("refine_inverted", [])),
         "steps (held + sliding)": f"{res.stages.get('optimize_held', {}).get('steps', 0)} + {res.optimize.steps}",
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--newton-hessian", default=None, help="full or tet (default: parametrize's); see OptimizeOptions")
     ap.add_argument("--compile-report", action="store_true", help="print the XLA programs compiled and their seconds")
     ap.add_argument("--verbose", action="store_true", help="progress lines of each run on stderr")
-    from voldist_jax.app._config import MESHERS
+    from voldist_jax.app import MESHERS
 
     ap.add_argument("--mesher", default="auto", choices=tuple(MESHERS), help="surfaces (default auto)")
     args = ap.parse_args(argv)

@@ -115,7 +115,7 @@ def main(argv=None):
 
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?")
     print(f"machine: {cpu}, {os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.2f}")
-    from voldist_jax.optim._linsolve import linear_solver_name
+    from voldist_jax.optim.newton import linear_solver_name
 
     print(f"newton's linear solver here: {linear_solver_name()}")
     tmp = Path(tempfile.mkdtemp(prefix="bench_slim_process_"))

@@ -20,11 +20,8 @@ from pathlib import Path
 import numpy as np
 
 import voldist_jax as vj
-from voldist_jax.geometry._harmonic import harmonic_extension
-from voldist_jax.geometry._sphere_map import sphere_map
-from voldist_jax.geometry._surface_repair import repair_surface, tetrahedralize_keeping_topology
-from voldist_jax.geometry._surfaces import read_surface
-from voldist_jax.geometry._topology import surface_topology
+from voldist_jax.geometry import read_surface, repair_surface, surface_topology, tetrahedralize_keeping_topology
+from voldist_jax.parametrization import harmonic_extension, sphere_map
 
 DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 TETS = ["bunny_attributes.t", "lion_volume.t", "hippo.t"]

@@ -22,7 +22,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp
 import numpy as np
 
-from voldist_jax.core._svd3 import signed_det_3x3, singular_values_3x3
+from voldist_jax.core import signed_det_3x3, singular_values_3x3
 
 
 def lapack(j):

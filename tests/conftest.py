@@ -14,10 +14,13 @@ os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 # run without it.
 os.environ["VOLDIST_COMPILE_CACHE"] = "0"
 
+import contextlib
+import logging
+
 import jax
 import pytest
 
-from voldist_jax.app._jaxsetup import release_compiled_programs
+from voldist_jax.internal import jaxsetup
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
@@ -30,7 +33,7 @@ def _free_compiled_programs():
     collection freed them). The whole suite in one process passed Linux's vm.max_map_count (65,530),
     and the next compile segfaulted inside XLA. The experiment runner does the same between points."""
     yield
-    release_compiled_programs(20_000)
+    jaxsetup.release_compiled_programs(20_000)
 
 
 REPO = Path(__file__).resolve().parents[1]
@@ -48,3 +51,27 @@ def data_path(rel: str) -> Path:
 @pytest.fixture
 def data():
     return data_path
+
+
+@contextlib.contextmanager
+def lowered_programs():
+    """Collect the names of the programs JAX traces and lowers inside the block (``jit_points_value_and_grad``,
+    ...): a program served from JAX's in-memory caches is not lowered again, so an empty list means that
+    nothing was retraced. Reads JAX's own debug log line ("Compiling NAME with global shapes ..."), no private
+    state."""
+    names: list[str] = []
+
+    class _Handler(logging.Handler):
+        def emit(self, record):
+            if record.msg.startswith("Compiling %s"):
+                names.append(str(record.args[0]))
+
+    log = logging.getLogger("jax._src.interpreters.pxla")
+    handler, level = _Handler(logging.DEBUG), log.level
+    log.addHandler(handler)
+    log.setLevel(logging.DEBUG)
+    try:
+        yield names
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)

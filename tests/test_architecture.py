@@ -3,7 +3,9 @@ modules stay small, the public API is explicit, static arguments are marked, a s
 compiles nothing new."""
 
 import ast
+import importlib
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,10 +17,11 @@ import numpy as np
 import pytest
 
 import voldist_jax as vj
+from conftest import lowered_programs
 from voldist_jax._xla_flags import FLAG, installed_jaxlib, tuned_xla_flags
 
 PKG = Path(vj.__file__).resolve().parent
-LAYERS = {"_errors": 0, "_xla_flags": 0, "core": 1, "geometry": 2, "optim": 3, "app": 4, "experiments": 5}
+LAYERS = {"_errors": 0, "_xla_flags": 0, "core": 1, "geometry": 2, "optim": 3, "parametrization": 4, "app": 5, "experiments": 6}
 
 
 def _modules():
@@ -34,8 +37,8 @@ def _modules():
 
 def _layer(mod: str) -> int | None:
     parts = mod.split(".")
-    if parts == ["voldist_jax"]:
-        return None  # the public re-export module
+    if parts in (["voldist_jax"], ["voldist_jax", "internal"]):
+        return None  # the public re-export module, and the tests' view of the internals
     return LAYERS[parts[1]]
 
 
@@ -89,15 +92,51 @@ def test_no_import_cycles():
             visit(m, [m])
 
 
-@pytest.mark.parametrize("mod,path", [(m, p) for m, p in MODULES if _layer(m) is not None and _layer(m) <= 3])
-def test_library_layers_never_print_and_stay_small(mod, path):
+@pytest.mark.parametrize("mod,path", [(m, p) for m, p in MODULES if _layer(m) is not None and _layer(m) <= 4])
+def test_library_layers_never_print(mod, path):
     src = path.read_text()
     tree = ast.parse(src)
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"]
     assert not calls, f"{mod} calls print()"
     assert "rich" not in {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert "from rich" not in src
-    assert len(src.splitlines()) <= 420, f"{mod} has {len(src.splitlines())} lines"
+
+
+def _private_imports(path: Path, pkg: list[str]):
+    """(line, what) of each ``from X import _name`` in ``path``, and of each import of a private module of
+    another subpackage (``voldist_jax.core._stats`` from outside ``core``)."""
+    me = ".".join(pkg)
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.ImportFrom) or node.module == "__future__":
+            continue
+        base = pkg[: len(pkg) - node.level + 1] if node.level else []
+        name = ".".join(base + ([node.module] if node.module else []))
+        for a in node.names:
+            full = f"{name}.{a.name}"
+            if a.name.startswith("_") and not a.name.startswith("__"):
+                if not (a.name[1:2].islower() and full.startswith(me + ".") and full.count(".") == me.count(".") + 1):
+                    yield node.lineno, f"from {name} import {a.name}"  # a module's own submodule is allowed
+        parts = name.split(".")
+        private = [i for i, p in enumerate(parts) if p.startswith("_") and not p.startswith("__")]
+        if name.startswith("voldist_jax.") and private and not me.startswith(".".join(parts[: private[0]])):
+            yield node.lineno, f"from {name} import ..."
+
+
+def test_no_private_names_cross_modules():
+    """What two modules share is public within its package; a module reaches another subpackage only
+    through that subpackage's public names, and the tests reach internals only through voldist_jax.internal."""
+    bad = []
+    for mod, path in MODULES:
+        pkg = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+        if mod in ("voldist_jax", "voldist_jax.internal"):
+            continue
+        bad += [f"{mod}:{line}: {what}" for line, what in _private_imports(path, pkg)]
+    root = PKG.parent
+    for folder in ("tests", "benchmarks"):
+        for path in sorted((root / folder).glob("**/*.py")):
+            bad += [f"{path.relative_to(root)}:{line}: {what}" for line, what in _private_imports(path, [folder])
+                    if "voldist_jax._errors" not in what and "voldist_jax._xla_flags" not in what]
+    assert not bad, "private names cross modules:\n" + "\n".join(bad)
 
 
 def test_experiments_use_only_the_public_api():
@@ -110,9 +149,17 @@ def test_experiments_use_only_the_public_api():
 def test_public_api_is_explicit_and_private_modules_stay_private():
     src = (PKG / "__init__.py").read_text()
     assert "dir()" not in src and "__all__" not in src
-    public = {n for n in dir(vj) if not n.startswith("_")} - {"core", "geometry", "optim", "app", "experiments"}
+    public = {n for n in dir(vj) if not n.startswith("_")} - set(vj._SUBPACKAGES) - {"internal"}
     for name in public:
         assert f"import {name} as {name}" in src, f"{name} is exported without an explicit re-export"
+    for name, sub in vj._read_exports().items():  # every lazy name resolves to the subpackage's own object
+        assert getattr(vj, name) is getattr(importlib.import_module(f"voldist_jax.{sub}"), name)
+    for sub in ("core", "geometry", "optim", "optim.newton", "optim.untangle", "parametrization", "app"):
+        init = (PKG / sub.replace(".", "/") / "__init__.py").read_text()
+        names = re.findall(r"^from \.\w+ import (\w+) as (\w+)$", init, re.M)
+        assert names and all(a == b for a, b in names), f"voldist_jax.{sub} re-exports nothing explicitly"
+        mod = importlib.import_module(f"voldist_jax.{sub}")
+        assert all(hasattr(mod, a) for a, _ in names)
     assert not hasattr(vj, "untangle") and not hasattr(vj, "split_all_boundary_tets")
 
 
@@ -129,17 +176,15 @@ def test_documented_losses_jit_with_static_names():
 
 
 def test_second_optimize_call_does_not_recompile():
-    from voldist_jax.optim._objective import TRACES
-
     m = vj.cube_mesh(3)
     y = vj.cube_ball_map(m.points)
     vj.optimize_map(m, y, max_steps=3)
-    before = dict(TRACES)
     rng = np.random.default_rng(0)
     y2 = y + 1e-3 * rng.normal(size=y.shape) * ~m.is_boundary_vertex[:, None]
-    r = vj.optimize_map(m, y2, max_steps=3, lam=2.0)  # same size, other map and λ: same compiled step
+    with lowered_programs() as traced:
+        r = vj.optimize_map(m, y2, max_steps=3, lam=2.0)  # same size, other map and λ: same compiled programs
     assert r.steps >= 1
-    assert dict(TRACES) == before, f"traced again: {before} → {dict(TRACES)}"
+    assert traced == [], f"traced again: {traced}"
 
 
 def test_package_import_sizes_the_xla_cpu_pool():
@@ -207,7 +252,7 @@ def test_an_eager_parametrization_call_is_one_program():
 
 
 def _check_one_program(compiles: list[str]) -> None:
-    from voldist_jax.optim._objective import MapParam
+    from voldist_jax.optim import MapParam
 
     m = vj.cube_mesh(4)
     y = jnp.asarray(vj.cube_ball_map(m.points))

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import voldist_jax as vj
-from voldist_jax.core._mesh import TET_FACES
+from voldist_jax.core import TET_FACES
 
 
 def cube6(n=2):

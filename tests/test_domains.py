@@ -14,23 +14,24 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from voldist_jax._errors import MeshError, SurfaceError, VoldistError  # noqa: E402
-from voldist_jax.app._cli_domains import build_parser  # noqa: E402
-from voldist_jax.core._mesh import TET_FACES, TetMesh, signed_volumes  # noqa: E402
-from voldist_jax.geometry._domains import (  # noqa: E402
+from voldist_jax.internal import cli_domains  # noqa: E402
+
+build_parser = cli_domains.build_parser
+from voldist_jax.core import TET_FACES, TetMesh, signed_volumes  # noqa: E402
+from voldist_jax.geometry import (  # noqa: E402  # noqa: E402  # noqa: E402
     DEFAULT_POLE_CAP,
+    cache_dir,
+    check_surface,
     cube_mesh,
+    mesh_from_surface_file,
+    read_pair,
+    read_raw,
+    read_surface,
     spherical_angles,
+    tetrahedralize,
     wave_mesh,
     wave_radius,
     wave_surface,
-)
-from voldist_jax.geometry._io import read_pair, read_raw  # noqa: E402
-from voldist_jax.geometry._surfaces import (  # noqa: E402
-    cache_dir,
-    check_surface,
-    mesh_from_surface_file,
-    read_surface,
-    tetrahedralize,
 )
 
 REPO = Path(__file__).resolve().parents[1]

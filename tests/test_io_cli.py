@@ -8,7 +8,7 @@ import pytest
 import voldist_jax as vj
 from voldist_jax import SUMMARY_KEYS
 from voldist_jax.app.cli import main
-from voldist_jax.geometry._io import read_raw
+from voldist_jax.geometry import read_raw
 
 
 def test_qc_tool_index_bases(data):
@@ -75,7 +75,7 @@ def test_vtu_fields(tmp_path):
 
     m = vj.one_tet()
     r = vj.measure(m, m.points * 2)
-    from voldist_jax.geometry._io import fields_for_vtu
+    from voldist_jax.geometry import fields_for_vtu
 
     pd, cd = fields_for_vtu(r.fields)
     vj.write_mesh(tmp_path / "f.vtu", m.points, m.tets, pd, cd)

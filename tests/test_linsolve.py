@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg.norm)
 
-from voldist_jax.optim import _linsolve as ls
+from voldist_jax.internal import linsolve as ls
 
 
 def _pardiso_or_skip():

@@ -14,28 +14,25 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from voldist_jax._errors import MapError  # noqa: E402
-from voldist_jax.core._dilatation import qc_dilatation  # noqa: E402
-from voldist_jax.core._mesh import signed_volumes  # noqa: E402
-from voldist_jax.core._stats import measure  # noqa: E402
-from voldist_jax.geometry._domains import (  # noqa: E402
+from voldist_jax.core import measure, qc_dilatation, signed_volumes  # noqa: E402
+from voldist_jax.geometry import (  # noqa: E402
     DEFAULT_POLE_CAP,
-    cube_mesh,
-    spherical_angles,
-    wave_mesh,
-    wave_radius,
-    wave_surface,
-)
-from voldist_jax.geometry._io import read_mesh, read_raw  # noqa: E402
-from voldist_jax.geometry._maps import (  # noqa: E402
     ExactIntersector,
     affine_map,
     ball_map,
     boundary_radius,
     cube_ball_map,
     cube_cylinder_map,
+    cube_mesh,
     cylinder_map,
     mobius_map,
+    read_mesh,
+    read_raw,
     resolve_center,
+    spherical_angles,
+    wave_mesh,
+    wave_radius,
+    wave_surface,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -120,7 +117,7 @@ def test_ball_map_reports_non_star_shaped_rays_and_inversions():
     # an L-shaped block seen from one arm: rays toward the other arm cross the notch (exit, re-enter)
     m = cube_mesh(4)
     keep = ~((m.points[m.tets].mean(axis=1)[:, 0] > 0) & (m.points[m.tets].mean(axis=1)[:, 1] > 0)).reshape(-1)
-    from voldist_jax.core._mesh import TetMesh
+    from voldist_jax.core import TetMesh
 
     ell = TetMesh(m.points, m.tets[keep], allow_unreferenced=True).compact()
     y, rep = ball_map(ell, center=(0.5, -0.5, 0.0), return_report=True)

@@ -9,11 +9,11 @@ import pytest
 
 import voldist_jax as vj
 from voldist_jax._errors import VoldistError
-from voldist_jax.core._energies import EnergyParams, get_energy
-from voldist_jax.optim import _linsolve as ls
-from voldist_jax.optim import _newton as nw
-from voldist_jax.optim import _sliding as sl
-from voldist_jax.optim._objective import MapParam
+from voldist_jax.core import EnergyParams, get_energy
+from voldist_jax.internal import linsolve as ls
+from voldist_jax.internal import newton as nw
+from voldist_jax.internal import sliding as sl
+from voldist_jax.optim import MapParam
 
 jax.config.update("jax_enable_x64", True)
 
@@ -364,13 +364,14 @@ def test_unknown_newton_hessian_is_refused_with_the_choices():
 def test_held_and_sliding_stages_share_the_compiled_point_energy():
     """The energy of image points is compiled once per mesh size: a held and a sliding run on one mesh
     (other optimization variables) and the start energy all run the same program."""
-    from voldist_jax.optim._objective import TRACES
+    from conftest import lowered_programs
 
     mesh = vj.cube_mesh(2, split=6)
     y0 = vj.cube_ball_map(mesh.points)
     kw = dict(solver="newton", max_steps=2, split_boundary_tets=False, progress=lambda s: None)
     vj.optimize_map(mesh, y0, boundary="fixed", **kw)
-    before = TRACES["points"]
-    res = vj.optimize_map(mesh, y0, boundary="sphere", **kw)
+    with lowered_programs() as traced:
+        res = vj.optimize_map(mesh, y0, boundary="sphere", **kw)
     assert res.steps >= 1
-    assert TRACES["points"] == before
+    assert "jit_points_value_and_grad" not in traced, traced
+    assert traced, "the sliding stage's own programs should have been traced (the check would be vacuous)"

@@ -9,11 +9,12 @@ from hypothesis import strategies as st
 from test_core import cube6
 
 import voldist_jax as vj
-from voldist_jax.core import _energies as E
-from voldist_jax.optim._driver import optimize_map
-from voldist_jax.optim._linesearch import max_feasible_step
-from voldist_jax.optim._refine import _split_at_centroids as split_all_boundary_tets
-from voldist_jax.optim._untangle import untangle_energy
+from voldist_jax.internal import energies as E
+from voldist_jax.internal import refine as _refine
+from voldist_jax.optim import max_feasible_step, optimize_map
+from voldist_jax.optim.untangle import untangle_energy
+
+split_all_boundary_tets = _refine._split_at_centroids
 
 # energy, matrix, expected value (by hand)
 ENERGY_CASES = [
@@ -109,7 +110,7 @@ def test_max_feasible_step_matches_brute_force():
 )
 def test_smallest_positive_root_of_the_det_cubic(roots, expected):
     """a0 + a1 t + a2 t² + a3 t³ built from known roots (a0 = 1), times a random positive scale."""
-    from voldist_jax.optim._linesearch import smallest_positive_root
+    from voldist_jax.optim import smallest_positive_root
 
     poly = np.array([1.0])
     for r in roots:
@@ -126,7 +127,7 @@ def test_smallest_positive_root_of_the_det_cubic(roots, expected):
 
 
 def test_smallest_positive_root_agrees_with_the_companion_eigenvalues():
-    from voldist_jax.optim._linesearch import smallest_positive_root
+    from voldist_jax.optim import smallest_positive_root
 
     rng = np.random.default_rng(3)
     c = rng.normal(size=(2000, 4))
@@ -142,8 +143,7 @@ def test_smallest_positive_root_agrees_with_the_companion_eigenvalues():
 def test_sliding_search_stops_before_a_boundary_triangle_faces_the_centre():
     """With the boundary sliding, the cone tets (centre, a, b, c) bound the step too: here the tet itself is
     left out of the test, and vertex c crosses the plane through the centre at t = 1/2."""
-    from voldist_jax.optim._linesearch import FlipAvoidingBacktracking
-    from voldist_jax.optim._objective import MapParam
+    from voldist_jax.optim import FlipAvoidingBacktracking, MapParam
 
     y0 = (
         jnp.array([[0.0, 0.0, 0.0], [1.0, 0, 0], [0, 1.0, 0], [-1.0, -1.0, 1.0]])
@@ -224,7 +224,7 @@ def test_untangle_energy_finite_on_inverted():
 
 
 def test_sphere_boundary_slides_on_the_sphere():
-    from voldist_jax.geometry._maps import cube_ball_map
+    from voldist_jax.geometry import cube_ball_map
 
     m = cube6(3)
     y0 = cube_ball_map(m.points)
@@ -255,7 +255,7 @@ def test_unfixable_inverted_tets_are_left_out_and_the_rest_optimized():
 
 def _folded_ball_map():
     """cube6(3) → ball with one boundary vertex pulled inside the ball and one moved across a neighbour."""
-    from voldist_jax.geometry._maps import cube_ball_map
+    from voldist_jax.geometry import cube_ball_map
 
     m = cube6(3)
     y = cube_ball_map(m.points)
@@ -271,7 +271,7 @@ def _folded_ball_map():
 
 
 def test_sphere_repair_unfolds_the_boundary_image():
-    from voldist_jax.optim._sphere import cone_volumes, untangle_boundary_on_sphere
+    from voldist_jax.optim.untangle import cone_volumes, untangle_boundary_on_sphere
 
     m, y, u = _folded_ball_map()
     b = m.boundary_vertices
@@ -305,7 +305,7 @@ def test_optimize_map_runs_in_float64_even_without_x64():
 
 
 def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
-    from voldist_jax.optim._refine import pinned_vertices, refine_all_boundary_tets
+    from voldist_jax.geometry import pinned_vertices, refine_all_boundary_tets
 
     a = np.diag([1.5, 1.0, 0.8])
     m = cube6(3)
@@ -321,7 +321,7 @@ def test_refine_all_boundary_tets_keeps_the_map_and_unpins_vertices():
 
 
 def test_refine_falls_back_to_centroids_for_tets_without_interior_edges():
-    from voldist_jax.optim._refine import refine_all_boundary_tets
+    from voldist_jax.geometry import refine_all_boundary_tets
 
     m = vj.cube_mesh(3, split=5)  # its corner tets have all six edges on the surface
     a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
@@ -350,7 +350,7 @@ def test_pinned_vertex_k_cannot_change_and_is_reported():
 
 def test_fixed_boundary_with_split_lowers_mean_and_max_K_of_a_ball_map():
     """cube → ball: the corner slivers pin vertices; refined, the optimizer lowers K̄ and max K."""
-    from voldist_jax.geometry._maps import cube_ball_map
+    from voldist_jax.geometry import cube_ball_map
 
     m = cube6(4)
     y0 = cube_ball_map(m.points)
@@ -366,7 +366,7 @@ def test_fixed_boundary_with_split_lowers_mean_and_max_K_of_a_ball_map():
 @pytest.mark.slow
 def test_bunny_ball_map_optimizes_to_an_injective_map_on_the_sphere(data):
     """The qc_tool bunny (not star-shaped): its ball map folds the boundary; sphere mode unfolds it."""
-    from voldist_jax.geometry._maps import ball_map
+    from voldist_jax.geometry import ball_map
 
     m = vj.read_mesh(data("tets/qc_tool/bunny_attributes.t"))
     y0 = ball_map(m)

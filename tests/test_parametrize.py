@@ -9,7 +9,7 @@ from test_topology_sphere import bent_tube
 
 import voldist_jax as vj
 from voldist_jax.app.cli import main
-from voldist_jax.optim._parametrize import PARAMETRIZE_OPTIMIZE, ParametrizeOptions, parametrize
+from voldist_jax.parametrization import PARAMETRIZE_OPTIMIZE, ParametrizeOptions, parametrize
 
 QUICK = vj.OptimizeOptions.from_kwargs(PARAMETRIZE_OPTIMIZE, max_steps=15)
 
@@ -19,8 +19,8 @@ def _radial_folded(mesh) -> int:
 
     For these shapes the centroid lies outside the volume, so the radial ball map itself is refused.
     """
-    from voldist_jax.geometry._maps import resolve_center
-    from voldist_jax.optim._sphere import cone_volumes
+    from voldist_jax.geometry import resolve_center
+    from voldist_jax.optim.untangle import cone_volumes
 
     with pytest.raises(vj.MapError, match="outside"):
         vj.ball_map(mesh, center="centroid")
@@ -121,7 +121,7 @@ def test_a_sliding_stage_that_is_not_injective_gives_way_to_the_held_map(monkeyp
     """If the sliding stage ends with an inverted tet or a folded boundary triangle, the held map is kept."""
     import dataclasses
 
-    import voldist_jax.optim._parametrize as P
+    from voldist_jax.internal import pipeline as P
 
     real = P.optimize_map
 
@@ -165,7 +165,7 @@ def test_sumner_cat_reference_comes_out_injective(data, tmp_path, monkeypatch):
     # the conformal sphere map crowds the legs into small caps (once 1e-15 of their area share; with the
     # Möbius normalization now 1.5e-3), the relaxation spreads them (to 0.074), and refined where the
     # untangling stalls, the map is injective (about 3 minutes on 2 cores)
-    from voldist_jax.geometry._surface_repair import mesh_surface_keeping_topology
+    from voldist_jax.geometry import mesh_surface_keeping_topology
 
     monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
     mesh, _, _ = mesh_surface_keeping_topology(data("surfaces/sumner-cat/cat-reference.obj"), 0.04, target_tets=8000)

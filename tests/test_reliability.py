@@ -235,7 +235,7 @@ def test_help_documents_exit_codes(capsys):
     ],
 )
 def test_read_vertex_ids(tmp_path, name, content, base, want):
-    from voldist_jax.geometry._io import read_vertex_ids
+    from voldist_jax.geometry import read_vertex_ids
 
     p = tmp_path / name
     np.save(p, content) if name.endswith(".npy") else p.write_text(content)
@@ -243,7 +243,7 @@ def test_read_vertex_ids(tmp_path, name, content, base, want):
 
 
 def test_read_vertex_ids_abcd_and_errors(tmp_path, data):
-    from voldist_jax.geometry._io import read_vertex_ids
+    from voldist_jax.geometry import read_vertex_ids
 
     ids = read_vertex_ids(data("tets/abcd/bar_30K_anchors.mat"))
     assert ids.size == 242 and ids.min() == 0 and ids.max() == 6170  # 1-based in the file
@@ -260,7 +260,7 @@ def test_abcd_30k_bar_untangles_with_its_anchors_and_no_flat_tet(data):
 
     Counting by sign, the LP moves once left 18 tets of det ~1e-16 here, and the optimizer could not
     take a step (README, "ABCD's untangling problems")."""
-    from voldist_jax.geometry._io import read_vertex_ids
+    from voldist_jax.geometry import read_vertex_ids
 
     d = "tets/abcd/"
     mesh, y0 = vj.read_pair(data(d + "twisted_3d_bar_30K_s.mat"), data(d + "twisted_3d_bar_30K_t.mat"))
@@ -298,7 +298,9 @@ def test_free_boundary_untangle_with_fixed_corners(tmp_path, capsys):
 # --------------------------------------------------------------------------- 5: run folders
 def test_failed_run_leaves_no_folder_and_incomplete_runs_are_reported(tmp_path, monkeypatch, capsys):
     import voldist_jax.experiments.optimize as exp
-    from voldist_jax.app._runner import INCOMPLETE, incomplete_runs, run_experiment
+    from voldist_jax.internal import runner
+
+    INCOMPLETE, incomplete_runs, run_experiment = runner.INCOMPLETE, runner.incomplete_runs, runner.run_experiment
 
     def fail(cfg, ctx):
         (ctx.point_dir / "half.vtu").write_text("partial")
@@ -330,7 +332,7 @@ def test_run_out_under_a_file_is_refused(tmp_path, capsys):
 def test_default_wave_is_the_shipped_mesh():
     from importlib.resources import files
 
-    from voldist_jax.geometry._domains import wave_mesh
+    from voldist_jax.geometry import wave_mesh
 
     m = wave_mesh([(0.1, 10)], edge_length=0.08, resolution=4)
     with files("voldist_jax").joinpath("data/default_wave.npz").open("rb") as fh, np.load(fh) as z:

@@ -82,7 +82,7 @@ def test_percentiles_equal_numpy_nanpercentile(values, mask, dtype):
 )
 def test_count_true_is_the_exact_integer_count(mask):
     """``count_true`` (a float sum, cheaper to compile than an integer one) gives np.count_nonzero, as an integer."""
-    from voldist_jax.core._stats import count_true
+    from voldist_jax.core import count_true
 
     got = jax.jit(count_true)(jnp.asarray(mask))
     assert jnp.issubdtype(got.dtype, jnp.integer)

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from voldist_jax import ConfigError
-from voldist_jax.app._runner import load_config, run_experiment
 from voldist_jax.app.cli import main
+from voldist_jax.internal import runner
+
+load_config, run_experiment = runner.load_config, runner.run_experiment
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
@@ -227,7 +229,9 @@ def test_release_compiled_programs_frees_jax_caches_past_the_limit():
     import jax
     import jax.numpy as jnp
 
-    from voldist_jax.app._jaxsetup import memory_mappings, release_compiled_programs
+    from voldist_jax.internal import jaxsetup
+
+    memory_mappings, release_compiled_programs = jaxsetup.memory_mappings, jaxsetup.release_compiled_programs
 
     if memory_mappings() == 0:
         pytest.skip("no /proc/self/maps on this platform")

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import voldist_jax as vj
-from voldist_jax.core._scale import batched_energy, batched_fields
+from voldist_jax.core import batched_energy, batched_fields
 
 
 def test_batched_fields_and_energy_equal_one_map_at_a_time():
@@ -30,9 +30,9 @@ SHARDED = textwrap.dedent(
     import jax, jax.numpy as jnp, numpy as np
     jax.config.update("jax_enable_x64", True)
     import voldist_jax as vj
-    from voldist_jax.core import _svd3
-    from voldist_jax.core._jacobian import mapped_jacobians
-    from voldist_jax.core._scale import shard_rest_geometry
+    from voldist_jax.internal import svd3 as _svd3
+    from voldist_jax.core import mapped_jacobians
+    from voldist_jax.core import shard_rest_geometry
     assert len(jax.devices()) == 4
     # the tets' σ go block by block (as on large meshes); 136 = 8 · 17 padded tets: gcd 8, groups padded 17 → 18
     _svd3.BLOCK, _svd3.BLOCKED_ABOVE = 16, 16

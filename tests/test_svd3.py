@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from voldist_jax.core import _svd3
-from voldist_jax.core._svd3 import sigma_and_det, signed_det_3x3
-from voldist_jax.core._svd3 import singular_values_3x3 as _sv
+from voldist_jax.core import sigma_and_det, signed_det_3x3
+from voldist_jax.core import singular_values_3x3 as _sv
+from voldist_jax.internal import svd3 as _svd3
 
 singular_values_3x3 = jax.jit(_sv)  # one compilation per shape keeps the tests fast
 
@@ -188,7 +188,7 @@ def test_jit_vmap_batch_shapes():
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_power_of_two_scaling_matches_frexp_and_ldexp(dtype):
     """The kernel's exact scaling: the bit-pattern exponent is frexp's (normal numbers), 2^e is ldexp(1, e)."""
-    from voldist_jax.core._svd3 import _exponent, _pow2
+    _exponent, _pow2 = _svd3._exponent, _svd3._pow2
 
     fi = np.finfo(dtype)
     x = np.array([0.75, 1.0, 3.0, 1e-30, 1e30, float(fi.tiny), float(fi.max) / 4, 0.1], dtype=dtype)
@@ -240,8 +240,8 @@ def test_blocked_kernel_matches_one_piece(monkeypatch, dtype, shape):
     monkeypatch.setattr(_svd3, "BLOCK", 8)
     monkeypatch.setattr(_svd3, "BLOCKED_ABOVE", 12)
     calls = []
-    real = _svd3._svd_parts
-    monkeypatch.setattr(_svd3, "_svd_parts", lambda m, **kw: calls.append(m.shape) or real(m, **kw))
+    real = _svd3.svd_parts
+    monkeypatch.setattr(_svd3, "svd_parts", lambda m, **kw: calls.append(m.shape) or real(m, **kw))
     blocks = [np.asarray(a) for a in jax.jit(lambda x: parts(x))(j)]  # a new function: traced again
     assert calls and all(s == (8, 3, 3) for s in calls), calls  # it did go block by block
     rtol = 1e-14 if dtype == np.float64 else 1e-6

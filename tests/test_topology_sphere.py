@@ -8,25 +8,25 @@ import pytest
 import trimesh
 
 import voldist_jax as vj
-from voldist_jax.geometry._harmonic import harmonic_extension
-from voldist_jax.geometry._sphere_map import (
+from voldist_jax.geometry import (
+    check_ball_topology,
+    merge_by_position,
+    mesh_surface_keeping_topology,
+    repair_surface,
+    simplify_surface,
+    surface_topology,
+    tetrahedralize_keeping_topology,
+)
+from voldist_jax.parametrization import (
     area_centroid,
     ball_automorphism,
     cone_dets,
+    harmonic_extension,
     mobius_centre,
     n_folded,
     project_to_sphere,
     sphere_map,
 )
-from voldist_jax.geometry._surface_repair import (
-    merge_by_position,
-    mesh_surface_keeping_topology,
-    repair_surface,
-    simplify_surface,
-    tetrahedralize_keeping_topology,
-)
-from voldist_jax.geometry._topology import check_ball_topology, surface_topology
-from voldist_jax.optim._sphere import unfold_surface_on_sphere
 
 
 def bent_tube(angle: float, bend_radius: float = 1.0, tube_radius: float = 0.25, size: float = 0.08):
@@ -129,7 +129,7 @@ def test_target_tets_simplifies_the_surface_tetgen_keeps(ubend, tmp_path):
 
 def test_cli_mesh_surface_target_tets_with_tetgen(ubend, tmp_path, capsys):
     from voldist_jax.app.cli import build_parser
-    from voldist_jax.geometry._io import read_mesh
+    from voldist_jax.geometry import read_mesh
 
     path, out = tmp_path / "ubend.obj", tmp_path / "ubend.vtu"
     ubend.export(path)
@@ -179,8 +179,8 @@ def test_sphere_map_bijective_where_radial_folds(shape, request):
 
 
 def test_relaxing_the_sphere_map_uncrowds_a_limb_and_keeps_it_unfolded(ubend):
-    from voldist_jax.geometry._sphere_map import area_share
-    from voldist_jax.optim._sphere import relax_surface_on_sphere
+    from voldist_jax.optim.untangle import relax_surface_on_sphere
+    from voldist_jax.parametrization import area_share
 
     U, rep = sphere_map(ubend.vertices, ubend.faces, repair="local")
     assert rep.n_folded_after == 0
@@ -214,11 +214,11 @@ def test_harmonic_extension_fixes_boundary(ubend):
 
 @pytest.mark.slow
 def test_sumner_cat_02_sphere_map(data):
-    from voldist_jax.geometry._surfaces import read_surface
+    from voldist_jax.geometry import read_surface
 
     s = read_surface(data("surfaces/sumner-cat/cat-02.obj"))
     v, f, _ = repair_surface(s.vertices, s.faces)
     # the local kernel moves alone left 0 of its 9 folds in the last CI and 2 in a later fresh venv (numpy
     # 2.4.6, scipy 1.17.1); parametrize's path (repair "auto": then the Garanzha cone-tet unfold) leaves none
-    _, rep = sphere_map(v, f, unfold=unfold_surface_on_sphere)
+    _, rep = sphere_map(v, f)
     assert rep.n_folded_mobius > 0 and rep.n_folded_after == 0, rep

@@ -7,9 +7,9 @@ import pytest
 from test_core import cube6
 
 import voldist_jax as vj
-from voldist_jax.optim import _patch
-from voldist_jax.optim._refine import boundary_chords, split_boundary_chords
-from voldist_jax.optim._untangle import _chi, untangle_energy
+from voldist_jax.geometry import boundary_chords, split_boundary_chords
+from voldist_jax.internal import patch as _patch
+from voldist_jax.optim.untangle import chi, untangle_energy
 
 
 def _edges(m):
@@ -47,8 +47,8 @@ def _n_surface_edges(m):
 def test_chi_is_stable_and_matches_its_closed_form(d, eps):
     """χ = (D + √(ε² + D²))/2 = ε²/(2(√(ε² + D²) − D)): positive and accurate also for D ≪ −ε."""
     with jax.enable_x64(True):
-        c = float(_chi(jnp.float64(d), eps))
-    cn = float(_patch._chi(d, eps))
+        c = float(chi(jnp.float64(d), eps))
+    cn = float(chi(np.float64(d), eps, np))  # the NumPy pass of the patch untangling
     r = np.sqrt(eps**2 + d**2)
     want = eps**2 / (2 * (r - d)) if d < 0 else (d + r) / 2
     assert c > 0 and cn > 0
@@ -135,7 +135,7 @@ def test_patch_untangle_does_not_repeat_the_small_restarts_on_an_unchanged_map(m
 
 
 def test_refine_around_splits_the_given_tets_interior_edges_and_keeps_the_map():
-    from voldist_jax.optim._refine import refine_around
+    from voldist_jax.geometry import refine_around
 
     m = vj.cube_mesh(3)
     a = np.array([[1.2, 0.1, 0.0], [0.0, 0.9, 0.2], [0.0, 0.0, 1.1]])
@@ -159,7 +159,7 @@ def test_local_untangle_with_grads_lifts_a_tet_flat_to_round_off():
     Counting by sign let the single-vertex moves leave ABCD's 30K bar with 18 such tets, where the
     optimizer could not take a step (its energy was +inf).
     """
-    from voldist_jax.optim._untangle import local_untangle
+    from voldist_jax.optim.untangle import local_untangle
 
     m = cube6(4)
     y = m.points.copy()
@@ -242,8 +242,8 @@ def test_an_inverted_ring_average_is_untangled_not_left_out():
 
 def test_untangle_rings_keeps_the_map_when_it_cannot_help():
     """A vertex whose ring average no movable vertex can change is not counted; nothing to do, nothing moves."""
-    from voldist_jax.optim._objective import MapParam
-    from voldist_jax.optim._ring_untangle import untangle_rings
+    from voldist_jax.optim import MapParam
+    from voldist_jax.optim.untangle import untangle_rings
 
     m = vj.cube_mesh(1, split=6)
     rest = vj.rest_geometry(m, dtype=jnp.float64)
@@ -259,8 +259,8 @@ def test_untangle_rings_keeps_the_map_when_it_cannot_help():
 
 
 def test_untangle_rings_keeps_the_map_if_a_tet_would_invert(monkeypatch):
-    from voldist_jax.optim import _ring_untangle
-    from voldist_jax.optim._objective import MapParam
+    from voldist_jax.internal import ring_untangle as _ring_untangle
+    from voldist_jax.optim import MapParam
 
     m = vj.cube_mesh(1, split=6)
     rest = vj.rest_geometry(m, dtype=jnp.float64)

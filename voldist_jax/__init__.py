@@ -5,11 +5,14 @@ The package is layered; imports point only downstream:
 1. :mod:`voldist_jax.core` — mesh type and rest geometry, Jacobians (Eq. 14–15), σ (Eq. 16),
    dilatations (Eq. 7–9, 20–21), statistics (Eq. 11–12, 26–27), energies;
 2. :mod:`voldist_jax.geometry` — mesh files, domains (Eq. 25/29), maps (Eq. 22–24);
-3. :mod:`voldist_jax.optim` — flip-free minimization of an energy (default Eq. 28);
-4. :mod:`voldist_jax.app` — the ``voldist`` CLI, configs, experiment runner, reports and plots
+3. :mod:`voldist_jax.optim` — flip-free minimization of an energy (default Eq. 28), with the
+   projected-Newton backend :mod:`voldist_jax.optim.newton` and untangling :mod:`voldist_jax.optim.untangle`;
+4. :mod:`voldist_jax.parametrization` — the injective ball map of a genus-0 volume and its stages;
+5. :mod:`voldist_jax.app` — the ``voldist`` CLI, configs, experiment runner, reports and plots
    (the only layer that prints).
 
-Everything public is re-exported here. Library functions compute in the dtype of their inputs.
+Everything public is re-exported here, lazily: a name's subpackage (and JAX) loads on first use, so that
+``voldist --help`` answers without loading JAX. Library functions compute in the dtype of their inputs.
 For float64 call ``jax.config.update("jax_enable_x64", True)`` before creating arrays (the CLI does).
 
 Importing the package sets ``PJRT_NPROC`` (XLA's CPU thread-pool size) to at least 8 unless it
@@ -27,7 +30,11 @@ compiles the package's programs about 35% faster, with the same speed once compi
 ``XLA_FLAGS`` already sets that flag or ``VOLDIST_XLA_FLAGS=0``; see :mod:`voldist_jax._xla_flags`.
 """
 
+import importlib as _importlib
 import os as _os
+from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+from importlib.metadata import version as _version
+from typing import TYPE_CHECKING
 
 if "PJRT_NPROC" not in _os.environ and "NPROC" not in _os.environ:  # a user's own setting wins
     _os.environ["PJRT_NPROC"] = str(max(8, _os.cpu_count() or 1))
@@ -39,86 +46,123 @@ from ._xla_flags import tuned_xla_flags as _tuned_xla_flags
 if (_flags := _tuned_xla_flags(_os.environ, _installed_jaxlib())) is not None:
     _os.environ["XLA_FLAGS"] = _flags
 
-from ._errors import ConfigError as ConfigError
-from ._errors import MapError as MapError
-from ._errors import MeshError as MeshError
-from ._errors import MeshFormatError as MeshFormatError
-from ._errors import SurfaceError as SurfaceError
-from ._errors import VoldistError as VoldistError
-from .core._dilatation import condition_number as condition_number
-from .core._dilatation import k_bounded_qi_dilatation as k_bounded_qi_dilatation
-from .core._dilatation import k_factor as k_factor
-from .core._dilatation import qc_dilatation as qc_dilatation
-from .core._dilatation import qi_dilatation as qi_dilatation
-from .core._energies import ENERGIES as ENERGIES
-from .core._energies import EnergyParams as EnergyParams
-from .core._energies import element_energies as element_energies
-from .core._energies import get_energy as get_energy
-from .core._energies import lift as lift
-from .core._energies import smooth_max as smooth_max
-from .core._energies import tet_energy as tet_energy
-from .core._energies import vertex_energy as vertex_energy
-from .core._jacobian import RestGeometry as RestGeometry
-from .core._jacobian import barycentric_gradients as barycentric_gradients
-from .core._jacobian import face_area_normals as face_area_normals
-from .core._jacobian import mapped_jacobians as mapped_jacobians
-from .core._jacobian import rest_geometry as rest_geometry
-from .core._jacobian import tet_jacobians as tet_jacobians
-from .core._jacobian import tet_jacobians_dsdm as tet_jacobians_dsdm
-from .core._jacobian import vertex_average as vertex_average
-from .core._jacobian import vertex_jacobians as vertex_jacobians
-from .core._jacobian import vertex_jacobians_from_points as vertex_jacobians_from_points
-from .core._jacobian import volume_ratios as volume_ratios
-from .core._mesh import OrientationNotice as OrientationNotice
-from .core._mesh import TetMesh as TetMesh
-from .core._mesh import one_tet as one_tet
-from .core._mesh import signed_volumes as signed_volumes
-from .core._scale import batched_energy as batched_energy
-from .core._scale import batched_fields as batched_fields
-from .core._scale import shard_rest_geometry as shard_rest_geometry
-from .core._singular import SIGMA_METHODS as SIGMA_METHODS
-from .core._singular import determinant as determinant
-from .core._singular import sampled_singular_values as sampled_singular_values
-from .core._singular import singular_values as singular_values
-from .core._singular import sphere_directions as sphere_directions
-from .core._stats import SUMMARY_KEYS as SUMMARY_KEYS
-from .core._stats import Measurement as Measurement
-from .core._stats import cell_average as cell_average
-from .core._stats import distortion_fields as distortion_fields
-from .core._stats import is_inverted as is_inverted
-from .core._stats import measure as measure
-from .core._stats import percentiles as percentiles
-from .core._stats import smallest_enclosing_sphere as smallest_enclosing_sphere
-from .core._stats import summarize as summarize
-from .geometry._domains import cube_mesh as cube_mesh
-from .geometry._domains import wave_mesh as wave_mesh
-from .geometry._domains import wave_radius as wave_radius
-from .geometry._domains import wave_surface as wave_surface
-from .geometry._io import read_mesh as read_mesh
-from .geometry._io import read_pair as read_pair
-from .geometry._io import write_mesh as write_mesh
-from .geometry._maps import RadialMapReport as RadialMapReport
-from .geometry._maps import affine_map as affine_map
-from .geometry._maps import ball_map as ball_map
-from .geometry._maps import cube_ball_map as cube_ball_map
-from .geometry._maps import cube_cylinder_map as cube_cylinder_map
-from .geometry._maps import cylinder_map as cylinder_map
-from .geometry._maps import mobius_map as mobius_map
-from .geometry._surfaces import mesh_from_surface_file as mesh_from_surface_file
-from .geometry._surfaces import tetrahedralize as tetrahedralize
-from .optim._driver import optimize_map as optimize_map
-from .optim._linesearch import FlipAvoidingBacktracking as FlipAvoidingBacktracking
-from .optim._linesearch import max_feasible_step as max_feasible_step
-from .optim._options import SOLVERS as SOLVERS
-from .optim._options import OptimizeOptions as OptimizeOptions
-from .optim._options import OptimizeResult as OptimizeResult
-from .optim._parametrize import ParametrizeOptions as ParametrizeOptions
-from .optim._parametrize import ParametrizeResult as ParametrizeResult
-from .optim._parametrize import parametrize as parametrize
-from .optim._parametrize import shape_descriptors as shape_descriptors
-from .optim._refine import pinned_vertices as pinned_vertices
-from .optim._refine import refine_all_boundary_tets as refine_all_boundary_tets
-from .optim._sphere import SphereRepair as SphereRepair
-from .optim._sphere import untangle_boundary_on_sphere as untangle_boundary_on_sphere
+try:
+    __version__ = _version("voldist_jax")
+except _PackageNotFoundError:  # run from a source tree that is not installed
+    __version__ = "0+unknown"
 
-__version__ = "0.2.0"
+if TYPE_CHECKING:  # the public API, for type checkers and documentation tools; at run time see __getattr__
+    from ._errors import ConfigError as ConfigError
+    from ._errors import MapError as MapError
+    from ._errors import MeshError as MeshError
+    from ._errors import MeshFormatError as MeshFormatError
+    from ._errors import SurfaceError as SurfaceError
+    from ._errors import VoldistError as VoldistError
+    from .core import ENERGIES as ENERGIES
+    from .core import SIGMA_METHODS as SIGMA_METHODS
+    from .core import SUMMARY_KEYS as SUMMARY_KEYS
+    from .core import EnergyParams as EnergyParams
+    from .core import Measurement as Measurement
+    from .core import OrientationNotice as OrientationNotice
+    from .core import RestGeometry as RestGeometry
+    from .core import TetMesh as TetMesh
+    from .core import barycentric_gradients as barycentric_gradients
+    from .core import batched_energy as batched_energy
+    from .core import batched_fields as batched_fields
+    from .core import cell_average as cell_average
+    from .core import condition_number as condition_number
+    from .core import determinant as determinant
+    from .core import distortion_fields as distortion_fields
+    from .core import element_energies as element_energies
+    from .core import face_area_normals as face_area_normals
+    from .core import get_energy as get_energy
+    from .core import is_inverted as is_inverted
+    from .core import k_bounded_qi_dilatation as k_bounded_qi_dilatation
+    from .core import k_factor as k_factor
+    from .core import lift as lift
+    from .core import mapped_jacobians as mapped_jacobians
+    from .core import measure as measure
+    from .core import one_tet as one_tet
+    from .core import percentiles as percentiles
+    from .core import qc_dilatation as qc_dilatation
+    from .core import qi_dilatation as qi_dilatation
+    from .core import rest_geometry as rest_geometry
+    from .core import sampled_singular_values as sampled_singular_values
+    from .core import shard_rest_geometry as shard_rest_geometry
+    from .core import signed_volumes as signed_volumes
+    from .core import singular_values as singular_values
+    from .core import smallest_enclosing_sphere as smallest_enclosing_sphere
+    from .core import smooth_max as smooth_max
+    from .core import sphere_directions as sphere_directions
+    from .core import summarize as summarize
+    from .core import tet_energy as tet_energy
+    from .core import tet_jacobians as tet_jacobians
+    from .core import tet_jacobians_dsdm as tet_jacobians_dsdm
+    from .core import vertex_average as vertex_average
+    from .core import vertex_energy as vertex_energy
+    from .core import vertex_jacobians as vertex_jacobians
+    from .core import vertex_jacobians_from_points as vertex_jacobians_from_points
+    from .core import volume_ratios as volume_ratios
+    from .geometry import RadialMapReport as RadialMapReport
+    from .geometry import affine_map as affine_map
+    from .geometry import ball_map as ball_map
+    from .geometry import cube_ball_map as cube_ball_map
+    from .geometry import cube_cylinder_map as cube_cylinder_map
+    from .geometry import cube_mesh as cube_mesh
+    from .geometry import cylinder_map as cylinder_map
+    from .geometry import mesh_from_surface_file as mesh_from_surface_file
+    from .geometry import mobius_map as mobius_map
+    from .geometry import pinned_vertices as pinned_vertices
+    from .geometry import read_mesh as read_mesh
+    from .geometry import read_pair as read_pair
+    from .geometry import refine_all_boundary_tets as refine_all_boundary_tets
+    from .geometry import tetrahedralize as tetrahedralize
+    from .geometry import wave_mesh as wave_mesh
+    from .geometry import wave_radius as wave_radius
+    from .geometry import wave_surface as wave_surface
+    from .geometry import write_mesh as write_mesh
+    from .optim import SOLVERS as SOLVERS
+    from .optim import FlipAvoidingBacktracking as FlipAvoidingBacktracking
+    from .optim import OptimizeOptions as OptimizeOptions
+    from .optim import OptimizeResult as OptimizeResult
+    from .optim import max_feasible_step as max_feasible_step
+    from .optim import optimize_map as optimize_map
+    from .optim import untangle_map as untangle_map
+    from .optim.untangle import SphereRepair as SphereRepair
+    from .optim.untangle import untangle_boundary_on_sphere as untangle_boundary_on_sphere
+    from .parametrization import ParametrizeOptions as ParametrizeOptions
+    from .parametrization import ParametrizeResult as ParametrizeResult
+    from .parametrization import parametrize as parametrize
+    from .parametrization import shape_descriptors as shape_descriptors
+del TYPE_CHECKING
+
+#: name -> the subpackage that defines it (the lines above, read once at import; one source of truth).
+_EXPORTS: dict[str, str] = {}
+_SUBPACKAGES = ("core", "geometry", "optim", "parametrization", "app", "experiments")
+
+
+def _read_exports() -> dict[str, str]:
+    import ast
+
+    with open(__file__, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
+    return {a.asname or a.name: n.module or "" for n in block.body if isinstance(n, ast.ImportFrom) for a in n.names}
+
+
+def __getattr__(name: str):
+    if name in _SUBPACKAGES:
+        return _importlib.import_module(f".{name}", __name__)
+    if not _EXPORTS:
+        _EXPORTS.update(_read_exports())
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'voldist_jax' has no attribute {name!r}")
+    value = getattr(_importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    globals()[name] = value  # next time a plain attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    if not _EXPORTS:
+        _EXPORTS.update(_read_exports())
+    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBPACKAGES))

@@ -4,7 +4,7 @@ The only layer that prints. Experiments (``experiments/*.py``, installed as
 ``voldist_jax.experiments``) use the names below; they hold no library logic of their own.
 """
 
-from ..geometry._io import write_text as write_text
+from ..geometry import write_text as write_text
 from ._cli_optimize import history_csv as history_csv
 from ._config import MAP_KINDS as MAP_KINDS
 from ._config import MESHERS as MESHERS

@@ -38,7 +38,7 @@ def _parse_center(text: str):
 
 def _plan(out, *inputs) -> OutputSet:
     """Check ``--out`` (and that it is no input) before any work."""
-    from ..geometry._io import WRITE_EXTS
+    from ..geometry import WRITE_EXTS
 
     outs = OutputSet(inputs=inputs)
     outs.plan(out, "--out", exts=WRITE_EXTS)
@@ -46,7 +46,7 @@ def _plan(out, *inputs) -> OutputSet:
 
 
 def _write(outs: OutputSet, out, mesh_points, tets) -> None:
-    from ..geometry._io import write_mesh
+    from ..geometry import write_mesh
 
     outs.stage(out, lambda tmp: write_mesh(tmp, mesh_points, tets))
     outs.commit()
@@ -61,7 +61,7 @@ def _say_mesh(mesh, out) -> None:
 
 # ---------------------------------------------------------------------------- mesh verbs
 def _cmd_mesh_cube(args) -> int:
-    from ..geometry._domains import cube_mesh
+    from ..geometry import cube_mesh
 
     if args.n < 1:
         raise VoldistError(f"mesh cube: --n must be >= 1, got {args.n}")
@@ -81,7 +81,7 @@ def _cmd_mesh_cube(args) -> int:
 
 
 def _cmd_mesh_wave(args) -> int:
-    from ..geometry._domains import wave_mesh
+    from ..geometry import wave_mesh
 
     amps, freqs = args.amplitude or [], args.frequency or []
     if len(amps) != len(freqs) or not amps:
@@ -104,8 +104,7 @@ def _cmd_mesh_wave(args) -> int:
 
 
 def _cmd_mesh_surface(args) -> int:
-    from ..geometry._surface_repair import mesh_surface_keeping_topology
-    from ..geometry._surfaces import mesh_from_surface_file
+    from ..geometry import mesh_from_surface_file, mesh_surface_keeping_topology
 
     outs = _plan(args.out, args.input)
     if args.target_tets is not None and args.target_tets < 1:
@@ -133,34 +132,36 @@ def _cmd_mesh_surface(args) -> int:
 # ---------------------------------------------------------------------------- map verb
 def _map_points(args, mesh):
     """Image points and (for radial maps) the report, for ``args.kind``."""
-    from ..geometry import _maps
+    from .. import geometry
 
     kind = args.kind
     if kind == "ball":
-        return _maps.ball_map(mesh, a=args.a, center=_parse_center(args.center), radius=args.radius, return_report=True)
+        return geometry.ball_map(
+            mesh, a=args.a, center=_parse_center(args.center), radius=args.radius, return_report=True
+        )
     if kind == "cylinder":
-        return _maps.cylinder_map(
+        return geometry.cylinder_map(
             mesh, a=args.a, axis=args.axis, center=_parse_center(args.center), radius=args.radius, return_report=True
         )
     if kind == "cube-ball":
-        return _maps.cube_ball_map(mesh.points), None
+        return geometry.cube_ball_map(mesh.points), None
     if kind == "cube-cylinder":
-        return _maps.cube_cylinder_map(mesh.points), None
+        return geometry.cube_cylinder_map(mesh.points), None
     if kind == "affine":
         if args.matrix is None:
             raise VoldistError('map affine needs --matrix "a,b,c,d,e,f,g,h,i" (row-major 3×3)')
-        return _maps.affine_map(
+        return geometry.affine_map(
             mesh.points, _numbers(args.matrix, 9, "--matrix"), _numbers(args.offset, 3, "--offset")
         ), None
     if kind == "mobius":
         pole = None if args.pole is None else _numbers(args.pole, 3, "--pole")
-        return _maps.mobius_map(mesh.points, pole=pole, radius=args.inversion_radius), None
+        return geometry.mobius_map(mesh.points, pole=pole, radius=args.inversion_radius), None
     raise VoldistError(f"unknown map kind {kind!r}; choose from {', '.join(MAP_KINDS)}")
 
 
 def _cmd_map(args) -> int:
-    from ..core._mesh import TetMesh, signed_volumes
-    from ..geometry._io import read_raw
+    from ..core import TetMesh, signed_volumes
+    from ..geometry import read_raw
 
     outs = _plan(args.out, args.source)
     raw = read_raw(args.source)

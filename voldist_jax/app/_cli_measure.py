@@ -10,9 +10,8 @@ def _cmd_measure(args) -> int:
 
     from rich.console import Console
 
-    from ..core._mesh import OrientationNotice
-    from ..core._stats import measure
-    from ..geometry._io import WRITE_EXTS, fields_for_vtu, read_pair, write_mesh
+    from ..core import OrientationNotice, measure
+    from ..geometry import WRITE_EXTS, fields_for_vtu, read_pair, write_mesh
     from ._paths import OutputSet
     from ._report import write_json
 

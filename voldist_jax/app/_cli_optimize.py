@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from ..optim._options import OptimizeOptions
+from ..optim import OptimizeOptions
 from ._cli_options import add_option_arguments, options_from_args
 
 
@@ -28,7 +28,7 @@ def result_report(res, before: dict, after: dict, extra: dict | None = None) -> 
 
 def _plan_outputs(args, opts):
     """Check every output (the derived ones too) before any work; returns (OutputSet, out, src_out, csv)."""
-    from ..geometry._io import WRITE_EXTS
+    from ..geometry import WRITE_EXTS
     from ._paths import OutputSet
 
     outs = OutputSet(inputs=[args.source, args.init, args.fixed])
@@ -46,11 +46,9 @@ def _cmd_optimize(args) -> int:
     from rich.console import Console
 
     from .._errors import MeshFormatError, VoldistError
-    from ..core._mesh import OrientationNotice, TetMesh
-    from ..core._stats import measure
-    from ..geometry._io import read_pair, read_raw, read_vertex_ids, write_mesh, write_text
-    from ..geometry._maps import ball_map
-    from ..optim._driver import optimize_map
+    from ..core import OrientationNotice, TetMesh, measure
+    from ..geometry import ball_map, read_pair, read_raw, read_vertex_ids, write_mesh, write_text
+    from ..optim import optimize_map
     from ._report import print_summary, write_json
 
     opts = options_from_args(OptimizeOptions, args)

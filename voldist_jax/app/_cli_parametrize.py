@@ -10,8 +10,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from ..optim._options import OptimizeOptions
-from ..optim._parametrize import PARAMETRIZE_OPTIMIZE, ParametrizeOptions
+from ..optim import OptimizeOptions
+from ..parametrization import PARAMETRIZE_OPTIMIZE, ParametrizeOptions
 from ._cli_options import add_option_arguments, options_from_args
 
 SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
@@ -19,8 +19,7 @@ SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
 def load_volume(source, edge_length: float, log) -> tuple:
     """The source tet mesh (and, for a surface file, how it was made: a dict, else None)."""
-    from ..geometry._io import read_mesh
-    from ..geometry._surface_repair import mesh_surface_keeping_topology
+    from ..geometry import mesh_surface_keeping_topology, read_mesh
 
     p = Path(source)
     if p.suffix.lower() in SURFACE_EXTS:
@@ -35,8 +34,8 @@ def load_volume(source, edge_length: float, log) -> tuple:
 def _cmd_parametrize(args) -> int:
     from rich.console import Console
 
-    from ..geometry._io import WRITE_EXTS, write_mesh
-    from ..optim._parametrize import parametrize
+    from ..geometry import WRITE_EXTS, write_mesh
+    from ..parametrization import parametrize
     from ._paths import OutputSet
     from ._report import print_summary, write_json
 

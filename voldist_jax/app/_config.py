@@ -20,7 +20,7 @@ from pathlib import Path
 import yaml
 
 from .._errors import ConfigError, VoldistError
-from ..optim._options import OptimizeOptions
+from ..optim import OptimizeOptions
 
 DOMAIN_KINDS = ("wave", "cube", "surface", "tets")
 MESHERS = {"auto": ("pytetwild", "tetgen"), "pytetwild": ("pytetwild",), "tetgen": ("tetgen",)}  # tried in order

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..geometry._surfaces import cache_dir
+from ..geometry import cache_dir
 
 
 def configure_jax(compile_cache: bool | None = None) -> Path | None:

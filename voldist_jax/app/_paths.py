@@ -36,7 +36,13 @@ def request_interrupt(signum: int) -> None:
 
 
 def clear_interrupt() -> None:
+    """Forget the signals noted by :func:`request_interrupt` (at the start of each CLI call)."""
     _INTERRUPTED.clear()
+
+
+def interrupted() -> bool:
+    """Whether SIGINT/SIGTERM arrived since :func:`clear_interrupt`."""
+    return bool(_INTERRUPTED)
 
 
 def refuse_overwrite(out, *inputs, what: str = "output") -> None:
@@ -116,7 +122,7 @@ class OutputSet:
 
     def commit(self) -> list[Path]:
         """Write every staged output to a temporary file beside it; rename them all only if all succeeded."""
-        from ..geometry._io import temp_beside
+        from ..geometry import temp_beside
 
         created: list[Path] = []
         temps: list[tuple[str, Path]] = []

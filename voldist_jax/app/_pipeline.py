@@ -10,37 +10,37 @@ import warnings
 import numpy as np
 
 from .._errors import ConfigError
-from ..core._mesh import OrientationNotice, TetMesh
-from ..geometry._io import fields_for_vtu, read_mesh, write_mesh
-from ..optim._options import OptimizeOptions
+from ..core import OrientationNotice, TetMesh
+from ..geometry import fields_for_vtu, read_mesh, write_mesh
+from ..optim import OptimizeOptions
 from ._config import MESHERS, DomainConfig, MapConfig, MeasureConfig, resolve_path
 
 
 def make_domain(d: DomainConfig, target_tets: int | None = None) -> TetMesh:
     """The source tet mesh described by a ``domain`` section (a surface meshed to ``target_tets`` if given)."""
-    from ..geometry import _domains, _surfaces
+    from .. import geometry
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", OrientationNotice)
         if d.kind == "cube":
-            return _domains.cube_mesh(d.n, split=d.split)
+            return geometry.cube_mesh(d.n, split=d.split)
         if d.kind == "wave":
             if len(d.amplitude) != len(d.frequency):
                 raise ConfigError(f"domain: {len(d.amplitude)} amplitudes but {len(d.frequency)} frequencies")
-            return _domains.wave_mesh(
+            return geometry.wave_mesh(
                 list(zip(d.amplitude, d.frequency)), edge_length=d.edge_length, resolution=d.resolution
             )
         if d.path is None:
             raise ConfigError(f"domain.kind={d.kind!r} needs domain.path")
         p = resolve_path(d.path)
         if d.kind == "surface" and d.keep_topology:
-            from ..geometry._surface_repair import mesh_surface_keeping_topology
+            from ..geometry import mesh_surface_keeping_topology
 
             return mesh_surface_keeping_topology(
                 p, edge_length=d.edge_length, target_tets=target_tets, meshers=MESHERS[d.mesher]
             )[0]
         if d.kind == "surface":
-            return _surfaces.mesh_from_surface_file(p, edge_length=d.edge_length)
+            return geometry.mesh_from_surface_file(p, edge_length=d.edge_length)
         return read_mesh(p)
 
 
@@ -49,7 +49,7 @@ def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
 
     Then k(D, B³) = 1 (Eq. 21) and the qi dilatations of different shapes are comparable.
     """
-    from ..core._stats import smallest_enclosing_sphere
+    from ..core import smallest_enclosing_sphere
 
     c, r = smallest_enclosing_sphere(mesh.points)
     return TetMesh((mesh.points - c) / r, mesh.tets, name=mesh.name)
@@ -57,38 +57,38 @@ def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
 
 def make_map(mesh: TetMesh, m: MapConfig):
     """The start map of a ``map`` section: (image points, report or None)."""
-    from ..geometry import _maps
+    from .. import geometry
 
     center = m.center
     if isinstance(center, list):
         center = np.asarray(center, dtype=float)
     if m.kind == "ball":
-        return _maps.ball_map(mesh, a=m.a, center=center, radius=m.radius, return_report=True)
+        return geometry.ball_map(mesh, a=m.a, center=center, radius=m.radius, return_report=True)
     if m.kind == "cylinder":
-        return _maps.cylinder_map(mesh, a=m.a, axis=m.axis, center=center, radius=m.radius, return_report=True)
+        return geometry.cylinder_map(mesh, a=m.a, axis=m.axis, center=center, radius=m.radius, return_report=True)
     if m.kind == "cube-ball":
-        return _maps.cube_ball_map(mesh.points), None
+        return geometry.cube_ball_map(mesh.points), None
     if m.kind == "cube-cylinder":
-        return _maps.cube_cylinder_map(mesh.points), None
+        return geometry.cube_cylinder_map(mesh.points), None
     return mesh.points.copy(), None
 
 
 def measure_cfg(mesh, y, m: MeasureConfig):
-    from ..core._stats import measure
+    from ..core import measure
 
     return measure(mesh, y, weights=m.weights, sigma=m.sigma, directions=m.directions)  # type: ignore[arg-type]
 
 
 def optimize_cfg(mesh, y, o: OptimizeOptions, progress=None):
     """Run the optimizer with a config's ``optimize`` section (an :class:`OptimizeOptions`)."""
-    from ..optim._driver import optimize_map
+    from ..optim import optimize_map
 
     return optimize_map(mesh, y, o, progress=progress)
 
 
 def parametrize_cfg(mesh, o: OptimizeOptions, start: str = "harmonic", progress=None):
-    """:func:`~voldist_jax.optim._parametrize.parametrize` with a config's ``optimize`` section."""
-    from ..optim._parametrize import ParametrizeOptions, parametrize
+    """:func:`~voldist_jax.parametrization.parametrize` with a config's ``optimize`` section."""
+    from ..parametrization import ParametrizeOptions, parametrize
 
     return parametrize(mesh, ParametrizeOptions(start=start), o, progress=progress)
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry._io import atomic_path
+from ..geometry import atomic_path
 
 
 def _plt():

@@ -6,13 +6,13 @@ import json
 import math
 from typing import TYPE_CHECKING
 
-from ..geometry._io import write_text
+from ..geometry import write_text
 
 if TYPE_CHECKING:
     from rich.table import Table
 
 
-def _fmt(v):
+def format_value(v):
     if v is None:
         return "—"
     if isinstance(v, (int, str)):
@@ -33,7 +33,7 @@ def summary_table(summary: dict, title: str = "distortion") -> Table:
         t.add_row(
             name,
             *(
-                _fmt(summary.get(k))
+                format_value(summary.get(k))
                 for k in (f"{q}_mean", f"{q}_max", f"{q}_p50", f"{q}_p99", f"{q}_tet_mean", f"{q}_tet_max")
             ),
         )
@@ -52,8 +52,8 @@ def summary_lines(summary: dict) -> list[str]:
         lines.append(f"numerically flat (det > 0, K overflows): {nd[0]} vertices, {nd[1]} tets — left out too")
     if s.get("k") is not None:
         lines.append(
-            f"bounding spheres r_source={_fmt(s['r_source'])} r_target={_fmt(s['r_target'])}: "
-            f"k={_fmt(s['k'])} (Eq. 21), k-bounded C̄′={_fmt(s['Cb_mean'])} (Eq. 20)"
+            f"bounding spheres r_source={format_value(s['r_source'])} r_target={format_value(s['r_target'])}: "
+            f"k={format_value(s['k'])} (Eq. 21), k-bounded C̄′={format_value(s['Cb_mean'])} (Eq. 20)"
         )
     return lines
 
@@ -81,11 +81,11 @@ def rows_csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def _clean(o):
+def clean_for_json(o):
     if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
+        return {k: clean_for_json(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
+        return [clean_for_json(v) for v in o]
     if isinstance(o, float) and not math.isfinite(o):
         return None
     return o
@@ -93,4 +93,4 @@ def _clean(o):
 
 def write_json(path, obj):
     """Write ``obj`` as JSON atomically; non-finite floats become null."""
-    return write_text(path, json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n")
+    return write_text(path, json.dumps(clean_for_json(obj), indent=2, sort_keys=False) + "\n")

@@ -29,10 +29,10 @@ from typing import Any
 import yaml
 
 from .._errors import ConfigError
-from ..geometry._io import write_text
+from ..geometry import write_text
 from ._config import Config, load_raw, resolve, resolve_path, sweep_points, to_dict, with_point
 from ._jaxsetup import release_compiled_programs
-from ._report import _clean, rows_csv, write_json
+from ._report import clean_for_json, rows_csv, write_json
 
 
 @dataclasses.dataclass
@@ -210,7 +210,7 @@ def _run_points(
 ) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    write_text(run_dir / "config.yaml", yaml.safe_dump(_clean(to_dict(cfg)), sort_keys=False))
+    write_text(run_dir / "config.yaml", yaml.safe_dump(clean_for_json(to_dict(cfg)), sort_keys=False))
     points = run_points(cfg, mod)
     if shard is not None:
         points = points[shard[0] - 1 :: shard[1]]
@@ -276,7 +276,7 @@ def print_headline(name: str, headline: dict, console=None) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from ._report import _fmt
+    from ._report import format_value
 
     scalars = {k: v for k, v in headline.items() if isinstance(v, (int, float, str)) or v is None}
     if not scalars:
@@ -290,11 +290,11 @@ def print_headline(name: str, headline: dict, console=None) -> None:
         t.add_column("before", justify="right")
         t.add_column("after", justify="right")
         for q in pairs:
-            t.add_row(q, _fmt(scalars[q + "_before"]), _fmt(scalars[q + "_after"]))
+            t.add_row(q, format_value(scalars[q + "_before"]), format_value(scalars[q + "_after"]))
     else:
         t.add_column("value", justify="right")
     done = {q + sfx for q in pairs for sfx in ("_before", "_after")}
     for k, v in scalars.items():
         if k not in done:
-            t.add_row(k, *([_fmt(v), ""] if pairs else [_fmt(v)]))
+            t.add_row(k, *([format_value(v), ""] if pairs else [format_value(v)]))
     (console or Console()).print(t)

@@ -82,14 +82,14 @@ def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     from .._errors import VoldistError
-    from ._paths import _INTERRUPTED, clear_interrupt
+    from ._paths import clear_interrupt, interrupted
 
     clear_interrupt()
     old = _install_handlers()
     try:
         configure_jax(compile_cache=False if args.no_compile_cache else None)
         rc = int(args.func(args) or 0)
-        if _INTERRUPTED:  # a library swallowed the KeyboardInterrupt; OutputSet wrote nothing after it
+        if interrupted():  # a library swallowed the KeyboardInterrupt; OutputSet wrote nothing after it
             raise KeyboardInterrupt
         return rc
     except (VoldistError, OSError, MemoryError) as e:  # OSError: missing input, unwritable output, full disk

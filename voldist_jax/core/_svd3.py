@@ -110,7 +110,7 @@ def _sort_pair(lam, v, p, q):
     return lam, v
 
 
-def _svd_parts(j, sweeps=None, unroll: bool = False):
+def svd_parts(j, sweeps=None, unroll: bool = False):
     """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation).
 
     ``unroll``: the sweeps as straight-line code instead of an XLA loop (the same values). The
@@ -180,7 +180,7 @@ def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int
 
     >>> import jax.numpy as jnp
     >>> j = jnp.broadcast_to(jnp.diag(jnp.array([1.0, 3.0, 2.0])), (10, 3, 3))
-    >>> blocked(lambda m: _svd_parts(m)[0], j, block=4, above=8)[-1].tolist()
+    >>> blocked(lambda m: svd_parts(m)[0], j, block=4, above=8)[-1].tolist()
     [3.0, 2.0, 1.0]
     """
     block = BLOCK if block is None else block
@@ -221,14 +221,14 @@ def _gap_weights(sigma):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
 def singular_values_3x3(j: Float[Array, "... 3 3"], unroll: bool = False) -> Float[Array, "... 3"]:
     """σ1 ≥ σ2 ≥ σ3 ≥ 0 of each 3×3 matrix (see the module docstring for method and derivative;
-    ``unroll``: see :func:`_svd_parts`, the same values)."""
-    return blocked(lambda m: _svd_parts(m, unroll=unroll)[0], j)
+    ``unroll``: see :func:`svd_parts`, the same values)."""
+    return blocked(lambda m: svd_parts(m, unroll=unroll)[0], j)
 
 
 @singular_values_3x3.defjvp
 def _singular_values_jvp(unroll, primals, tangents):
     (j,), (dj,) = primals, tangents
-    sigma, u, v = blocked(lambda m: _svd_parts(m, unroll=unroll), j)
+    sigma, u, v = blocked(lambda m: svd_parts(m, unroll=unroll), j)
     m = jnp.einsum("...ai,...ab,...bi->...i", u, dj, v)  # m_i = u_iᵀ dJ v_i
     return sigma, jnp.einsum("...ij,...j->...i", _gap_weights(sigma), m)
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._errors import MeshError, VoldistError
-from ..core._mesh import TetMesh
-from ._surfaces import _orient_positive, tetrahedralize
+from ..core import TetMesh
+from ._surfaces import orient_positive, tetrahedralize
 
 DEFAULT_POLE_CAP = np.pi / 10  # 18°: the polar caps where Eq. 25's φ-term is tapered (see wave_radius)
 
@@ -93,7 +93,7 @@ def cube_mesh(n: int, split: int = 6) -> TetMesh:
                 corner_ids[~even][:, _five_split(False)].reshape(-1, 4),
             ]
         )
-    return TetMesh(points, _orient_positive(points, tets), name=f"cube{n}_split{split}")
+    return TetMesh(points, orient_positive(points, tets), name=f"cube{n}_split{split}")
 
 
 # ============================================================================ waves (Eq. 25, 29)

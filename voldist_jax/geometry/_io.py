@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import MapError, MeshFormatError, first_indices
-from ..core._mesh import TetMesh
+from ..core import TetMesh
 
 MESHIO_TET_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".node", ".ele", ".ply")
 WRITE_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".t")  # formats write_mesh writes tets to

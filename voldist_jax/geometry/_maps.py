@@ -17,10 +17,10 @@ import dataclasses
 import numpy as np
 
 from .._errors import MapError, first_indices
-from ..core._mesh import TetMesh, signed_volumes
+from ..core import TetMesh, signed_volumes
 from ._raycast import ExactIntersector as ExactIntersector
-from ._raycast import _furthest_crossings, _vector3
 from ._raycast import boundary_radius as boundary_radius
+from ._raycast import furthest_crossings, vector3
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -97,7 +97,7 @@ def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
             tc = mesh.points[mesh.tets].mean(axis=1)
             return (tc * mesh.volumes[:, None]).sum(axis=0) / mesh.volumes.sum()
         raise MapError(f"center must be 'origin', 'bbox', 'centroid' or 3 numbers, got {center!r}")
-    return _vector3(center, "center")
+    return vector3(center, "center")
 
 
 CENTER_TOL = 1e-6  # a centre this close to the boundary (relative to the bounding-box diagonal) is on it
@@ -196,7 +196,7 @@ def ball_map(
     dirs = np.divide(rel, dist[:, None], out=np.zeros_like(rel), where=~at_center[:, None])
     dirs[at_center] = (1.0, 0.0, 0.0)  # any direction; the vertex maps to the centre
     origins = np.broadcast_to(c, rel.shape).copy()
-    zeta, crossings, missed, n_recast, name = _furthest_crossings(
+    zeta, crossings, missed, n_recast, name = furthest_crossings(
         mesh.surface(), origins, dirs, dist, mesh.is_boundary_vertex, engine
     )
     ratio = np.where(at_center, 0.0, dist / np.where(at_center, 1.0, zeta))
@@ -245,7 +245,7 @@ def cylinder_map(
     origins = c + z[:, None] * e
     zmid = 0.5 * (z.min() + z.max())
     nudge = np.sign(zmid - z)[:, None] * (1e-9 * scale) * e
-    zeta, crossings, missed, n_recast, name = _furthest_crossings(
+    zeta, crossings, missed, n_recast, name = furthest_crossings(
         mesh.surface(), origins, u, dist, mesh.is_boundary_vertex, engine, nudge=nudge
     )
     ratio = np.where(on_axis, 0.0, dist / np.where(on_axis, 1.0, zeta))
@@ -299,7 +299,7 @@ def affine_map(points, matrix, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
     d = float(np.linalg.det(m))
     if not d > 1e-14 * max(1.0, np.abs(m).max() ** 3):
         raise MapError(f"affine matrix must have det > 0 (orientation-preserving, invertible), got det = {d:.6g}")
-    return p @ m.T + _vector3(offset, "affine offset")
+    return p @ m.T + vector3(offset, "affine offset")
 
 
 def mobius_map(points, pole=None, radius=None, normal=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -318,13 +318,13 @@ def mobius_map(points, pole=None, radius=None, normal=(0.0, 0.0, 1.0)) -> np.nda
     p = _points_of(points)
     lo, hi = p.min(axis=0), p.max(axis=0)
     mid, half = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2
-    pole = mid + np.array([2.5 * max(half, 1e-300), 0.0, 0.0]) if pole is None else _vector3(pole, "mobius pole")
+    pole = mid + np.array([2.5 * max(half, 1e-300), 0.0, 0.0]) if pole is None else vector3(pole, "mobius pole")
     if np.all(pole >= lo) and np.all(pole <= hi):
         raise MapError(f"mobius pole {pole.tolist()} lies inside the points' bounding box {lo.tolist()}..{hi.tolist()}")
     rho = float(np.linalg.norm(pole - mid)) if radius is None else float(radius)
     if not (np.isfinite(rho) and rho > 0):
         raise MapError(f"mobius radius must be > 0, got {radius!r}")
-    n = _vector3(normal, "mobius normal")
+    n = vector3(normal, "mobius normal")
     if np.linalg.norm(n) == 0:
         raise MapError("mobius normal must be non-zero")
     n = n / np.linalg.norm(n)

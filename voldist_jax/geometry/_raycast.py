@@ -12,7 +12,7 @@ import numpy as np
 from .._errors import MapError
 
 
-def _vector3(value, what: str) -> np.ndarray:
+def vector3(value, what: str) -> np.ndarray:
     v = np.asarray(value, dtype=np.float64).ravel()
     if v.shape != (3,) or not np.isfinite(v).all():
         raise MapError(f"{what} must be 3 finite numbers, got {value!r}")
@@ -106,7 +106,7 @@ def _cast(intersector, tris, normals, origins, dirs, tol_dup):
     return t_far, crossings
 
 
-def _furthest_crossings(surface, origins, dirs, dist, on_boundary, engine, nudge=None):
+def furthest_crossings(surface, origins, dirs, dist, on_boundary, engine, nudge=None):
     """ζ along each vertex ray: the furthest boundary crossing, never nearer than the vertex.
 
     ``dist`` is each vertex's distance from its ray origin. Rays whose furthest crossing lies
@@ -154,9 +154,9 @@ def boundary_radius(surface, directions, center=(0.0, 0.0, 0.0), *, engine: str 
     if d.ndim != 2 or d.shape[1] != 3:
         raise MapError(f"directions must have shape (n, 3), got {d.shape}")
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    c = _vector3(center, "center")
+    c = vector3(center, "center")
     origins = np.broadcast_to(c, d.shape).copy()
-    zeta, crossings, missed, _, _ = _furthest_crossings(
+    zeta, crossings, missed, _, _ = furthest_crossings(
         surface, origins, d, np.zeros(len(d)), np.zeros(len(d), bool), engine
     )
     zeta = np.where(np.isfinite(zeta) & (crossings > 0), zeta, np.nan)

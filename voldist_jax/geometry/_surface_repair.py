@@ -22,8 +22,8 @@ import time
 import numpy as np
 
 from .._errors import MeshError, SurfaceError
-from ..core._mesh import TetMesh
-from ._surfaces import _orient_positive, tetrahedralize
+from ..core import TetMesh
+from ._surfaces import orient_positive, tetrahedralize
 from ._topology import SurfaceTopology, check_ball_topology, surface_topology
 
 
@@ -224,7 +224,7 @@ def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float =
     if tets.size == 0:
         raise MeshError(f"tetgen produced no tets (maxvolume {maxvol:.3g}, minratio {minratio})")
     pts, tets = _compact(pts, tets)
-    return pts, _orient_positive(pts, tets)
+    return pts, orient_positive(pts, tets)
 
 
 def run_pytetwild(vertices, faces, edge_length: float, epsilon: float = 1e-3):

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import MeshError, SurfaceError, VoldistError, first_indices
-from ..core._mesh import TetMesh, signed_volumes
+from ..core import TetMesh, signed_volumes
 
 CACHE_FORMAT = "voldist-tetwild-cache-v1"
 
@@ -162,7 +162,7 @@ def _cache_store(path: Path, points, tets) -> None:
         raise
 
 
-def _orient_positive(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
+def orient_positive(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Swap the last two vertices of every negatively oriented tet."""
     neg = signed_volumes(points, tets) < 0
     tets = tets.copy()
@@ -188,7 +188,7 @@ def _run_pytetwild(vertices, faces, params: dict):
         remap = -np.ones(len(pts), np.int64)
         remap[used] = np.arange(used.size)
         pts, tets = pts[used], remap[tets]
-    return pts, _orient_positive(pts, tets)
+    return pts, orient_positive(pts, tets)
 
 
 def tetrahedralize(

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .._errors import SurfaceError
-from ..core._mesh import TetMesh
+from ..core import TetMesh
 
 N_SHOWN = 5  # how many example edges a report keeps
 

@@ -13,43 +13,82 @@ The library never prints: progress lines go to ``progress`` (a callable) or, wit
 
 from __future__ import annotations
 
-import inspect
+import contextlib
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core._jacobian import RestGeometry, rest_geometry
-from ..core._mesh import TetMesh, signed_volumes
-from ..core._precision import in_float64
-from ..core._stats import compiled_fields, count_true
+from ..core import RestGeometry, TetMesh, compiled_fields, count_true, in_float64, rest_geometry, signed_volumes
+from ..geometry import pinned_vertices, refine_all_boundary_tets
 from ._linesearch import FlipAvoidingBacktracking
-from ._linsolve import linear_solver_name
-from ._newton import hessian_blocks, newton_parts, run_newton
 from ._objective import (
     MapParam,
     Objective,
+    ObjectiveArgs,
     make_args,
     mean_scale,
-    objective_value,
     points_args,
     points_value_and_grad,
     start_energy,
     value_and_grad_x,
 )
 from ._options import OptimizeOptions, OptimizeResult
-from ._refine import pinned_vertices, refine_all_boundary_tets
-from ._ring_untangle import untangle_rings
-from ._sliding import sphere_tangent_blocks
-from ._solvers import recorder, run_jaxopt, run_optimistix
-from ._sphere import fit_boundary_sphere, report_folded_boundary, untangle_boundary_on_sphere
-from ._untangle import untangle_start
+from ._solvers import JaxoptLBFGS, OptimistixSolver, Problem, Solver, minimise, recorder
+from .newton import (
+    ProjectedNewton,
+    hessian_blocks,
+    linear_solver_name,
+    newton_parts,
+    openblas_one_thread,
+    sphere_tangent_blocks,
+)
+from .untangle import (
+    fit_boundary_sphere,
+    report_folded_boundary,
+    untangle_boundary_on_sphere,
+    untangle_rings,
+    untangle_start,
+)
 
 logger = logging.getLogger("voldist_jax")
+
+
+@dataclasses.dataclass
+class _Run:
+    """What the stages of :func:`optimize_map` hand on: the problem as prepared, and the variables."""
+
+    opt: OptimizeOptions
+    log: Callable[[str], Any]
+    mesh: TetMesh
+    y0: np.ndarray
+    rest: RestGeometry
+    held: np.ndarray
+    param: MapParam
+    x: dict
+    fn: Objective
+    args: ObjectiveArgs
+    scale: Any
+    pinned: np.ndarray
+    k_pinned: float
+    n_split: int
+    n_allb: int
+    n_inv_start: int
+    sphere_repair: Any = None
+    untangled: bool = True
+    untangle_iterations: int = 0
+    keep_t: Any = None
+    t_start: float = 0.0
+
+    @property
+    def free(self) -> np.ndarray:
+        return np.flatnonzero(~self.held)
 
 
 @in_float64  # the flip test, the +inf guard and the bitwise boundary need it
@@ -58,41 +97,87 @@ def optimize_map(
     init,
     options: OptimizeOptions | None = None,
     *,
-    progress: Callable | None = None,
+    progress: Callable[[str], Any] | None = None,
     fixed=None,
-    **kwargs,
+    **overrides: Any,
 ) -> OptimizeResult:
     """Minimize ``options.energy`` over the movable vertices (by default the interior ones) of ``source → init``.
 
-    Options are an :class:`OptimizeOptions`, or its fields as keywords (``lam=2.0``), which
-    replace those of ``options``. ``energy``: a name from :data:`voldist_jax.ENERGIES`; default
-    ``K+lambda*C_smooth`` (Eq. 28 with smooth maxima, δ = ``delta``: the max in K and C has a
-    kink where its two arguments meet, which stalls quasi-Newton methods, and the smooth max is
-    within δ/2 of it). ``level``: ``vertex`` (Eq. 15 Jacobians, the paper's Eq. 28), ``tet``
-    (per tet, volume-weighted) or ``both`` (default: their sum). A vertex-averaged Jacobian does
-    not see one tet of its ring flattening, so with ``vertex`` alone the descent drives single
-    tets towards det = 0, where the flip-free line search can only take tiny steps and the solver
-    stalls; the per-tet term is +inf at det = 0 and keeps them open. ``boundary``: ``fixed``
-    (bitwise), ``sphere`` (boundary vertices slide on the sphere fitted to the start's
-    boundary) or ``free`` (every vertex moves). ``fixed``: vertex ids held bitwise where ``init``
-    puts them; every other vertex, boundary included, is a variable (positional constraints, as
-    in ABCD; not with ``boundary='sphere'``). ``progress``: a callable that receives each
-    progress line (step, energy, K̄, max K, inverted count); without one they go to the ``voldist_jax`` logger.
+    The stages: prepare (refine, hold, sphere) → untangle → leave out what stays inverted → solve → result.
+    ``energy``: a name from :data:`voldist_jax.ENERGIES`; default ``K+lambda*C_smooth`` (Eq. 28 with smooth
+    maxima, δ = ``delta``: the max in K and C has a kink where its two arguments meet, which stalls
+    quasi-Newton methods, and the smooth max is within δ/2 of it). ``level``: ``vertex`` (Eq. 15 Jacobians,
+    the paper's Eq. 28), ``tet`` (per tet, volume-weighted) or ``both`` (default: their sum). A
+    vertex-averaged Jacobian does not see one tet of its ring flattening, so with ``vertex`` alone the descent
+    drives single tets towards det = 0, where the flip-free line search can only take tiny steps; the per-tet
+    term is +inf at det = 0 and keeps them open. ``boundary``: ``fixed`` (bitwise), ``sphere`` (boundary
+    vertices slide on the sphere fitted to the start's boundary) or ``free`` (every vertex moves).
 
-    Runs in float64 whatever the global JAX setting. Never raises on failure to untangle: the
-    result says so (``untangled=False``, ``n_inverted_after``) and holds the best map found.
+    Runs in float64 whatever the global JAX setting. Never raises on failure to untangle: the result says so
+    (``untangled=False``, ``n_inverted_after``) and holds the best map found.
+
+    **Arguments:**
+
+    - `source`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `init`: the start map's image points, `(n, 3)` float.
+    - `options`: an :class:`OptimizeOptions`; default `OptimizeOptions()`.
+    - `progress`: a callable receiving each progress line (step, energy, K̄, max K, inverted count); without
+      one they go to the `voldist_jax` logger at INFO level.
+    - `fixed`: vertex ids `(m,)` int held bitwise where `init` puts them; every other vertex, boundary
+      included, is a variable (positional constraints, as in ABCD; not with `boundary='sphere'`).
+    - `**overrides`: fields of :class:`OptimizeOptions` (`lam=2.0`), replacing those of `options`.
+
+    **Returns:** an :class:`OptimizeResult`; its `points` `(n', 3)` float64 are the optimized image of its
+    `mesh` (`n' > n` where tets were split).
     """
-    opt = OptimizeOptions.from_kwargs(options, **kwargs)
-    log = progress if progress is not None else logger.info
-    y0 = source.image(init, name="init").astype(np.float64)
+    opt = OptimizeOptions.from_kwargs(options, **overrides)
+    run = _prepare(source, init, opt, fixed, progress if progress is not None else logger.info)
+    _untangle(run)
+    solve = bool(run.free.size) and opt.max_steps > 0
+    if solve and (not run.untangled or opt.level != "tet"):
+        _leave_out_inverted(run)
+    history: list = []
+    record = recorder(_value_fn(run), _monitor_fn(run), opt.report_every, run.log, history)
+    record(0, 0, run.x, True)
+    steps, accepted, converged = _solve(run, record) if solve else (0, 0, False)
+    return _result(run, steps, accepted, converged, history)
+
+
+@in_float64
+def untangle_map(
+    source: TetMesh,
+    init,
+    options: OptimizeOptions | None = None,
+    *,
+    progress: Callable[[str], Any] | None = None,
+    fixed=None,
+    **overrides: Any,
+) -> OptimizeResult:
+    """Untangle the map ``source → init`` without minimizing the energy: :func:`optimize_map`'s first two stages.
+
+    **Arguments:** as for :func:`optimize_map` (the untangling options are `untangle_steps`,
+    `untangle_eps0` and `untangle_patch_rings`; `boundary` and `fixed` say what may move).
+
+    **Returns:** an :class:`OptimizeResult` with `steps = 0`; `untangled` and `n_inverted_after` say whether
+    it worked.
+    """
+    opt = OptimizeOptions.from_kwargs(options, **overrides)
+    run = _prepare(source, init, opt, fixed, progress if progress is not None else logger.info)
+    _untangle(run)
+    history: list = []
+    recorder(_value_fn(run), _monitor_fn(run), opt.report_every, run.log, history)(0, 0, run.x, True)
+    return _result(run, 0, 0, False, history)
+
+
+def _prepare(source: TetMesh, init, opt: OptimizeOptions, fixed, log) -> _Run:
+    """Refine, choose what is held, unfold the boundary on its sphere if it slides, and build the objective."""
     t_start = time.perf_counter()
+    y0 = source.image(init, name="init").astype(np.float64)
     mesh, y0, n_split, n_allb = _refine(source, y0, opt, log)
     rest = rest_geometry(mesh, dtype=jnp.float64)
     held = _held_vertices(mesh, opt, fixed, source.n_vertices)
-    free = np.flatnonzero(~held)
-    bnd = mesh.boundary_vertices
-    c, r = (np.zeros(3), 1.0)
-    ybase, sphere_repair = y0, None
+    free, bnd = np.flatnonzero(~held), mesh.boundary_vertices
+    c, r, ybase, sphere_repair = np.zeros(3), 1.0, y0, None
     if opt.boundary == "fixed" and fixed is None:
         report_folded_boundary(mesh, y0, log)
     elif opt.boundary != "sphere":
@@ -102,178 +187,152 @@ def optimize_map(
         ybase = sphere_repair.points
     slide = opt.boundary == "sphere"
     param = MapParam(jnp.asarray(ybase), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), slide)
-    x = param.variables()
-    movable = np.zeros(mesh.n_vertices, bool)
-    movable[free] = True
-    held_bnd_movable = movable.copy()  # the sliding boundary is held while untangling
+    movable = ~held
     movable[bnd] |= slide
     pinned = pinned_vertices(mesh, movable)
     k_pinned = _pinned_report(rest, ybase, pinned, log) if opt.level != "tet" else float("nan")
     scale = mean_scale(rest, jnp.asarray(y0))
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
-    n_inv_start = _n_inverted(rest, y0)
-    n_inv_now = _n_inverted(rest, param(x))
-    untangled, it_unt = True, 0
-    if n_inv_now > 0:
-        log(f"start map inverts {n_inv_now} tets: untangling (Garanzha et al. 2021, then local LP repair)")
-        x, untangled, it_unt = untangle_start(
-            mesh,
-            rest,
-            param,
-            x,
-            scale,
-            opt.boundary,
-            opt.untangle_steps,
-            opt.untangle_eps0,
-            log,
-            opt.untangle_patch_rings,
+    return _Run(opt, log, mesh, y0, rest, held, param, param.variables(), fn, args, scale, pinned, k_pinned,
+                n_split, n_allb, _n_inverted(rest, y0), sphere_repair, t_start=t_start)  # fmt: skip
+
+
+def _untangle(run: _Run) -> None:
+    """Untangle an inverted start (Garanzha et al. 2021, then local repair), the sliding boundary held."""
+    n_inv = _n_inverted(run.rest, run.param(run.x))
+    if n_inv == 0:
+        return
+    opt = run.opt
+    run.log(f"start map inverts {n_inv} tets: untangling (Garanzha et al. 2021, then local LP repair)")
+    run.x, run.untangled, run.untangle_iterations = untangle_start(
+        run.mesh, run.rest, run.param, run.x, run.scale, opt.boundary, opt.untangle_steps, opt.untangle_eps0,
+        run.log, opt.untangle_patch_rings,
+    )  # fmt: skip
+
+
+def _leave_out_inverted(run: _Run) -> None:
+    """What stays inverted is left out of the energy, the guard and the step bound; an inverted ring average
+    (Eq. 15) of positive tets is untangled first, and left out of the vertex energy if it stays."""
+    opt, f = run.opt, compiled_fields(run.rest, run.param(run.x))
+    frozen_t, frozen_v = np.asarray(f["inverted_t"]), _frozen_vertices(f)  # on the host: eager jnp would compile
+    mk = lambda keep_t, keep_v: make_args(run.rest, run.param, opt.lam, opt.delta, run.scale, keep_t, keep_v)
+    if not run.untangled:
+        run.log(
+            f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
+            "vertices are left out of the energy"
         )
-    e_before = float(start_energy(fn, jnp.asarray(y0), args))
-    steps = accepted = 0
-    converged = False
-    keep_t = None
-    if free.size and opt.max_steps > 0 and (not untangled or opt.level != "tet"):  # the fields decide what is left out
-        f = compiled_fields(rest, param(x))
-        # the masks on the host: eager jnp ops would each compile a program
-        frozen_t = np.asarray(f["inverted_t"])
-        frozen_v = _frozen_vertices(f)
-        if not untangled:
-            # optimize the rest: what stays inverted is left out of the energy, the guard and the step bound
-            log(
-                f"optimizing the rest of the map: {int(frozen_t.sum())} inverted tets and {int(frozen_v.sum())} "
-                "vertices are left out of the energy"
+        run.keep_t = jax.device_put(~frozen_t)
+        run.args = mk(run.keep_t, jax.device_put(~frozen_v))
+    elif bool(frozen_v.any()) and opt.level != "tet":
+        # every tet is positive, but a ring average of positive Jacobians can still be inverted; its vertex
+        # energy is +inf and would stop every step
+        run.log(
+            f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
+            "is inverted: untangling them with the tets (Garanzha rounds)"
+        )
+        run.x = untangle_rings(run.rest, run.param, run.x, run.scale, ~pinned_vertices(run.mesh, ~run.held), run.log)
+        frozen_v = _frozen_vertices(compiled_fields(run.rest, run.param(run.x)))
+        if bool(frozen_v.any()):
+            run.log(
+                f"{int(frozen_v.sum())} vertices keep an inverted ring average: they are left out of the vertex energy"
             )
-            keep_t = jax.device_put(~frozen_t)
-            args = make_args(rest, param, opt.lam, opt.delta, scale, keep_t, jax.device_put(~frozen_v))
-        elif bool(frozen_v.any()) and opt.level != "tet":
-            # every tet is positive, but a ring average (Eq. 15) of positive Jacobians can still be
-            # inverted; its vertex energy is +inf and would stop every step
-            log(
-                f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
-                "is inverted: untangling them with the tets (Garanzha rounds)"
-            )
-            x = untangle_rings(rest, param, x, scale, ~pinned_vertices(mesh, held_bnd_movable), log)
-            frozen_v = _frozen_vertices(compiled_fields(rest, param(x)))
-            if bool(frozen_v.any()):
-                n_v = int(frozen_v.sum())
-                log(f"{n_v} vertices keep an inverted ring average: they are left out of the vertex energy")
-                args = make_args(rest, param, opt.lam, opt.delta, scale, None, jax.device_put(~frozen_v))
-    history: list = []
+            run.args = mk(None, jax.device_put(~frozen_v))
 
-    pargs = points_args(args)
 
-    def value(xx):  # the energy for the record: one program per mesh size, whatever x is (held or sliding)
-        return points_value_and_grad(fn, param(xx), pargs)[0]
+def _solve(run: _Run, record) -> tuple[int, int, bool]:
+    """Hand the problem to the chosen solver (every backend is a :class:`~._solvers.Solver`)."""
+    opt = run.opt
+    slide = opt.boundary == "sphere"
+    # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
+    cones = jnp.asarray(run.mesh.boundary_faces) if slide and opt.solver == "newton" else None
+    search = FlipAvoidingBacktracking(
+        run.param, run.rest.tets, None if run.keep_t is None else ~run.keep_t, cones=cones
+    )
+    pargs = points_args(run.args)
+    problem = Problem(
+        value_and_grad=lambda xx: value_and_grad_x(run.fn, xx, run.args, pargs),
+        max_step=lambda xx, dx: _max_step(search, xx, dx),
+        fn=run.fn,
+        args=run.args,
+        search=search,
+    )
+    solver: Solver
+    if opt.solver == "newton":
+        solver = _newton_solver(run)
+    elif opt.solver == "jaxopt_lbfgs":
+        solver = JaxoptLBFGS(opt.max_steps, opt.rtol)
+    else:
+        solver = OptimistixSolver(opt.solver, opt.rtol, opt.atol)
+    with openblas_one_thread() if opt.solver == "newton" else contextlib.nullcontext():
+        run.x, steps, accepted, converged = minimise(solver, problem, run.x, opt.max_steps, record)
+    return steps, accepted, converged
 
-    def monitor(xx):
-        m = _monitor(compiled_fields(rest, param(xx)), rest.cell_volumes)
-        return {k: (int(v) if k == "n_inverted" else float(v)) for k, v in m.items()}
 
-    record = recorder(value, monitor, opt.report_every, log, history)
-    record(0, 0, x, True)
-    if free.size and opt.max_steps > 0:  # max_steps = 0: untangle only
-        # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
-        cones = jnp.asarray(mesh.boundary_faces) if slide and opt.solver == "newton" else None
-        search = FlipAvoidingBacktracking(param, rest.tets, None if keep_t is None else ~keep_t, cones=cones)
-        if opt.solver == "newton":
-            x, steps, accepted, converged = _run_newton(rest, param, fn, args, free, x, search, opt, record, log)
-        elif opt.solver == "jaxopt_lbfgs":
-            x, steps, accepted, converged = run_jaxopt(
-                lambda xx: objective_value(fn, xx, args), x, search, opt.max_steps, opt.rtol, record
-            )
-        else:
-            x, steps, accepted, converged = run_optimistix(
-                opt.solver, fn, args, x, search, opt.max_steps, opt.rtol, opt.atol, record
-            )
-    y = np.array(param(x), dtype=np.float64)
+def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list) -> OptimizeResult:
+    """The optimized points, the energies and the counts."""
+    opt, mesh = run.opt, run.mesh
+    y = np.array(run.param(run.x), dtype=np.float64)
     if opt.boundary != "sphere":
-        y[held] = y0[held]  # already equal bitwise; this makes it explicit
-    e_after = float(value(x))
+        y[run.held] = run.y0[run.held]  # already equal bitwise; this makes it explicit
+    e_before = float(start_energy(run.fn, jnp.asarray(run.y0), run.args))
     # inverted by sign, or flat to working precision (the measure's definition): count both
-    n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), monitor(x)["n_inverted"])
+    n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), _monitor_fn(run)(run.x)["n_inverted"])
     msg = "converged" if converged else "step budget reached"
-    if not untangled:
+    if not run.untangled:
         msg = "could not untangle the start map (the inverted tets were left out; the rest was optimized: " + msg + ")"
     if n_after:
         msg += f"; {n_after} tets inverted in the result"
     return OptimizeResult(
-        mesh=mesh,
-        points=y,
-        init=y0,
-        options=opt,
-        energy_before=e_before,
-        energy_after=e_after,
-        steps=steps,
-        accepted_steps=accepted,
-        seconds=time.perf_counter() - t_start,
-        solver=opt.solver,
-        converged=bool(converged),
-        n_inverted_after=n_after,
-        n_inverted_start=n_inv_start,
-        untangled=untangled,
-        untangle_iterations=it_unt,
-        n_split=n_split,
-        all_boundary_tets=n_allb,
-        sphere_repair=sphere_repair,
-        n_pinned_vertices=int(pinned.sum()),
-        K_max_pinned=k_pinned,
-        history=history,
-        message=msg,
-        rest=rest,
-    )
+        mesh=mesh, points=y, init=run.y0, options=opt, energy_before=e_before,
+        energy_after=float(_value_fn(run)(run.x)), steps=steps, accepted_steps=accepted,
+        seconds=time.perf_counter() - run.t_start, solver=opt.solver, converged=bool(converged),
+        n_inverted_after=n_after, n_inverted_start=run.n_inv_start, untangled=run.untangled,
+        untangle_iterations=run.untangle_iterations, n_split=run.n_split, all_boundary_tets=run.n_allb,
+        sphere_repair=run.sphere_repair, n_pinned_vertices=int(run.pinned.sum()), K_max_pinned=run.k_pinned,
+        history=history, message=msg, rest=run.rest,
+    )  # fmt: skip
 
 
-def _run_newton(rest, param, fn, args, free, x, search, opt, record, log):
-    """Projected Newton (:mod:`._newton`) on ``fn``'s energy and level; with a sliding boundary its
-    vertices are unknowns too, in the sphere's tangent directions (:func:`~._sliding.sphere_tangent_blocks`)."""
-    slide = "boundary" in x
-    unknowns = np.concatenate([free, np.asarray(param.bnd)]) if slide else free
-    system, t_pattern = newton_parts(rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
-    log(
+def _value_fn(run: _Run):
+    """The energy for the record: one program per mesh size, whatever the variables are (held or sliding)."""
+    pargs = points_args(run.args)
+    return lambda xx: points_value_and_grad(run.fn, run.param(xx), pargs)[0]
+
+
+def _monitor_fn(run: _Run):
+    """K̄, max K, C̄ and the inverted tets of the variables ``x``, as Python numbers."""
+
+    def monitor(xx):
+        m = _monitor(compiled_fields(run.rest, run.param(xx)), run.rest.cell_volumes)
+        return {k: (int(v) if k == "n_inverted" else float(v)) for k, v in m.items()}
+
+    return monitor
+
+
+def _newton_solver(run: _Run) -> ProjectedNewton:
+    """Projected Newton on the run's energy and level; with a sliding boundary its vertices are unknowns too,
+    in the sphere's tangent directions (:func:`~voldist_jax.optim.newton.sphere_tangent_blocks`)."""
+    opt, param, args = run.opt, run.param, run.args
+    slide = "boundary" in run.x
+    unknowns = np.concatenate([run.free, np.asarray(param.bnd)]) if slide else run.free
+    system, t_pattern = newton_parts(run.rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
+    run.log(
         f"newton: {3 * system.n_free} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
         f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
         f"linear solver {linear_solver_name(opt.linear_solver)}"
     )
 
-    pargs = points_args(args)
-
-    def vg(xx):
-        return value_and_grad_x(fn, xx, args, pargs)
-
     def hess(xx):
-        y = param(xx)
-        h = np.asarray(hessian_blocks(opt.energy, system.groups, y, args.scale, args.params, system.n_blocks))
+        h = np.asarray(hessian_blocks(opt.energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
         return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
 
-    step_bound = lambda xx, dx: _max_step(search, xx, dx)
-    return run_newton(system, vg, hess, step_bound, x, opt.max_steps, opt.rtol, opt.atol, record, opt.linear_solver)
+    return ProjectedNewton(system, hess, opt.rtol, opt.atol, opt.linear_solver)
 
 
 @eqx.filter_jit
 def _max_step(search, x, dx):
     return search.max_step(x, dx)
-
-
-def _signature():
-    """``optimize_map``'s signature, with every option as a keyword (derived from :class:`OptimizeOptions`)."""
-    import dataclasses
-
-    params = [
-        inspect.Parameter("source", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation="TetMesh"),
-        inspect.Parameter("init", inspect.Parameter.POSITIONAL_OR_KEYWORD),
-        inspect.Parameter("options", inspect.Parameter.POSITIONAL_OR_KEYWORD, default=None),
-        inspect.Parameter("progress", inspect.Parameter.KEYWORD_ONLY, default=None),
-        inspect.Parameter("fixed", inspect.Parameter.KEYWORD_ONLY, default=None),
-    ]
-    params += [
-        inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=f.type)
-        for f in dataclasses.fields(OptimizeOptions)
-    ]
-    return inspect.Signature(params, return_annotation="OptimizeResult")
-
-
-optimize_map.__signature__ = _signature()  # type: ignore[attr-defined]
 
 
 def _held_vertices(mesh: TetMesh, opt: OptimizeOptions, fixed, n_source: int) -> np.ndarray:

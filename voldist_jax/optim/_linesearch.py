@@ -18,7 +18,7 @@ import optimistix as optx
 from equinox.internal import ω
 from jaxtyping import Array, Float, Int
 
-from ..core._singular import determinant
+from ..core import determinant
 
 
 def _adj(m):
@@ -114,7 +114,7 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     """Backtracking Armijo search that never accepts a step crossing a tet flip.
 
     ``to_points`` maps the optimization variable to image points (a callable pytree such as
-    :class:`~voldist_jax.optim._objective.MapParam`); ``tets`` are the mesh's tets. Both are
+    :class:`~voldist_jax.optim.MapParam`); ``tets`` are the mesh's tets. Both are
     pytree fields, not static, so one compiled solver step serves every mesh of the same size.
     A trial is accepted only if the whole segment to it is flip-free (:func:`max_feasible_step`
     > 1), the energy is finite and the Armijo condition holds. After a rejection the step shrinks

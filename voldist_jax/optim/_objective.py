@@ -4,23 +4,28 @@
 into image points. :class:`Objective` holds only static choices (the energy's name and level);
 the mesh, the map parametrization, the energy's parameters and the masks travel in
 :class:`ObjectiveArgs`. A compiled step is therefore reused by every call on a mesh of the same
-size (:data:`TRACES` counts how often the objective was traced).
+size.
 """
 
 from __future__ import annotations
-
-import collections
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..core._energies import EnergyParams, get_energy, lift, weighted_mean
-from ..core._jacobian import RestGeometry, mapped_jacobians, vertex_jacobians_from_points
-from ..core._singular import determinant, singular_values
-from ..core._stats import count_true, is_inverted
-
-TRACES: collections.Counter = collections.Counter()  # how often each jitted piece was traced (tests)
+from ..core import (
+    EnergyParams,
+    RestGeometry,
+    count_true,
+    determinant,
+    get_energy,
+    is_inverted,
+    lift,
+    mapped_jacobians,
+    singular_values,
+    vertex_jacobians_from_points,
+    weighted_mean,
+)
 
 
 class MapParam(eqx.Module):
@@ -113,7 +118,6 @@ class Objective(eqx.Module):
     sigma_method: str = eqx.field(static=True, default="jacobi")
 
     def __call__(self, x, args: ObjectiveArgs):
-        TRACES["objective"] += 1  # runs only while JAX traces
         return points_energy(self.energy, self.level, args.param(x), args, self.sigma_method), None
 
 
@@ -138,7 +142,6 @@ def points_args(args: ObjectiveArgs) -> ObjectiveArgs:
 def points_value_and_grad(fn: Objective, y, pargs: ObjectiveArgs):
     """(E, ∂E/∂y) of image points ``y`` (``pargs`` from :func:`points_args`): compiled once per energy,
     level and mesh size, whatever the optimization variables are."""
-    TRACES["points"] += 1  # runs only while JAX traces
     return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method))(y)
 
 

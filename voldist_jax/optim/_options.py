@@ -17,10 +17,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import VoldistError
-from ..core._energies import ENERGIES
-from ..core._jacobian import RestGeometry
-from ..core._mesh import TetMesh
-from ..core._singular import SIGMA_METHODS
+from ..core import ENERGIES, SIGMA_METHODS, RestGeometry, TetMesh
 
 SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")

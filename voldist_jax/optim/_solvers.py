@@ -1,16 +1,27 @@
-"""Solver loops: an optimistix minimiser with the flip-avoiding search, or jaxopt's L-BFGS.
+"""Solvers behind one interface, in the shape of optimistix's minimisers: ``init``, ``step``, ``terminate``.
 
-The loops step one iteration at a time (to record a history and report progress). The step,
-init and terminate functions are module-level and ``eqx.filter_jit``-ed with the solver (whose
-search holds the mesh as arrays), the objective (static) and its ``args`` as inputs, so they
-compile once per energy, level and mesh size.
+A :class:`Problem` is what every solver needs of the objective: its value and gradient over the
+optimization variables ``x`` (a dict of ``(n, 3)`` arrays) and the flip-free step bound along a
+direction. A :class:`Solver` turns a problem and a start into steps; :func:`minimise` is the one loop
+that drives any of them, records a history and reports progress. The backends:
+
+- :class:`OptimistixSolver`: an optimistix minimiser (L-BFGS, BFGS, nonlinear CG, gradient descent)
+  with :class:`~._linesearch.FlipAvoidingBacktracking` swapped in as its search;
+- :class:`JaxoptLBFGS`: jaxopt's L-BFGS with its own zoom search, cut back before a flip;
+- :class:`voldist_jax.optim.newton.ProjectedNewton`: projected Newton with sparse solves.
+
+The optimistix pieces are module-level ``eqx.filter_jit`` functions taking the solver (whose search
+holds the mesh as arrays), the objective (static) and its ``args`` as inputs, so they compile once per
+energy, level and mesh size.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import equinox as eqx
 import jax
@@ -21,11 +32,86 @@ from equinox.internal import ω
 
 from .._errors import VoldistError
 from ._linesearch import FlipAvoidingBacktracking
-from ._options import SOLVERS
+from ._objective import objective_value
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """The objective as the solvers see it.
+
+    **Arguments:**
+
+    - `value_and_grad`: `x -> (E, dE/dx)`, with `E` a scalar and the gradient shaped like `x`.
+    - `max_step`: `(x, dx) -> t`, the first step length along `dx` at which a tet flips (`inf` if none).
+    - `fn`, `args`: the objective in optimistix's `fn(x, args) -> (E, aux)` form, for the solvers that
+      trace it themselves (optimistix, jaxopt); None for the others.
+    - `search`: the flip-avoiding line search the optimistix solvers use.
+    """
+
+    value_and_grad: Callable[[Any], tuple[Any, Any]]
+    max_step: Callable[[Any, Any], Any]
+    fn: Any = None
+    args: Any = None
+    search: FlipAvoidingBacktracking | None = None
+
+
+class Solver(Protocol):
+    """What :func:`minimise` needs of a solver (optimistix's ``AbstractMinimiser`` contract, on the host)."""
+
+    def init(self, problem: Problem, x) -> Any:
+        """The solver's state at the start ``x``."""
+        ...
+
+    def step(self, problem: Problem, x, state) -> tuple[Any, Any]:
+        """One iteration: the new ``(x, state)``."""
+        ...
+
+    def terminate(self, problem: Problem, x, state) -> tuple[bool, bool]:
+        """``(done, converged)`` after a step."""
+        ...
+
+    def accepted(self, state) -> int:
+        """How many steps were accepted so far."""
+        ...
+
+
+def minimise(solver: Solver, problem: Problem, x, max_steps: int, record) -> tuple[Any, int, int, bool]:
+    """Run ``solver`` on ``problem`` from ``x`` for at most ``max_steps`` iterations.
+
+    **Arguments:**
+
+    - `solver`: any :class:`Solver`.
+    - `problem`: the :class:`Problem`.
+    - `x`: the start (a dict of `(n, 3)` arrays).
+    - `max_steps`: the step budget.
+    - `record`: `record(step, accepted, x, force)`, called after each step and once at the end
+      (see :func:`recorder`).
+
+    **Returns:** `(x, steps, accepted steps, converged)`.
+    """
+    state = solver.init(problem, x)
+    i, converged = 0, False
+    for i in range(1, max_steps + 1):
+        x, state = solver.step(problem, x, state)
+        done, converged = solver.terminate(problem, x, state)
+        record(i, solver.accepted(state), x, False)
+        if done:
+            break
+    record(i, solver.accepted(state), x, True)
+    return x, i, solver.accepted(state), bool(converged)
+
+
+# ---------------------------------------------------------------------------------------------- optimistix
+OPTIMISTIX = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent")
 
 
 def make_solver(name: str, search: FlipAvoidingBacktracking, rtol: float = 1e-7, atol: float = 1e-9):
-    """An optimistix minimiser by name, with the flip-avoiding ``search`` swapped in."""
+    """An optimistix minimiser by name, with the flip-avoiding ``search`` swapped in.
+
+    **Arguments:** `name` (one of :data:`OPTIMISTIX`), `search`, and the tolerances `rtol`, `atol`.
+
+    **Returns:** the `optimistix.AbstractMinimiser`.
+    """
     s: Any
     if name == "lbfgs":
         s = optx.LBFGS(rtol=rtol, atol=atol)
@@ -36,7 +122,7 @@ def make_solver(name: str, search: FlipAvoidingBacktracking, rtol: float = 1e-7,
     elif name == "gradient_descent":
         s = optx.GradientDescent(learning_rate=1.0, rtol=rtol, atol=atol)
     else:
-        raise VoldistError(f"unknown solver {name!r}; choose one of {list(SOLVERS)}")
+        raise VoldistError(f"unknown optimistix solver {name!r}; choose one of {list(OPTIMISTIX)}")
     return eqx.tree_at(lambda m: m.search, s, search)
 
 
@@ -56,59 +142,100 @@ def _terminate(solver, fn, x, args, state):
     return solver.terminate(fn, x, args, {}, state, frozenset())
 
 
-def run_optimistix(solver_name, fn, args, x, search, max_steps, rtol, atol, record):
-    """Minimize ``fn(x, args)`` from ``x``; ``record(step, accepted, x, force)`` after each step.
+@dataclasses.dataclass(frozen=True)
+class OptimistixSolver:
+    """An optimistix minimiser (by name) stepped one iteration at a time with the problem's search.
 
-    Returns (x, steps, accepted steps, converged).
+    **Arguments:** `name` (one of :data:`OPTIMISTIX`), `rtol`, `atol` (optimistix's stopping test).
     """
-    solver = make_solver(solver_name, search, rtol=rtol, atol=atol)
-    state = _init(solver, fn, x, args)
-    converged = False
-    i = 0
-    for i in range(1, max_steps + 1):
-        x, state = _step(solver, fn, x, args, state)
-        done, result = _terminate(solver, fn, x, args, state)
-        record(i, int(getattr(state, "num_accepted_steps", i)), x, False)
-        if bool(done):
-            converged = result == optx.RESULTS.successful
-            break
-    accepted = int(getattr(state, "num_accepted_steps", i))
-    record(i, accepted, x, True)
-    return x, i, accepted, bool(converged)
+
+    name: str = "lbfgs"
+    rtol: float = 1e-7
+    atol: float = 1e-9
+
+    def init(self, problem: Problem, x):
+        """(optimistix solver, its state, steps so far)."""
+        assert problem.search is not None and problem.fn is not None
+        solver = make_solver(self.name, problem.search, rtol=self.rtol, atol=self.atol)
+        return solver, _init(solver, problem.fn, x, problem.args), 0
+
+    def step(self, problem: Problem, x, state):
+        """One optimistix step."""
+        solver, inner, i = state
+        x, inner = _step(solver, problem.fn, x, problem.args, inner)
+        return x, (solver, inner, i + 1)
+
+    def terminate(self, problem: Problem, x, state):
+        """optimistix's own test; converged only on ``RESULTS.successful``."""
+        solver, inner, _ = state
+        done, result = _terminate(solver, problem.fn, x, problem.args, inner)
+        return bool(done), bool(done) and result == optx.RESULTS.successful
+
+    def accepted(self, state) -> int:
+        """optimistix's accepted-step count where the state keeps one, else the steps taken."""
+        _, inner, i = state
+        return int(getattr(inner, "num_accepted_steps", i))
 
 
-def run_jaxopt(value, x, search: FlipAvoidingBacktracking, max_steps, tol, record):
-    """jaxopt.LBFGS backend: its own zoom line search on the +inf-guarded energy ``value(x)``; a step
-    that crosses a flip is cut back to 0.8× the first flip and the solver restarted from there."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        import jaxopt
+# ---------------------------------------------------------------------------------------------- jaxopt
+@dataclasses.dataclass(frozen=True)
+class JaxoptLBFGS:
+    """jaxopt's L-BFGS with its own zoom line search on the +inf-guarded energy; a step that crosses a
+    flip is cut back to 0.8× the first flip and the solver restarted from there.
 
-    solver = jaxopt.LBFGS(fun=value, maxiter=max_steps, tol=tol)
-    state = solver.init_state(x)
-    update = jax.jit(solver.update)
-    ms = eqx.filter_jit(lambda x, dx: search.max_step(x, dx))
-    value_j = value
-    i, converged = 0, False
-    for i in range(1, max_steps + 1):
-        x_new, state_new = update(x, state)
+    **Arguments:** `max_steps` (jaxopt's `maxiter`) and `tol` (its gradient-norm tolerance).
+    """
+
+    max_steps: int = 300
+    tol: float = 1e-7
+
+    def init(self, problem: Problem, x):
+        """(jaxopt solver, its compiled update, the step bound, its state, steps so far)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            import jaxopt
+
+        solver = jaxopt.LBFGS(fun=self._value(problem), maxiter=self.max_steps, tol=self.tol)
+        return solver, jax.jit(solver.update), solver.init_state(x), 0
+
+    @staticmethod
+    def _value(problem: Problem):
+        return lambda xx: objective_value(problem.fn, xx, problem.args)
+
+    def step(self, problem: Problem, x, state):
+        """One jaxopt update, cut back before the first flip (and a restart) when it crosses one."""
+        solver, update, inner, i = state
+        x_new, inner_new = update(x, inner)
         dx = (x_new**ω - x**ω).ω
-        t = float(ms(x, dx))
-        if t <= 1.0 or not np.isfinite(float(value_j(x_new))):
+        t = float(problem.max_step(x, dx))
+        if t <= 1.0 or not np.isfinite(float(self._value(problem)(x_new))):
             x = (x**ω + (0.8 * min(t, 1.0)) * dx**ω).ω
-            state = solver.init_state(x)
-        else:
-            x, state = x_new, state_new
-        record(i, i, x, False)
-        if float(state.error) <= tol:
-            converged = True
-            break
-    record(i, i, x, True)
-    return x, i, i, converged
+            return x, (solver, update, solver.init_state(x), i + 1)
+        return x_new, (solver, update, inner_new, i + 1)
+
+    def terminate(self, problem: Problem, x, state):
+        """jaxopt's error (the gradient norm) at or below ``tol``."""
+        done = float(state[2].error) <= self.tol
+        return done, done
+
+    def accepted(self, state) -> int:
+        """Every step counts as accepted (a cut step is a step)."""
+        return int(state[3])
 
 
 def recorder(value, monitor, report_every: int, log, history: list):
-    """``record(step, accepted, x, force)``: append a history row every ``report_every`` steps and log it."""
+    """``record(step, accepted, x, force)``: append a history row every ``report_every`` steps and log it.
+
+    **Arguments:**
+
+    - `value`: `x -> E` for the record.
+    - `monitor`: `x -> dict` of the monitored measures (`K_mean`, `K_max`, `C_mean`, `n_inverted`).
+    - `report_every`: the row and log interval in steps.
+    - `log`: a callable receiving each progress line.
+    - `history`: the list the rows are appended to.
+
+    **Returns:** the `record` callable.
+    """
     t0 = time.perf_counter()
 
     def record(i, acc, x, force=False):

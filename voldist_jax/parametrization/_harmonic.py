@@ -19,7 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._errors import MapError
-from ..core._mesh import TetMesh
+from ..core import TetMesh
 
 LAPLACIANS = ("cotan", "uniform")
 

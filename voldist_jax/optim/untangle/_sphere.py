@@ -27,10 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._errors import MapError
-from ..core._jacobian import RestGeometry, barycentric_gradients
-from ..core._mesh import TetMesh, signed_volumes
-from ..core._precision import in_float64
+from ..._errors import MapError
+from ...core import RestGeometry, TetMesh, barycentric_gradients, in_float64, signed_volumes
 from ._untangle import untangle
 
 
@@ -63,7 +61,7 @@ class SphereRepair:
         )
 
 
-class _UnitSphereParam(eqx.Module):
+class UnitSphereParam(eqx.Module):
     """Variables → points: the centre (row 0), then the boundary directions normalized onto the unit sphere."""
 
     @eqx.filter_jit  # one program when called outside jit, as MapParam
@@ -219,7 +217,7 @@ def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, 
         xt = np.concatenate([xt_cone, extra[1].reshape(-1, 4, 3)])
         vol = np.concatenate([vol_cone, extra[2]])
     rest = _reference_geometry(tets, xt, vol, len(u))
-    param = _UnitSphereParam()
+    param = UnitSphereParam()
     x, _, it = untangle(
         rest,
         param,
@@ -247,28 +245,6 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
     return out[1:], it
 
 
-class _ConeArgs(eqx.Module):
-    rest: RestGeometry
-    energy: str = eqx.field(static=True)
-
-
-@eqx.filter_jit
-def _cone_value_and_grad(x, a: _ConeArgs):
-    from ..core._energies import tet_energy
-
-    return jax.value_and_grad(lambda xx: tet_energy(a.rest, _UnitSphereParam()(xx), a.energy))(x)
-
-
-@eqx.filter_jit
-def _cone_max_step(x, dx, tets):
-    from ._linesearch import max_feasible_step
-
-    p = _UnitSphereParam()
-    ya = p(x)
-    yb = p({"boundary": x["boundary"] + dx["boundary"]})
-    return max_feasible_step(tets, ya, yb - ya)
-
-
 def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
     """The cone tets (centre = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
     :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
@@ -294,55 +270,3 @@ def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:
         is_boundary=put(np.zeros(nv, bool)),
         n_vertices=nv,
     )
-
-
-@in_float64
-def relax_surface_on_sphere(
-    vertices,
-    faces,
-    u,
-    max_steps: int = 100,
-    rtol: float = 1e-5,
-    energy: str = "symmetric_dirichlet",
-    linear_solver: str = "auto",
-    log=None,
-):
-    """Lower the distortion of an *unfolded* sphere image ``u`` of a closed surface, keeping it unfolded.
-
-    Conformal maps of shapes with long protrusions crowd them into tiny caps (on a Sumner cat, a quarter
-    of the boundary triangles had under 10⁻⁹ of their share of the sphere's area after cMCF), and no
-    interior then fits under them. This minimizes ``energy`` (default symmetric Dirichlet, which grows
-    like 1/area as a triangle shrinks) over the cone tets of :func:`cone_rest_geometry` by projected
-    Newton, the vertices sliding on the unit sphere (:func:`~._sliding.sphere_tangent_blocks`) with a
-    flip-free line search on the cone tets, so no triangle folds. Returns (u, Newton steps).
-    """
-    from ..core._energies import EnergyParams
-    from ._newton import NewtonSystem, hessian_blocks, run_newton, tet_group
-    from ._sliding import sphere_tangent_blocks
-
-    log = log or (lambda s: None)
-    f = np.asarray(faces, np.int64)
-    rest = cone_rest_geometry(vertices, f)
-    nv = rest.n_vertices
-    w = np.asarray(rest.volumes, np.float64)
-    system = NewtonSystem(nv, np.arange(1, nv), [tet_group(rest, w / w.sum())])
-    a = _ConeArgs(rest, energy)
-    params = EnergyParams()
-    p = _UnitSphereParam()
-
-    def vg(x):
-        return _cone_value_and_grad(x, a)
-
-    def hess(x):
-        h = np.asarray(hessian_blocks(energy, system.groups, p(x), 1.0, params, system.n_blocks))
-        # undamped: the surface-only relaxation converged in 15 steps on spot; damped 1e-2, the U-bend test took 60
-        return sphere_tangent_blocks(system, h, np.asarray(x["boundary"]), 1.0, damping=0.0)
-
-    def record(i, accepted, x, force):
-        if force or i % 10 == 0:
-            log(f"sphere relax step {i}: energy {float(vg(x)[0]):.6g}")
-
-    x0 = {"boundary": jnp.asarray(np.asarray(u, np.float64))}
-    bound = lambda x, dx: _cone_max_step(x, dx, rest.tets)
-    x, steps, _, _ = run_newton(system, vg, hess, bound, x0, max_steps, rtol, 0.0, record, linear_solver)
-    return np.asarray(p(x))[1:], steps

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core._mesh import TetMesh
+from ..core import TetMesh
 
 
 def _split_at_centroids(mesh: TetMesh, init: np.ndarray, tet_ids=None):

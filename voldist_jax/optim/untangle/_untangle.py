@@ -18,12 +18,19 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from ..core._jacobian import RestGeometry, mapped_jacobians, vertex_jacobians_from_points
-from ..core._mesh import TetMesh, signed_volumes
-from ..core._singular import determinant, singular_values
-from ..core._stats import count_true, is_inverted
-from ._garanzha import _chi, garanzha_density
-from ._objective import TRACES, MapParam
+from ...core import (
+    RestGeometry,
+    TetMesh,
+    count_true,
+    determinant,
+    is_inverted,
+    mapped_jacobians,
+    signed_volumes,
+    singular_values,
+    vertex_jacobians_from_points,
+)
+from .._objective import MapParam
+from ._garanzha import chi, garanzha_density
 from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
 
 
@@ -49,7 +56,6 @@ class UntangleArgs(eqx.Module):
 
 def _untangle_objective(x, args: UntangleArgs):
     """``fn(x, args)``: the Garanzha energy of the map ``args.param(x) / args.scale`` at ``args.eps``."""
-    TRACES["untangle"] += 1
     return untangle_energy(args.rest, args.param(x) / args.scale, args.eps, vertex_weights=args.vertex_weights)
 
 
@@ -57,7 +63,7 @@ _untangle_value = jax.jit(_untangle_objective)
 
 
 @jax.jit
-def _inverted(x, args: UntangleArgs):
+def count_inverted(x, args: UntangleArgs):
     """(n, smallest det, n over the tets, smallest tet det): n counts the inverted tets and the vertices of
     positive weight whose Eq. 15 Jacobian is inverted, the smallest det is over both."""
     y = args.param(x) / args.scale
@@ -100,7 +106,7 @@ def untangle(
     args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64), vw)
 
     def n_inv(x):
-        n, dmin, _, _ = _inverted(x, args)
+        n, dmin, _, _ = count_inverted(x, args)
         return int(n), float(dmin)
 
     solver: Any = optx.LBFGS(rtol=1e-8, atol=1e-10)
@@ -124,7 +130,7 @@ def untangle(
                 f"({int(sol.stats['num_steps'])} steps{status})"
             )
         sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
-        mu = (1.0 - sigma) * float(_chi(dmin, eps))
+        mu = (1.0 - sigma) * float(chi(dmin, eps))
         eps = 2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12
         eps = max(eps, 1e-12)
     return x, n, it

@@ -25,9 +25,11 @@ until the Armijo condition holds. It stops when the relative energy decrease of 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -35,9 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 
-from ..core._energies import get_energy
-from ..core._jacobian import RestGeometry
-from ..core._svd3 import _svd_parts, signed_det_3x3
+from ...core import RestGeometry, get_energy, signed_det_3x3, svd_parts
+from .._solvers import Problem, minimise
 from ._linsolve import openblas_one_thread, solve_spd
 
 _PAIRS = ((0, 1), (0, 2), (1, 2))
@@ -86,7 +87,7 @@ def projected_hessian_j(energy: str, j, params, project: bool = True):
     >>> sorted(abs(round(float(x), 6)) for x in jnp.linalg.eigvalsh(h))
     [0.0, 0.0, 0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
     """
-    sigma, u, v = _svd_parts(j)
+    sigma, u, v = svd_parts(j)
     g = _sigma_fn(energy, params)
     lam, q = _modes(sigma, u, v, jax.grad(g)(sigma), jax.hessian(g)(sigma))
     if project:
@@ -127,7 +128,7 @@ def tet_group(rest: RestGeometry, coef) -> Elements:
 def vertex_groups(rest: RestGeometry, coef, weights: str = "volume", bucket: int = 8) -> list[Elements]:
     """The Eq. 15 vertex energy's elements, one group per ring size (padded to a multiple of ``bucket``):
     J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ g_vu, the rings of :func:`~voldist_jax.core._rings.build_rings`."""
-    from ..core._rings import build_rings
+    from ...core import build_rings
 
     w = np.asarray(rest.w_volume if weights == "volume" else rest.w_uniform, np.float64)
     n = rest.n_vertices
@@ -260,7 +261,7 @@ def group_jacobians(groups: list, y, scale):
 def element_parts(energy: str, js, coef, params):
     """(σ, U, V, ∂g/∂σ, ∂²g/∂σ², coef) of each element (E, ...), coef 0 where det J_e ≤ 0 (or coef ≤ 0)."""
     ok = (signed_det_3x3(js) > 0) & (coef > 0)
-    sigma, u, v = _svd_parts(jnp.where(ok[:, None, None], js, jnp.eye(3, dtype=js.dtype)))
+    sigma, u, v = svd_parts(jnp.where(ok[:, None, None], js, jnp.eye(3, dtype=js.dtype)))
     g = _sigma_fn(energy, params)
     return sigma, u, v, jax.vmap(jax.grad(g))(sigma), jax.vmap(jax.hessian(g))(sigma), jnp.where(ok, coef, 0.0)
 
@@ -280,57 +281,81 @@ def _unflat(d: np.ndarray, like: dict) -> dict:
     return out
 
 
-def run_newton(
-    system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend="auto"
-):
-    """Projected Newton from ``x`` ({"movable": (n_free, 3)}, and {"boundary": (n_bnd, 3)} when the boundary
-    slides; the system's unknowns in that order); ``hess(x)`` gives the PSD Hessian's blocks.
+@dataclasses.dataclass(frozen=True)
+class ProjectedNewton:
+    """Projected Newton (a :class:`~voldist_jax.optim.Solver`): solve with the PSD-projected Hessian's blocks,
+    bound the step before the first flip, then backtrack (Armijo) on the energy.
 
-    ``value_and_grad(x)`` → (E, ∇E); ``search_max(x, dx)`` → the first flip along dx. Returns
-    (x, steps, accepted, converged).
+    **Arguments:**
+
+    - `system`: the :class:`NewtonSystem` (the unknowns and the sparse pattern of their 3×3 blocks).
+    - `hess`: `x -> (n_blocks, 3, 3)` PSD blocks at `x`.
+    - `rtol`, `atol`: stop when the decrease is at most `rtol·|E|` or half the Newton decrement at most `atol`.
+    - `backend`: the sparse solver (see :func:`solve_spd`).
+
+    The variables are `{"movable": (n_free, 3)}`, and `{"boundary": (n_bnd, 3)}` when the boundary slides:
+    the system's unknowns in that order.
     """
-    with openblas_one_thread():
-        return _run_newton(system, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend)
 
+    system: NewtonSystem
+    hess: Callable[[Any], np.ndarray]
+    rtol: float = 1e-7
+    atol: float = 1e-9
+    backend: str = "auto"
 
-def _run_newton(system, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend):
-    e, g = value_and_grad(x)
-    e = float(e)
-    i = accepted = 0
-    converged = False
-    for i in range(1, max_steps + 1):
+    def init(self, problem, x):
+        """(energy, gradient, accepted steps, whether the last step was taken, converged)."""
+        e, g = problem.value_and_grad(x)
+        return float(e), g, 0, True, False
+
+    def step(self, problem, x, state):
+        """One Newton step (a descent direction, bounded before a flip, then halved until Armijo holds)."""
+        e, g, accepted, _, _ = state
         gv = _flat(g)
-        h = hess(x)
-        d = -solve_spd(system, h, gv, backend=backend)
+        h = self.hess(x)
+        d = -solve_spd(self.system, h, gv, backend=self.backend)
         slope = float(gv @ d)
         if not slope < 0:  # not a descent direction (numerically singular): more damping
-            d = -solve_spd(system, h, gv, 1e-4, backend=backend)
+            d = -solve_spd(self.system, h, gv, 1e-4, backend=self.backend)
             slope = float(gv @ d)
             if not slope < 0:
                 d, slope = -gv, -float(gv @ gv)
         dx = _unflat(d, x)
-        t = min(1.0, 0.8 * float(search_max(x, dx)))
-        ok = False
+        t = min(1.0, 0.8 * float(problem.max_step(x, dx)))
         while t > 1e-12:
             xn = _along(x, dx, t)
-            en, gn = value_and_grad(xn)
+            en, gn = problem.value_and_grad(xn)
             en = float(en)
             if np.isfinite(en) and en <= e + 1e-4 * t * slope:
-                ok = True
-                break
+                converged = e - en <= self.rtol * abs(en) or -0.5 * slope <= self.atol
+                return xn, (en, gn, accepted + 1, True, converged)
             t *= 0.5
-        if not ok:
-            record(i, accepted, x, False)
-            break
-        accepted += 1
-        de = e - en
-        x, e, g = xn, en, gn
-        record(i, accepted, x, False)
-        if de <= rtol * abs(e) or -0.5 * slope <= atol:
-            converged = True
-            break
-    record(i, accepted, x, True)
-    return x, i, accepted, converged
+        return x, (e, g, accepted, False, False)
+
+    def terminate(self, problem, x, state):
+        """Done when no step could be taken or the stopping test holds."""
+        _, _, _, ok, converged = state
+        return (not ok) or converged, converged
+
+    def accepted(self, state) -> int:
+        """The steps taken."""
+        return int(state[2])
+
+
+def run_newton(
+    system: NewtonSystem, value_and_grad, hess, search_max, x, max_steps, rtol, atol, record, backend="auto"
+):
+    """:func:`~voldist_jax.optim.minimise` with :class:`ProjectedNewton`, numpy's BLAS on one thread.
+
+    **Arguments:** the :class:`ProjectedNewton` fields (`system`, `hess`, `rtol`, `atol`, `backend`), the
+    :class:`~voldist_jax.optim.Problem` callables `value_and_grad` and `search_max` (its `max_step`), the
+    start `x`, `max_steps` and `record` (see :func:`~voldist_jax.optim.minimise`).
+
+    **Returns:** `(x, steps, accepted, converged)`.
+    """
+    solver = ProjectedNewton(system, hess, rtol, atol, backend)
+    with openblas_one_thread():
+        return minimise(solver, Problem(value_and_grad, search_max), x, max_steps, record)
 
 
 def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free: np.ndarray, hessian: str = "full"):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .._errors import VoldistError
+from ..._errors import VoldistError
 
 REFINE_TOL = 1e-8  # relative residual a single-precision factorization's refined solution must reach
 REFINE_STEPS = 3

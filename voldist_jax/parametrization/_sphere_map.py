@@ -37,7 +37,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._errors import MapError, SurfaceError
-from ._topology import check_ball_topology
+from ..geometry import check_ball_topology
+from ..optim.untangle import unfold_surface_on_sphere
 
 
 @dataclasses.dataclass
@@ -307,7 +308,6 @@ def sphere_map(
     local_limit: int = 50,
     check: bool = True,
     name: str = "surface",
-    unfold=None,
 ):
     """Map a closed genus-0 outward-oriented triangle surface bijectively onto the unit sphere.
 
@@ -317,10 +317,9 @@ def sphere_map(
     the repaired Sumner cat-02 against 7 for cMCF + Möbius).
 
     ``repair`` when folds remain: ``"local"`` (:func:`repair_folds`, NumPy/SciPy, ``max_passes``),
-    ``"garanzha"`` (``unfold(vertices, faces, u) -> u``: a global untangler such as the Garanzha barrier
-    over cone tets, :func:`voldist_jax.optim._sphere.unfold_surface_on_sphere`, passed in by the caller
-    so that this module needs only NumPy/SciPy), ``"auto"`` (local if at most ``local_limit`` triangles
-    are folded, then ``unfold`` if any remain) or ``"none"``.
+    ``"garanzha"`` (the Garanzha barrier over cone tets,
+    :func:`voldist_jax.optim.untangle.unfold_surface_on_sphere`), ``"auto"`` (local if at most
+    ``local_limit`` triangles are folded, then the Garanzha barrier if any remain) or ``"none"``.
     Returns ``(U, SphereMapReport)``; ``U[i]`` is the image of vertex ``i`` (unreferenced vertices map to
     NaN). Bijective ⇔ ``report.n_folded_after == 0`` (every cone tet positive).
     """
@@ -369,8 +368,8 @@ def sphere_map(
         u, passes, moves = repair_folds(u, fl, max_passes)
     t["repair_local"] = time.perf_counter() - t2
     t3 = time.perf_counter()
-    if repair in ("garanzha", "auto") and n_folded(u, fl) and unfold is not None:
-        u, rounds = unfold(vl, fl, u)
+    if repair in ("garanzha", "auto") and n_folded(u, fl):
+        u, rounds = unfold_surface_on_sphere(vl, fl, u)
         passes += rounds
         method += "+garanzha"
     t["repair_garanzha"] = time.perf_counter() - t3

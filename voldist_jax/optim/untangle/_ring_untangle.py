@@ -12,8 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._objective import MapParam
-from ._untangle import UntangleArgs, _inverted, untangle
+from .._objective import MapParam
+from ._untangle import UntangleArgs, count_inverted, untangle
 
 
 def untangle_rings(
@@ -37,12 +37,12 @@ def untangle_rings(
     held = param.held(x)
     xm = {"movable": x["movable"]}
     counts = UntangleArgs(rest, held, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64), jax.device_put(w))
-    before, _, _, dmin0 = _inverted(xm, counts)
+    before, _, _, dmin0 = count_inverted(xm, counts)
     before, dmin0 = int(before), float(dmin0)
     # ε₀ well below θ (see untangle): Garanzha's rule on a ring average's det of −0.6 gives 0.12, where
     # collapsing the map is cheaper than keeping it (a 6-tet cube shrank to det 1e-28)
     xi, n_left, _ = untangle(rest, held, xm, scale, max_outer=max_outer, log=log, eps0=eps0, vertex_weights=w)
-    _, _, n_tets, dmin = _inverted(xi, counts)
+    _, _, n_tets, dmin = count_inverted(xi, counts)
     n_tets, dmin = int(n_tets), float(dmin)
     dets = f"smallest tet det {dmin0:.3g} → {dmin:.3g}"
     if n_tets == 0 and n_left < before and dmin >= keep_det * dmin0:

@@ -18,9 +18,8 @@ import functools
 
 import numpy as np
 
-from ..core._mesh import TetMesh
-from ..core._stats import flat_tolerance
-from ._garanzha import garanzha_density
+from ...core import TetMesh, flat_tolerance
+from ._garanzha import chi, garanzha_density, garanzha_terms
 
 THETA = 1.0 / 128
 PATCH_RINGS = (2, 6, 12, 24)  # the growing patches of patch_untangle, in vertex rings
@@ -70,24 +69,16 @@ def garanzha_energy_grad(q, grads, weights, eps, theta: float = THETA):
     cof = _cofactor(j)
     d = np.sum(j * cof, axis=(1, 2)) / 3.0
     root = np.sqrt(eps**2 + d**2)
-    c = _chi(d, eps)
+    c = chi(d, eps, np)
     dc = c / root
     fro = np.sum(j * j, axis=(1, 2))
     c23 = c ** (2.0 / 3.0)
-    f = (1 - theta) * fro / (3.0 * c23) + theta * (d**2 + 1.0) / (2.0 * c)
+    f = garanzha_terms(fro, d, eps, theta, np)
     df_dd = (1 - theta) * (-2.0 / 9.0) * fro / (c23 * c) * dc + theta * (d / c - (d**2 + 1.0) * dc / (2.0 * c**2))
     df_dj = (1 - theta) * 2.0 * j / (3.0 * c23[:, None, None]) + df_dd[:, None, None] * cof
     w = weights / weights.sum()
     gq = grads @ np.swapaxes(df_dj * w[:, None, None], 1, 2)  # gq_ia = Σ_b (w ∂f/∂J)_ab ∂λ_i/∂x_b
     return float(np.sum(w * f)), gq
-
-
-def _chi(d, eps):
-    """χ(D, ε), without the cancellation of D + √(ε² + D²) for D ≪ 0 (see ``_garanzha._chi``)."""
-    d = np.asarray(d, dtype=np.float64)
-    r = np.sqrt(eps**2 + d**2)
-    neg = d < 0
-    return np.where(neg, 0.5 * eps**2 / np.where(neg, r - d, 1.0), 0.5 * (d + r))
 
 
 def _rings(tets, seed_verts, movable, k):
@@ -261,7 +252,7 @@ def untangle_patch(
         if log:
             log(f"  patch round: ε={eps:.3g} energy={e:.6g} inverted={n_bad} min det={dmin:.3g} ({nit} Newton steps)")
         sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
-        mu = (1.0 - sigma) * float(_chi(dmin, eps))
+        mu = (1.0 - sigma) * float(chi(np.float64(dmin), eps, np))
         eps = max(2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12, 1e-12)
     y[patch] = x.reshape(-1, 3) * scale
     return y, int(bad_tets(y, t, g).sum())

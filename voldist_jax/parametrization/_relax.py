@@ -1,0 +1,85 @@
+"""Relax an unfolded sphere image of a closed surface: lower its distortion without folding a triangle.
+
+The parametrization pipeline's third stage (after the sphere map and its fold repair): projected Newton
+over the cone tets of :func:`voldist_jax.optim.untangle.cone_rest_geometry`, the vertices sliding on the
+unit sphere, with a flip-free line search on the cone tets.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core import EnergyParams, RestGeometry, in_float64, tet_energy
+from ..optim import max_feasible_step
+from ..optim.newton import NewtonSystem, hessian_blocks, run_newton, sphere_tangent_blocks, tet_group
+from ..optim.untangle import UnitSphereParam, cone_rest_geometry
+
+
+class _ConeArgs(eqx.Module):
+    rest: RestGeometry
+    energy: str = eqx.field(static=True)
+
+
+@eqx.filter_jit
+def _cone_value_and_grad(x, a: _ConeArgs):
+    return jax.value_and_grad(lambda xx: tet_energy(a.rest, UnitSphereParam()(xx), a.energy))(x)
+
+
+@eqx.filter_jit
+def _cone_max_step(x, dx, tets):
+    p = UnitSphereParam()
+    ya = p(x)
+    yb = p({"boundary": x["boundary"] + dx["boundary"]})
+    return max_feasible_step(tets, ya, yb - ya)
+
+
+@in_float64
+def relax_surface_on_sphere(
+    vertices,
+    faces,
+    u,
+    max_steps: int = 100,
+    rtol: float = 1e-5,
+    energy: str = "symmetric_dirichlet",
+    linear_solver: str = "auto",
+    log=None,
+):
+    """Lower the distortion of an *unfolded* sphere image ``u`` of a closed surface, keeping it unfolded.
+
+    Conformal maps of shapes with long protrusions crowd them into tiny caps (on a Sumner cat, a quarter
+    of the boundary triangles had under 10⁻⁹ of their share of the sphere's area after cMCF), and no
+    interior then fits under them. This minimizes ``energy`` (default symmetric Dirichlet, which grows
+    like 1/area as a triangle shrinks) over the cone tets of :func:`cone_rest_geometry` by projected
+    Newton, the vertices sliding on the unit sphere (:func:`voldist_jax.optim.newton.sphere_tangent_blocks`) with a
+    flip-free line search on the cone tets, so no triangle folds. Returns (u, Newton steps).
+    """
+
+    log = log or (lambda s: None)
+    f = np.asarray(faces, np.int64)
+    rest = cone_rest_geometry(vertices, f)
+    nv = rest.n_vertices
+    w = np.asarray(rest.volumes, np.float64)
+    system = NewtonSystem(nv, np.arange(1, nv), [tet_group(rest, w / w.sum())])
+    a = _ConeArgs(rest, energy)
+    params = EnergyParams()
+    p = UnitSphereParam()
+
+    def vg(x):
+        return _cone_value_and_grad(x, a)
+
+    def hess(x):
+        h = np.asarray(hessian_blocks(energy, system.groups, p(x), 1.0, params, system.n_blocks))
+        # undamped: the surface-only relaxation converged in 15 steps on spot; damped 1e-2, the U-bend test took 60
+        return sphere_tangent_blocks(system, h, np.asarray(x["boundary"]), 1.0, damping=0.0)
+
+    def record(i, accepted, x, force):
+        if force or i % 10 == 0:
+            log(f"sphere relax step {i}: energy {float(vg(x)[0]):.6g}")
+
+    x0 = {"boundary": jnp.asarray(np.asarray(u, np.float64))}
+    bound = lambda x, dx: _cone_max_step(x, dx, rest.tets)
+    x, steps, _, _ = run_newton(system, vg, hess, bound, x0, max_steps, rtol, 0.0, record, linear_solver)
+    return np.asarray(p(x))[1:], steps

@@ -214,7 +214,8 @@ class Stages:
     @contextlib.contextmanager
     def time(self, name: str):
         """Time the block as stage ``name``; the block may add figures to the dict it receives."""
-        t, entry = time.perf_counter(), {}
+        t = time.perf_counter()
+        entry: dict[str, Any] = {}
         yield entry
         self.record[name] = {"seconds": time.perf_counter() - t, **entry}
 

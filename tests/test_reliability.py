@@ -65,7 +65,7 @@ def test_optimize_refuses_before_any_work(cube, capsys, monkeypatch, source, ext
     monkeypatch.chdir(cube)
     before = _digest(cube.iterdir())
     listing = sorted(p.name for p in cube.iterdir())
-    monkeypatch.setattr("voldist_jax.optim._driver.optimize_map", lambda *a, **k: pytest.fail("computed"))
+    monkeypatch.setattr("voldist_jax.optim.optimize_map", lambda *a, **k: pytest.fail("computed"))
     assert main(["optimize", source, *extra]) == 2
     assert msg in _err_line(capsys)
     assert _digest(cube.iterdir()) == before and sorted(p.name for p in cube.iterdir()) == listing
@@ -102,7 +102,7 @@ def test_measure_outputs_all_or_nothing(cube, capsys, monkeypatch):
     def boom(*a, **k):
         raise OSError(28, "No space left on device", "r.vtu")
 
-    monkeypatch.setattr("voldist_jax.geometry._io.write_mesh", boom)
+    monkeypatch.setattr("voldist_jax.geometry.write_mesh", boom)  # the name the app calls
     assert main(["measure", "s.vtu", "t.vtu", "--json", "new/r.json", "--vtu", "new/r.vtu"]) == 2
     assert "No space left" in _err_line(capsys)
     assert not (cube / "new").exists()
@@ -343,7 +343,7 @@ def test_default_wave_is_the_shipped_mesh():
 
 _SIGNAL_SCRIPT = """
 import os, signal, sys, time
-import voldist_jax.geometry._domains as dom
+import voldist_jax.geometry as dom  # the public names the app calls
 from voldist_jax.app.cli import main
 
 out, mode = sys.argv[1], sys.argv[2]

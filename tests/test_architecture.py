@@ -15,13 +15,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import lowered_programs
 
 import voldist_jax as vj
-from conftest import lowered_programs
 from voldist_jax._xla_flags import FLAG, installed_jaxlib, tuned_xla_flags
 
 PKG = Path(vj.__file__).resolve().parent
-LAYERS = {"_errors": 0, "_xla_flags": 0, "core": 1, "geometry": 2, "optim": 3, "parametrization": 4, "app": 5, "experiments": 6}
+LAYERS = {
+    "_errors": 0, "_xla_flags": 0, "_lazy": 0, "core": 1, "geometry": 2, "optim": 3, "parametrization": 4, "app": 5,
+    "experiments": 6,
+}  # fmt: skip
 
 
 def _modules():
@@ -134,8 +137,11 @@ def test_no_private_names_cross_modules():
     root = PKG.parent
     for folder in ("tests", "benchmarks"):
         for path in sorted((root / folder).glob("**/*.py")):
-            bad += [f"{path.relative_to(root)}:{line}: {what}" for line, what in _private_imports(path, [folder])
-                    if "voldist_jax._errors" not in what and "voldist_jax._xla_flags" not in what]
+            bad += [
+                f"{path.relative_to(root)}:{line}: {what}"
+                for line, what in _private_imports(path, [folder])
+                if "voldist_jax._errors" not in what and "voldist_jax._xla_flags" not in what
+            ]
     assert not bad, "private names cross modules:\n" + "\n".join(bad)
 
 

@@ -179,8 +179,7 @@ def test_sphere_map_bijective_where_radial_folds(shape, request):
 
 
 def test_relaxing_the_sphere_map_uncrowds_a_limb_and_keeps_it_unfolded(ubend):
-    from voldist_jax.parametrization import relax_surface_on_sphere
-    from voldist_jax.parametrization import area_share
+    from voldist_jax.parametrization import area_share, relax_surface_on_sphere
 
     U, rep = sphere_map(ubend.vertices, ubend.faces, repair="local")
     assert rep.n_folded_after == 0

@@ -18,6 +18,7 @@ import pytest
 from conftest import lowered_programs
 
 import voldist_jax as vj
+from voldist_jax._lazy import read_exports
 from voldist_jax._xla_flags import FLAG, installed_jaxlib, tuned_xla_flags
 
 PKG = Path(vj.__file__).resolve().parent
@@ -140,7 +141,7 @@ def test_no_private_names_cross_modules():
             bad += [
                 f"{path.relative_to(root)}:{line}: {what}"
                 for line, what in _private_imports(path, [folder])
-                if "voldist_jax._errors" not in what and "voldist_jax._xla_flags" not in what
+                if not any(f"voldist_jax.{m} " in what for m in ("_errors", "_xla_flags", "_lazy"))
             ]
     assert not bad, "private names cross modules:\n" + "\n".join(bad)
 
@@ -158,11 +159,11 @@ def test_public_api_is_explicit_and_private_modules_stay_private():
     public = {n for n in dir(vj) if not n.startswith("_")} - set(vj._SUBPACKAGES) - {"internal"}
     for name in public:
         assert f"import {name} as {name}" in src, f"{name} is exported without an explicit re-export"
-    for name, sub in vj._read_exports().items():  # every lazy name resolves to the subpackage's own object
-        assert getattr(vj, name) is getattr(importlib.import_module(f"voldist_jax.{sub}"), name)
+    for name, sub in read_exports(vj.__file__).items():  # every lazy name resolves to the subpackage's own object
+        assert getattr(vj, name) is getattr(importlib.import_module(sub, "voldist_jax"), name)
     for sub in ("core", "geometry", "optim", "optim.newton", "optim.untangle", "parametrization", "app"):
         init = (PKG / sub.replace(".", "/") / "__init__.py").read_text()
-        names = re.findall(r"^from \.\w+ import (\w+) as (\w+)$", init, re.M)
+        names = re.findall(r"^    from \.{1,2}\w+ import (\w+) as (\w+)$", init, re.M)
         assert names and all(a == b for a, b in names), f"voldist_jax.{sub} re-exports nothing explicitly"
         mod = importlib.import_module(f"voldist_jax.{sub}")
         assert all(hasattr(mod, a) for a, _ in names)
@@ -276,3 +277,35 @@ def _check_one_program(compiles: list[str]) -> None:
     np.testing.assert_allclose(np.asarray(y1)[free], np.asarray(y)[free])
     r = np.linalg.norm(np.asarray(y1)[bnd], axis=1)  # the sliding rows are put on the unit sphere
     np.testing.assert_allclose(r, 1.0, rtol=1e-12)
+
+
+HEAVY = ("jax", "jaxlib", "numba", "matplotlib", "trimesh", "meshio", "scipy", "equinox", "optimistix")
+
+
+@pytest.mark.parametrize("argv", [[], ["measure"], ["mesh"], ["mesh", "cube"], ["map"], ["optimize"], ["parametrize"],
+                                  ["run"], ["check-config"]], ids=lambda a: " ".join(a) or "voldist")  # fmt: skip
+def test_help_loads_no_heavy_module(argv):
+    """``voldist [VERB] --help`` builds every parser without JAX, numba, matplotlib, trimesh, meshio or scipy
+    (what made it take seconds); which modules load is checked, not the time."""
+    code = (
+        "import sys\nfrom voldist_jax.app.cli import main\n"
+        f"try:\n    main({argv + ['--help']!r})\nexcept SystemExit as e:\n    assert e.code == 0, e.code\n"
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "usage: voldist" in out.stdout
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout.splitlines()[-1]
+
+
+def test_importing_the_package_loads_no_jax():
+    code = "import sys, voldist_jax, voldist_jax.core, voldist_jax.optim, voldist_jax.app; print('jax' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_the_jax_free_names_match_the_registries():
+    """The options and the CLI validate against core's JAX-free name lists; they must be the registries' keys."""
+    from voldist_jax.core import ENERGIES, ENERGY_NAMES
+
+    assert tuple(ENERGIES) == ENERGY_NAMES

@@ -30,7 +30,6 @@ compiles the package's programs about 35% faster, with the same speed once compi
 ``XLA_FLAGS`` already sets that flag or ``VOLDIST_XLA_FLAGS=0``; see :mod:`voldist_jax._xla_flags`.
 """
 
-import importlib as _importlib
 import os as _os
 from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
 from importlib.metadata import version as _version
@@ -40,6 +39,7 @@ if "PJRT_NPROC" not in _os.environ and "NPROC" not in _os.environ:  # a user's o
     _os.environ["PJRT_NPROC"] = str(max(8, _os.cpu_count() or 1))
 _os.environ.setdefault("MKL_CBWR", "AUTO")
 
+from ._lazy import lazy_exports as _lazy_exports
 from ._xla_flags import installed_jaxlib as _installed_jaxlib
 from ._xla_flags import tuned_xla_flags as _tuned_xla_flags
 
@@ -50,6 +50,8 @@ try:
     __version__ = _version("voldist_jax")
 except _PackageNotFoundError:  # run from a source tree that is not installed
     __version__ = "0+unknown"
+
+_SUBPACKAGES = ("core", "geometry", "optim", "parametrization", "app", "experiments")
 
 if TYPE_CHECKING:  # the public API, for type checkers and documentation tools; at run time see __getattr__
     from ._errors import ConfigError as ConfigError
@@ -134,35 +136,5 @@ if TYPE_CHECKING:  # the public API, for type checkers and documentation tools; 
     from .parametrization import ParametrizeResult as ParametrizeResult
     from .parametrization import parametrize as parametrize
     from .parametrization import shape_descriptors as shape_descriptors
+__getattr__, __dir__ = _lazy_exports(__name__, __file__, submodules=_SUBPACKAGES)
 del TYPE_CHECKING
-
-#: name -> the subpackage that defines it (the lines above, read once at import; one source of truth).
-_EXPORTS: dict[str, str] = {}
-_SUBPACKAGES = ("core", "geometry", "optim", "parametrization", "app", "experiments")
-
-
-def _read_exports() -> dict[str, str]:
-    import ast
-
-    with open(__file__, encoding="utf-8") as f:
-        tree = ast.parse(f.read())
-    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
-    return {a.asname or a.name: n.module or "" for n in block.body if isinstance(n, ast.ImportFrom) for a in n.names}
-
-
-def __getattr__(name: str):
-    if name in _SUBPACKAGES:
-        return _importlib.import_module(f".{name}", __name__)
-    if not _EXPORTS:
-        _EXPORTS.update(_read_exports())
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'voldist_jax' has no attribute {name!r}")
-    value = getattr(_importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    globals()[name] = value  # next time a plain attribute
-    return value
-
-
-def __dir__() -> list[str]:
-    if not _EXPORTS:
-        _EXPORTS.update(_read_exports())
-    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBPACKAGES))

@@ -13,9 +13,8 @@ def tuned_xla_flags(environ: Mapping[str, str], jaxlib_version: str | None) -> s
     """The ``XLA_FLAGS`` value to set, or None to leave the environment as it is.
 
     XLA's CPU backend compiles the 3×3 singular-value kernel (the cyclic Jacobi loop in every measure,
-    energy and Newton program) about 35% faster with its older loop emitters: 0.60–0.82 s against
-    0.83–1.34 s per program here, and spot's ``parametrize`` compiled its 47 programs in 8.6–9.9 s
-    against 14.5–15.3 s, for the same run time of the compiled code (README, "Speed"). The flag is added
+    energy and Newton program) about a third faster with its older loop emitters, for the same run time of
+    the compiled code (measured: docs/benchmarks.md). The flag is added
     only on the jaxlib versions of :data:`TESTED_JAXLIB` (XLA aborts the process on a flag it does not
     know), only when ``XLA_FLAGS`` does not set it already (a user's own choice wins), and not at all
     when ``VOLDIST_XLA_FLAGS=0``.
@@ -40,9 +39,10 @@ def tuned_xla_flags(environ: Mapping[str, str], jaxlib_version: str | None) -> s
 
 
 def installed_jaxlib() -> str | None:
-    """jaxlib's version string without starting JAX (None if jaxlib is missing)."""
+    """jaxlib's version string from its installed metadata, without importing it (None if jaxlib is missing)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
-        from jaxlib.version import __version__
-    except ImportError:
+        return version("jaxlib")
+    except PackageNotFoundError:
         return None
-    return str(__version__)

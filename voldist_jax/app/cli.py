@@ -10,7 +10,6 @@ import argparse
 import sys
 
 from . import _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_run
-from ._jaxsetup import configure_jax
 
 EXIT_CODES = (
     "exit codes: 0 ok; 1 the result is not injective (optimize could not untangle); "
@@ -82,6 +81,7 @@ def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
     from .._errors import VoldistError
+    from ._jaxsetup import configure_jax  # here: JAX and the rest load only when a verb runs
     from ._paths import clear_interrupt, interrupted
 
     clear_interrupt()

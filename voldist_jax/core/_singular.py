@@ -16,9 +16,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._errors import VoldistError
+from ._names import SIGMA_METHODS
 from ._svd3 import signed_det_3x3, singular_values_3x3
-
-SIGMA_METHODS = ("jacobi", "lapack")
 
 
 def determinant(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:

@@ -12,12 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._errors import VoldistError
-from ..core import ENERGIES, SIGMA_METHODS, RestGeometry, TetMesh
+from ..core import ENERGY_NAMES, SIGMA_METHODS
+
+if TYPE_CHECKING:  # for the result's annotations only: the options load without JAX (voldist --help)
+    from ..core import RestGeometry, TetMesh
 
 SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")
@@ -68,7 +71,7 @@ class OptimizeOptions:
     voldist_jax._errors.VoldistError: lam must be finite and >= 0, got -1.0
     """
 
-    energy: str = option("K+lambda*C_smooth", "energy name (Eq. 28 with smooth maxima by default)", tuple(ENERGIES))
+    energy: str = option("K+lambda*C_smooth", "energy name (Eq. 28 with smooth maxima by default)", ENERGY_NAMES)
     lam: float = option(1.0, "λ of Eq. 28 (weight of C)", check=_finite_nonneg, must="finite and >= 0")
     delta: float = option(
         1e-2, "smoothing δ of the smooth max (within δ/2 of max)", check=_finite_pos, must="finite and > 0"

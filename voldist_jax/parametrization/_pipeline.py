@@ -43,85 +43,14 @@ import numpy as np
 from .._errors import MapError
 from ..core import TetMesh, compiled_fields, in_float64, measure, smallest_enclosing_sphere
 from ..geometry import ball_map, check_ball_topology, refine_around, resolve_center, split_boundary_chords
-from ..optim import OptimizeOptions, check_fields, optimize_map, option, untangle_map
+from ..optim import OptimizeOptions, optimize_map, untangle_map
 from ..optim.untangle import cone_volumes
 from ._harmonic import harmonic_extension
+from ._options import HELD_RTOL, PARAMETRIZE_OPTIMIZE, QUICK_PATCH_RINGS, ParametrizeOptions
 from ._relax import relax_surface_on_sphere
 from ._sphere_map import area_share, sphere_map
 
 logger = logging.getLogger("voldist_jax")
-
-
-@dataclasses.dataclass(frozen=True)
-class ParametrizeOptions:
-    """Options of the start map of :func:`parametrize` (the optimizer's are an :class:`OptimizeOptions`)."""
-
-    start: str = option(
-        "harmonic",
-        "interior start: harmonic extension of the sphere map, or the radial map (Eq. 24)",
-        ("harmonic", "radial"),
-    )
-    laplacian: str = option("uniform", "Laplacian of the harmonic extension", ("uniform", "cotan"))
-    flow_steps: int = option(30, "steps of the conformalized mean-curvature flow", check=lambda v: v >= 1, must=">= 1")
-    flow_dt: float = option(0.2, "time step of the flow", check=lambda v: v > 0, must="> 0")
-    relax_steps: int = option(
-        100,
-        "Newton steps that even out the sphere map's area distortion before the interior is built "
-        "(conformal maps crowd protrusions into tiny caps); 0: none",
-        check=lambda v: v >= 0,
-        must=">= 0",
-    )
-    refine_rounds: int = option(
-        3,
-        "newton: where the untangling with the boundary held leaves tets inverted (at most 1000), split their "
-        "interior edges and untangle again, at most this many times",
-        check=lambda v: v >= 0,
-        must=">= 0",
-    )
-    split_chords: bool = option(
-        True,
-        "split every interior edge between two boundary vertices first (with the boundary on the sphere "
-        "such an edge is a fixed chord, and the tets around it may have no untangled position)",
-    )
-
-    def __post_init__(self):
-        check_fields(self)
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-#: The optimizer's defaults for a parametrization: projected Newton, the all-boundary tets get interior
-#: vertices, at most 100 steps per stage. :func:`parametrize` runs Newton in two stages: the sphere map's
-#: boundary held (untangling and optimizing against a fixed convex boundary), then sliding on the sphere.
-# With the boundary held, Newton ended the qc_tool lion, hippo, spot and bunny_oded at K̄ 18.1, 2.26, 1.85,
-# 2.18 in <= 40 steps, against 197, 4.43, 4.09 and 2.6e4 after 100 L-BFGS steps with the boundary sliding
-# (README, "Parametrization"). Holding alone is not enough on a star-shaped volume: on cube_mesh(3) it ended
-# at K̄ 2.01, and the sliding stage then reaches 1.608 (L-BFGS sliding, 157 steps: 1.609).
-# Newton's matrix is the per-tet term's (``newton_hessian='tet'``, a 1-ring proxy): on spot (29,113 tets) a
-# sliding step took 0.63 s against 1.28 s with the full (2-ring) Hessian, for the same energy in 0.7x the
-# time; on cat-02, lion-01, lion_volume and hippo it ended at K̄ 22.7, 38.8, 30.1, 2.41 against 23.1,
-# 40.2, 30.5, 2.39, in about the same time (README, "Parametrization").
-PARAMETRIZE_OPTIMIZE = OptimizeOptions(
-    boundary="sphere",
-    split_boundary_tets=True,
-    max_steps=100,
-    untangle_steps=40,
-    solver="newton",
-    newton_hessian="tet",
-)
-
-
-#: Largest untangling patch (in rings) of the tries that refinement follows: where a 6-ring patch leaves tets
-#: inverted, splitting their edges is cheaper than larger patches. lion_volume kept 1 tet through patches of
-#: 6, 12 and 24 rings (66 s); splitting its edges untangled it in 1 s.
-QUICK_PATCH_RINGS = 6
-
-#: Stopping test of the held-boundary stage (relative energy decrease of a step), which only starts the
-#: sliding one. At 1e-4 spot (29,113 tets) took 20 held steps, the last 8 of them half steps that won
-#: 0.1 of 14.8; at 1e-3 it took 11, and after the 100 sliding steps the energy was 8.9049 against
-#: 8.9016 (K-bar 2.026 / 2.023). hippo: 12 against 17 held steps, energy 10.362 against 10.364.
-HELD_RTOL = 1e-3
 
 
 @dataclasses.dataclass

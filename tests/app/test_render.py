@@ -122,3 +122,57 @@ def test_bad_arguments_say_what_was_received(bad_map, kw, match):
     m, y, _, meas = bad_map
     with pytest.raises(VoldistError, match=match):
         render_map(m, y, measurement=meas, **{"backend": "matplotlib", **kw})
+
+
+def _write_map(folder, m, y, meas=None):
+    from voldist_jax.app._pipeline import write_fields_vtu
+    from voldist_jax.geometry._io import write_mesh
+
+    folder.mkdir(exist_ok=True)
+    write_mesh(folder / "src.vtu", m.points, m.tets)
+    write_mesh(folder / "img.vtu", y, m.tets)
+    write_fields_vtu(folder / "after.vtu", m, y, meas or vj.measure(m, y))
+
+
+def test_cli_render_pair_and_folder(bad_map, tmp_path, capsys):
+    from voldist_jax.app.cli import main
+
+    m, y, _, meas = bad_map
+    _write_map(tmp_path / "in", m, y, meas)
+    out = tmp_path / "png"
+    common = ["--out", str(out), "--backend", "matplotlib", "--size", "96"]
+    assert main(["render", str(tmp_path / "in" / "src.vtu"), str(tmp_path / "in" / "img.vtu"), *common]) == 0
+    assert sorted(p.name for p in out.iterdir()) == [f"img_{f}_K.png" for f in ("boundary", "overview", "section")]
+    said = capsys.readouterr().out
+    assert "with matplotlib" in said and "wrote" in said
+    # a run folder: after.vtu carries its source positions; img.vtu has the tets of SOURCE
+    rc = main(["render", str(tmp_path / "in" / "src.vtu"), str(tmp_path / "in"), *common, "--field", "C"])
+    assert rc == 0
+    assert {"after_section_C.png", "img_section_C.png", "src_section_C.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_cli_render_and_view_errors_are_one_line(tmp_path, capsys, monkeypatch):
+    from voldist_jax.app.cli import main
+
+    assert main(["render", str(tmp_path / "nope.vtu"), "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == f"voldist: error: {tmp_path / 'nope.vtu'}: no such file or folder"
+    m = vj.cube_mesh(1)
+    _write_map(tmp_path / "in", m, m.points * 2.0)
+    monkeypatch.setitem(__import__("sys").modules, "polyscope", None)  # as if the [view] extra were missing
+    assert main(["view", str(tmp_path / "in" / "after.vtu")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("voldist: error: voldist view needs polyscope") and "voldist_jax[view]" in err
+
+
+def test_cli_view_screenshot_draws_the_volume_meshes(bad_map, tmp_path):
+    pytest.importorskip("polyscope", reason="the [view] extra (polyscope) is not installed")
+    if not egl_available():
+        pytest.skip("no headless EGL driver")
+    from voldist_jax.app.cli import main
+
+    m, y, _, meas = bad_map
+    _write_map(tmp_path / "in", m, y, meas)
+    shot = tmp_path / "view.png"
+    assert main(["view", str(tmp_path / "in" / "after.vtu"), "--screenshot", str(shot)]) == 0
+    img = np.asarray(Image.open(shot).convert("RGB"))
+    assert (img < 250).any(-1).mean() > 0.02

@@ -244,13 +244,19 @@ def section_view(axis: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------------ colouring
-def colour_norm(values: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
-    """The log colour range: min and max of the field over the tets that are not inverted (finite, > 0)."""
+def colour_norm(values: np.ndarray, ok: np.ndarray) -> tuple[float, float, bool]:
+    """The log colour range over the tets that are not inverted (finite, > 0): (min, top, capped).
+
+    The top is the maximum, unless that is more than 10 times the 99th percentile (a long tail of nearly
+    flat tets): then the 99th percentile, and the colour bar says the colours are capped there.
+    """
     v = values[ok & np.isfinite(values) & (values > 0)]
     if v.size == 0:
-        return 1.0, 1.001
-    lo, hi = float(v.min()), float(v.max())
-    return lo, hi if hi > lo * (1 + 1e-9) else lo * 1.001
+        return 1.0, 1.001, False
+    lo, hi, p99 = float(v.min()), float(v.max()), float(np.percentile(v, 99))
+    capped = hi > 10 * p99 and p99 > lo
+    top = p99 if capped else hi
+    return lo, (top if top > lo * (1 + 1e-9) else lo * 1.001), capped
 
 
 def tet_colours(values, inverted, vmin: float, vmax: float) -> np.ndarray:
@@ -289,6 +295,7 @@ class RenderResult:
     offset: float
     vmin: float
     vmax: float
+    capped: bool  # vmax is the 99th percentile, not the maximum (a long tail)
     caption: str
     png: dict[str, bytes]
     size: dict[str, tuple[int, int]]  # figure → (width, height)
@@ -312,7 +319,8 @@ def egl_available() -> bool:
         import sys
 
         code = (
-            "import polyscope as ps; ps.set_verbosity(0); ps.set_allow_headless_backends(True); "
+            "import polyscope as ps; ps.set_use_prefs_file(False); ps.set_verbosity(0); "
+            "ps.set_allow_headless_backends(True); "
             "ps.init('openGL3_egl'); print('ok')"
         )
         try:
@@ -345,6 +353,7 @@ def _polyscope():
     import polyscope as ps
 
     if not _PS_READY:
+        ps.set_use_prefs_file(False)  # no imgui.ini / .polyscope.ini in the working folder
         ps.set_verbosity(0)
         ps.set_allow_headless_backends(True)
         ps.init("openGL3_egl")
@@ -399,24 +408,26 @@ def caption_line(summary: dict) -> str:
     )
 
 
-def ring_clusters(xy: np.ndarray, box: tuple[int, int, int, int], near: float = 24.0, gap: float = 9.0):
-    """Rings around groups of marked pixels (points closer than ``near`` px join a group): (centre, radius)
-    pairs, each ring ``gap`` px outside its farthest member, so no ring covers a member's own pixel."""
+def ring_clusters(xy: np.ndarray, box: tuple[int, int, int, int], near: float = 36.0, gap: float = 9.0):
+    """Rings around groups of marked pixels (points within ``near`` px of a group's first point join it):
+    (centre, radius) pairs, each ring ``gap`` px outside its farthest member, so no ring covers a member."""
     x0, y0, w, h = box
     xy = xy[(xy[:, 0] >= x0) & (xy[:, 0] < x0 + w) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + h)]
-    group = np.arange(len(xy))
-    for a in range(len(xy)):  # single linkage, by repeated relabelling (few points)
-        close = np.flatnonzero(np.linalg.norm(xy - xy[a], axis=1) < near)
-        group[np.isin(group, group[close])] = group[a]
-    out = []
-    for g in np.unique(group)[:100]:
-        pts = xy[group == g]
+    out: list[tuple[tuple[float, float], float]] = []
+    free = np.ones(len(xy), bool)
+    while free.any() and len(out) < 100:  # greedy: the first free point and the free points near it
+        a = int(np.flatnonzero(free)[0])
+        grp = free & (np.linalg.norm(xy - xy[a], axis=1) < near)
+        free &= ~grp
+        pts = xy[grp]
         c = pts.mean(0)
-        out.append((tuple(c), float(np.linalg.norm(pts - c, axis=1).max()) + gap))
+        out.append(((float(c[0]), float(c[1])), float(np.linalg.norm(pts - c, axis=1).max()) + gap))
     return out
 
 
-def compose(grid: list[list[tuple[str, Panel]]], title: str, caption: str, field: str, vmin, vmax, n_inverted):
+def compose(
+    grid: list[list[tuple[str, Panel]]], title: str, caption: str, field: str, vmin, vmax, n_inverted, capped=False
+):
     """Panels in rows (exact pixels, no resampling), rings at the inverted tets, a log colour bar, a caption.
 
     Returns (PNG bytes, (width, height), {panel name: top-left pixel}).
@@ -455,8 +466,9 @@ def compose(grid: list[list[tuple[str, Panel]]], title: str, caption: str, field
     cb_top, cb_h = top + head, nrow * (head + h + pad) - head - pad - 40
     cax = fig.add_axes((cx / fw, 1 - (cb_top + cb_h) / fh, 22 / fw, cb_h / fh))
     sm = ScalarMappable(norm=LogNorm(vmin=vmin, vmax=vmax), cmap=CMAP)
-    cb = fig.colorbar(sm, cax=cax)
-    cb.set_label(field_label(field) + ", log scale", fontsize=10)
+    cb = fig.colorbar(sm, cax=cax, extend="max" if capped else "neither")
+    cap = f"; ≥ {vmax:.3g} (p99) in the top colour" if capped else ""
+    cb.set_label(field_label(field) + ", log scale" + cap, fontsize=10)
     fig.legend(
         [Patch(facecolor=INVERTED_RGB, edgecolor="black")],
         [f"inverted ({n_inverted})"],
@@ -513,7 +525,7 @@ def render_map(
     f = measurement.fields
     values = tet_values(f, field)
     inverted = np.asarray(f["inverted_t"], dtype=bool)
-    vmin, vmax = colour_norm(values, ~inverted)
+    vmin, vmax, capped = colour_norm(values, ~inverted)
     rgb = tet_colours(values, inverted, vmin, vmax)
     a0, centre = worst_plane(mesh, values, inverted, field)
     axis = a0 if axis is None else int(axis)
@@ -538,11 +550,14 @@ def render_map(
     for side, pts in (("source", mesh.points), ("image", y)):
         label = labels[0] if side == "source" else labels[1]
         polys = bnd.corners(pts)
-        marks = pts[mesh.tets[inv_ids]].mean(1) if inv_ids.size else np.zeros((0, 3))
+        if inv_ids.size <= 10:  # a few: ring each, hidden inside or not
+            marks = pts[mesh.tets[inv_ids]].mean(1)
+        else:  # many: ring those on the boundary (the sections show the rest)
+            marks = bnd.centres(pts)[np.isin(bnd.tet, inv_ids)]
         cam = frame(polys, BOUNDARY_VIEW, (0, 0, 1), size, size)
         lit = shade(polys, cam, rgb[bnd.tet])
         if be == "egl":
-            pix, proj = egl_panel(cam, polys, lit, edges=len(polys) <= 6000), cam.project
+            pix, proj = egl_panel(cam, polys, lit, edges=len(polys) <= size * size / 60), cam.project
         else:
             pix, proj = mpl_boundary_panel(cam, polys, lit)
         panels[f"{side}_boundary"] = Panel(f"{label}: boundary", pix, proj, marks)
@@ -551,7 +566,7 @@ def render_map(
         if be == "egl":
             d, up = section_view(axis)
             cam = frame(polys, d, up, size, size, keep_side=(axis, offset) if side == "source" else None)
-            pix, proj = egl_panel(cam, polys, rgb[body.tet], edges=len(polys) <= 12000), cam.project
+            pix, proj = egl_panel(cam, polys, rgb[body.tet], edges=len(polys) <= size * size / 40), cam.project
         else:
             pix, proj = mpl_section_panel(sect.corners(pts), rgb[sect.tet], axis, size)
         what = f"section {plane}" if side == "source" else "the same tets"
@@ -564,9 +579,9 @@ def render_map(
         "section": [[("source_section", panels["source_section"]), ("image_section", panels["image_section"])]],
     }
     grids["overview"] = grids["boundary"] + grids["section"]
-    res = RenderResult(be, field, axis, offset, vmin, vmax, caption, {}, {}, {}, panels)
+    res = RenderResult(be, field, axis, offset, vmin, vmax, capped, caption, {}, {}, {}, panels)
     for name, grid in grids.items():
-        png, wh, lay = compose(grid, head, caption, field, vmin, vmax, summ["n_inverted"])
+        png, wh, lay = compose(grid, head, caption, field, vmin, vmax, summ["n_inverted"], capped)
         res.png[name], res.size[name], res.layout[name] = png, wh, lay
     if out_dir is not None:
         from ..geometry._io import atomic_path
@@ -577,3 +592,78 @@ def render_map(
     if log is not None:
         log(f"rendered {mesh.name} ({field}) with {'polyscope (EGL)' if be == 'egl' else 'matplotlib'}")
     return res
+
+
+# ------------------------------------------------------------------------------------ interactive view
+def _import_polyscope():
+    try:
+        import polyscope as ps
+    except ImportError as e:
+        raise VoldistError(
+            f"voldist view needs polyscope, the optional extra [view]: pip install 'voldist_jax[view]' "
+            f"(import polyscope failed: {e})"
+        ) from None
+    return ps
+
+
+def view_map(mesh: TetMesh, image, measurement=None, field: str = "K", screenshot=None) -> None:
+    """Open polyscope on the map: the source and the image (beside it) as volume meshes with every field as
+    a scalar quantity per tet (and its log10) and per vertex, a slice plane, and the inverted tets as a
+    structure of their own. ``screenshot=PATH`` draws headless (EGL) into a PNG instead of opening a window."""
+    ps = _import_polyscope()
+    y = mesh.image(image)
+    if field not in FIELDS:
+        raise VoldistError(f"unknown field {field!r}; known: {', '.join(FIELDS)}")
+    if measurement is None:
+        from ..core._stats import measure
+
+        measurement = measure(mesh, y)
+    f = measurement.fields
+    inverted = np.asarray(f["inverted_t"], dtype=bool)
+    try:
+        if screenshot is not None:
+            if not egl_available():
+                raise VoldistError("view --screenshot needs a headless EGL driver (apt-get install libegl-mesa0)")
+            _polyscope()
+        else:
+            ps.set_use_prefs_file(False)
+            ps.init()
+    except RuntimeError as e:
+        raise VoldistError(
+            f"polyscope could not open a window ({' '.join(str(e).split())[:200]}); "
+            "on a machine without a display use `voldist render`"
+        ) from None
+    ps.remove_all_structures()
+    gap = 0.3 * float(np.ptp(mesh.points[:, 0]))
+    shift = np.array([float(mesh.points[:, 0].max() - y[:, 0].min()) + gap, 0.0, 0.0])  # the image to the right
+    structures = {"source": ps.register_volume_mesh("source", mesh.points, tets=mesh.tets)}
+    structures["image"] = ps.register_volume_mesh("image", y + shift, tets=mesh.tets)
+    for s in structures.values():
+        for name in FIELDS:
+            v = tet_values(f, name)
+            v = np.where(np.isfinite(v) & ~inverted, v, np.nan)
+            s.add_scalar_quantity(
+                name,
+                np.nan_to_num(v, nan=np.nanmax(v) if np.isfinite(v).any() else 0.0),
+                defined_on="cells",
+                enabled=name == field,
+            )
+            if name in ("K", "C", "H"):
+                s.add_scalar_quantity(
+                    f"log10 {name}", np.log10(np.clip(np.nan_to_num(v, nan=1.0), 1e-300, None)), defined_on="cells"
+                )
+                vv = np.asarray(f[f"{name}_v"], dtype=float)
+                s.add_scalar_quantity(f"{name} (vertex)", np.where(np.isfinite(vv), vv, 0.0), defined_on="vertices")
+        s.add_scalar_quantity("inverted", inverted.astype(float), defined_on="cells")
+    if inverted.any():
+        bad = ps.register_volume_mesh("inverted tets (image)", y + shift, tets=mesh.tets[inverted])
+        bad.set_color(INVERTED_RGB)
+    ps.add_scene_slice_plane()
+    if screenshot is not None:
+        from ..geometry._io import atomic_path
+
+        atomic_path(screenshot, lambda tmp: ps.screenshot(str(tmp), transparent_bg=False))
+        ps.remove_all_structures()
+        ps.remove_all_slice_planes()
+    else:
+        ps.show()

@@ -37,7 +37,7 @@ def mpl_boundary_panel(cam, polys: np.ndarray, rgb: np.ndarray):
     depth = cam.depth(polys.reshape(-1, 3)).reshape(-1, 4).mean(1)
     colours = np.asarray(rgb, dtype=float)
     order = np.argsort(-depth, kind="stable")
-    edges = [(0.12, 0.12, 0.12)] if len(polys) <= 6000 else colours[order]
+    edges = [(0.12, 0.12, 0.12)] if len(polys) <= cam.width * cam.height / 60 else colours[order]
     ax.add_collection(
         PolyCollection(xy[order], facecolors=colours[order], edgecolors=edges, linewidths=0.4, antialiased=True)
     )
@@ -70,7 +70,7 @@ def mpl_section_panel(polys: np.ndarray, rgb: np.ndarray, axis: int, size: int):
             edgecolors="none",
             antialiased=False,  # no seams along the quads' diagonals
         )
-        if k <= 12000:  # the outlines of the cut tets (not the diagonals of the quads)
+        if k <= size * size / 40:  # the outlines of the cut tets (not the diagonals of the quads)
             ax.add_collection(
                 PolyCollection(list(polys[..., [a, b]]), facecolors="none", edgecolors="#1f1f1f", linewidths=0.3)
             )

@@ -1,6 +1,6 @@
 """The ``voldist`` command: a thin argparse layer over the library.
 
-Verbs: ``measure``, ``mesh`` / ``map`` (domains and parametrizations), ``optimize``, ``run``.
+Verbs: ``measure``, ``mesh`` / ``map`` (domains and parametrizations), ``optimize``, ``run``, ``render``, ``view``.
 All computation is in float64. Bad input ends with one line ``voldist: error: ...`` and exit 2.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_run
+from . import _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_render, _cli_run
 from ._jaxsetup import configure_jax
 
 EXIT_CODES = (
@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
         _cli_optimize.register,
         _cli_parametrize.register,
         _cli_run.register,
+        _cli_render.register,
     ):
         register(sub)
     for p in sub.choices.values():

@@ -176,3 +176,17 @@ def test_cli_view_screenshot_draws_the_volume_meshes(bad_map, tmp_path):
     assert main(["view", str(tmp_path / "in" / "after.vtu"), "--screenshot", str(shot)]) == 0
     img = np.asarray(Image.open(shot).convert("RGB"))
     assert (img < 250).any(-1).mean() > 0.02
+
+
+def test_optimize_png_writes_before_and_after_figures(tmp_path):
+    from voldist_jax.app.cli import main
+    from voldist_jax.geometry._io import write_mesh
+
+    m = vj.cube_mesh(2)
+    write_mesh(tmp_path / "cube.vtu", m.points, m.tets)
+    png = tmp_path / "png"
+    rc = main(["optimize", str(tmp_path / "cube.vtu"), "--out", str(tmp_path / "o.vtu"), "--png", str(png),
+               "--max-steps", "2", "--quiet", "--no-split-boundary-tets"])  # fmt: skip
+    assert rc in (0, 1)
+    names = sorted(p.name for p in png.iterdir())
+    assert names == sorted(f"{w}_{f}_K.png" for w in ("before", "after") for f in ("boundary", "section", "overview"))

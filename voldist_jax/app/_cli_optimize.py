@@ -10,6 +10,7 @@ import warnings
 from pathlib import Path
 
 from ..optim._options import OptimizeOptions
+from . import _cli_render
 from ._cli_options import add_option_arguments, options_from_args
 
 
@@ -59,6 +60,7 @@ def _cmd_optimize(args) -> int:
     if args.fixed is not None and opts.boundary == "sphere":
         raise VoldistError("--fixed goes with --boundary fixed or free, not sphere")
     outs, out, src_out, csv_path = _plan_outputs(args, opts)
+    pngs = _cli_render.plan_before_after(outs, args.png) if args.png else None
     con = Console()
     raw = read_raw(args.source)
     if raw.tets is None:
@@ -89,6 +91,8 @@ def _cmd_optimize(args) -> int:
         f"{res.message}: {res.steps} steps ({res.accepted_steps} accepted), {res.seconds:.1f} s, "
         f"energy {res.energy_before:.6g} → {res.energy_after:.6g}"
     )
+    if pngs:  # before/after figures (rendered now, written with the other outputs)
+        _cli_render.stage_before_after(outs, pngs, res.mesh, res.init, res.points, log=con.print)
     if res.n_split:
         assert src_out is not None
         outs.stage(src_out, lambda tmp: write_mesh(tmp, res.mesh.points, res.mesh.tets))
@@ -118,6 +122,9 @@ def register(sub):
     p.add_argument("--json", metavar="PATH", help="report with before/after measures")
     p.add_argument("--csv", metavar="PATH", help="history CSV (default: OUT's stem + .history.csv)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument(
+        "--png", metavar="DIR", help="write before_/after_ figures (boundary, section, coloured by K) to DIR"
+    )
     p.add_argument(
         "--fixed",
         metavar="FILE",

@@ -201,3 +201,24 @@ def register(sub):
     v.add_argument("--field", choices=list(FIELDS), default="K", help="the quantity shown first (default K)")
     v.add_argument("--screenshot", metavar="PNG", help="draw headless (EGL) into PNG instead of opening a window")
     v.set_defaults(func=_cmd_view)
+
+
+def plan_before_after(outs, folder, fields=("K",)) -> dict:
+    """Plan the ``before_*`` and ``after_*`` PNGs of ``--png DIR`` (checked before any work)."""
+    return {when: plan_pngs(outs, folder, f"{when}_", fields) for when in ("before", "after")}
+
+
+def stage_before_after(outs, planned: dict, mesh, start, result, log=None, what: str = "optimized", fields=("K",)):
+    """Render the start map and the result on the same section plane (the start map's default: through its
+    worst tets) and stage both figure sets; returns the two :class:`RenderResult` lists."""
+    from ..core._stats import measure
+    from ._render import tet_values, worst_plane
+
+    before = measure(mesh, start)
+    inv = before.fields["inverted_t"]
+    axis, centre = worst_plane(mesh, tet_values(before.fields, fields[0]), inv, fields[0])
+    kw = {"axis": axis, "offset": float(centre[axis])}
+    name = mesh.name
+    r0 = stage_render(outs, planned["before"], mesh, start, fields, before, log, title=f"{name}: start map", **kw)
+    r1 = stage_render(outs, planned["after"], mesh, result, fields, None, log, title=f"{name}: {what} map", **kw)
+    return r0, r1

@@ -10,8 +10,8 @@ import warnings
 from pathlib import Path
 
 from ..optim._options import OptimizeOptions
-from . import _cli_render
 from ._cli_options import add_option_arguments, options_from_args
+from ._cli_render import plan_before_after, stage_before_after
 
 
 def history_csv(history: list) -> str:
@@ -60,7 +60,7 @@ def _cmd_optimize(args) -> int:
     if args.fixed is not None and opts.boundary == "sphere":
         raise VoldistError("--fixed goes with --boundary fixed or free, not sphere")
     outs, out, src_out, csv_path = _plan_outputs(args, opts)
-    pngs = _cli_render.plan_before_after(outs, args.png) if args.png else None
+    pngs = plan_before_after(outs, args.png) if args.png else None
     con = Console()
     raw = read_raw(args.source)
     if raw.tets is None:
@@ -92,7 +92,7 @@ def _cmd_optimize(args) -> int:
         f"energy {res.energy_before:.6g} → {res.energy_after:.6g}"
     )
     if pngs:  # before/after figures (rendered now, written with the other outputs)
-        _cli_render.stage_before_after(outs, pngs, res.mesh, res.init, res.points, log=con.print)
+        stage_before_after(outs, pngs, res.mesh, res.init, res.points, log=con.print)
     if res.n_split:
         assert src_out is not None
         outs.stage(src_out, lambda tmp: write_mesh(tmp, res.mesh.points, res.mesh.tets))

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from ..optim._options import OptimizeOptions
 from ..optim._parametrize import PARAMETRIZE_OPTIMIZE, ParametrizeOptions
-from . import _cli_render
 from ._cli_options import add_option_arguments, options_from_args
+from ._cli_render import plan_before_after, stage_before_after
 
 SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
@@ -46,7 +46,7 @@ def _cmd_parametrize(args) -> int:
     src_out = outs.plan(out.with_name(out.stem + ".source" + out.suffix), "source mesh (from --out)")
     if args.json:
         outs.plan(args.json, "--json")
-    pngs = _cli_render.plan_before_after(outs, args.png) if args.png else None
+    pngs = plan_before_after(outs, args.png) if args.png else None
     popt = options_from_args(ParametrizeOptions, args)
     oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
     con = Console()
@@ -57,7 +57,7 @@ def _cmd_parametrize(args) -> int:
     print_summary(res.summary, title="parametrization", console=con)
     wrote_source = made is not None or res.mesh is not mesh
     if pngs:  # the start map and the parametrization, on the same section plane
-        _cli_render.stage_before_after(outs, pngs, res.mesh, res.start_points, res.points, log, "parametrization")
+        stage_before_after(outs, pngs, res.mesh, res.start_points, res.points, log, "parametrization")
     if wrote_source:  # a mesh we made or refined: write the source the map is defined on
         outs.stage(src_out, lambda tmp: write_mesh(tmp, res.mesh.points, res.mesh.tets))
     outs.stage(out, lambda tmp: write_mesh(tmp, res.points, res.mesh.tets))

@@ -109,12 +109,6 @@ class Cut:
         return Cut(*(np.concatenate([getattr(c, k) for c in parts]) for k in ("i", "j", "t", "tet")))
 
 
-def triangles(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Polygons ``(k, 4, 3)`` as triangles (0 1 2) and (0 2 3): ``(2k, 3, 3)`` and the polygon of each."""
-    tris = np.concatenate([polys[:, [0, 1, 2]], polys[:, [0, 2, 3]]])
-    return tris, np.concatenate([np.arange(len(polys))] * 2)
-
-
 def _edge_points(d, a, b):
     """Weights t of the points with d = 0 on edges (a, b), a on the negative side (t = 0 where a = b)."""
     da, db = d[a], d[b]

@@ -24,6 +24,12 @@ def _pixels(plt, fig) -> np.ndarray:
     return rgb
 
 
+def triangles(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Polygons ``(k, 4, 3)`` as triangles (0 1 2) and (0 2 3): ``(2k, 3, 3)`` and the polygon of each."""
+    tris = np.concatenate([polys[:, [0, 1, 2]], polys[:, [0, 2, 3]]])
+    return tris, np.concatenate([np.arange(len(polys))] * 2)
+
+
 def mpl_boundary_panel(cam, polys: np.ndarray, rgb: np.ndarray):
     """Polygons ``(k, 4, 3)`` with face colours (already shaded) seen by ``cam``; returns (pixels, projection)."""
     from matplotlib.collections import PolyCollection
@@ -49,8 +55,6 @@ def mpl_section_panel(polys: np.ndarray, rgb: np.ndarray, axis: int, size: int):
     one colour per polygon, outlined); returns (pixels, projection of 3-D points to pixels)."""
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import ListedColormap, Normalize
-
-    from ._render import triangles
 
     a, b = (i for i in range(3) if i != axis)
     plt, fig = _canvas(size, size)

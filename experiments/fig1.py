@@ -15,6 +15,7 @@ from voldist_jax.app import (
     measure_cfg,
     need,
     one_of,
+    render_map,
     robust_stats,
     write_fields_vtu,
 )
@@ -66,6 +67,11 @@ def run_point(cfg, ctx):
             }
             if n == max(cfg.params.n):
                 write_fields_vtu(ctx.point_dir / f"{kind}_N{n}.vtu", mesh, y, r)
+                target = "ball" if kind == "cube-ball" else "cylinder"
+                render_map(  # the cube and its image, and the middle section z = 0 (Fig. 1)
+                    mesh, y, ctx.point_dir, prefix=f"{kind}_N{n}_", measurement=r, axis=2, offset=0.0,
+                    title=f"Fig. 1: the cube [-1, 1]³ → the {target} (Eq. 22), N = {n}", log=ctx.log,
+                )  # fmt: skip
         distribution_plots(
             ctx.point_dir / f"distributions_N{n}.png", series, title=f"cube N={n}: per-vertex distributions"
         )

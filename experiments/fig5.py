@@ -13,6 +13,7 @@ from voldist_jax.app import (
     make_map,
     measure_cfg,
     need,
+    render_map,
     robust_stats,
     write_text,
 )
@@ -55,6 +56,11 @@ def run_point(cfg, ctx):
     y, rep = make_map(mesh, cfg.map)
     r = measure_cfg(mesh, y, cfg.measure)
     s = r.summary
+    a, w = cfg.domain.amplitude[0], cfg.domain.frequency[0]
+    render_map(  # the domain, its ball image and the middle section (Fig. 4a–4h)
+        mesh, y, ctx.point_dir, prefix="wave_", measurement=r, axis=2, offset=0.0,
+        title=f"Fig. 4: D_(A, ω) (Eq. 25), A = {a:g}, ω = {w:g} → the ball (Eq. 24)", log=ctx.log,
+    )  # fmt: skip
     return {
         "A": cfg.domain.amplitude[0],
         "omega": cfg.domain.frequency[0],

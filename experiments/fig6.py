@@ -20,6 +20,7 @@ from voldist_jax.app import (
     normalize_to_unit_sphere,
     one_of,
     parametrize_cfg,
+    render_map,
     robust_stats,
     scatter_plane,
     scatter_planes,
@@ -75,6 +76,7 @@ def run_point(cfg, ctx):
         "ball": {k: s[k] for k in ("K_mean", "C_mean", "K_p50", "C_p50", "n_inverted")} | robust_stats(r),
     }
     write_fields_vtu(ctx.point_dir / f"{name}_ball.vtu", mesh, y, r)
+    pic = render_map(mesh, y, ctx.point_dir, prefix=f"{name}_ball_", measurement=r, title=f"{name} → the ball (Eq. 24)")
     if cfg.params.optimize:
         res = parametrize_cfg(mesh, cfg.optimize, progress=ctx.log)
         ro = measure_cfg(res.mesh, res.points, cfg.measure)
@@ -91,6 +93,10 @@ def run_point(cfg, ctx):
             }
         )
         write_fields_vtu(ctx.point_dir / f"{name}_optimized.vtu", res.mesh, res.points, ro)
+        render_map(  # the same plane as the ball map's figure
+            res.mesh, res.points, ctx.point_dir, prefix=f"{name}_optimized_", measurement=ro, axis=pic.axis,
+            offset=pic.offset, title=f"{name} → the ball, injective (parametrize)",
+        )  # fmt: skip
     return out
 
 

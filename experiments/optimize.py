@@ -15,6 +15,7 @@ from voldist_jax.app import (
     make_map,
     measure_cfg,
     optimize_cfg,
+    render_map,
     robust_stats,
     summary_lines,
     write_fields_vtu,
@@ -39,6 +40,9 @@ def run_point(cfg, ctx):
     write_fields_vtu(d / "before.vtu", res.mesh, res.init, before)
     write_fields_vtu(d / "after.vtu", res.mesh, res.points, after)
     write_text(d / "history.csv", history_csv(res.history))
+    pic = render_map(res.mesh, res.init, d, prefix="before_", measurement=before, title="start map", log=ctx.log)
+    render_map(res.mesh, res.points, d, prefix="after_", measurement=after, axis=pic.axis, offset=pic.offset,
+               title="optimized map")  # fmt: skip
     energy_curve(
         d / "energy.png",
         res.history,

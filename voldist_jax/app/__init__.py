@@ -30,4 +30,5 @@ from ._plots import energy_title as energy_title
 from ._plots import matrix_plot as matrix_plot
 from ._plots import scatter_plane as scatter_plane
 from ._plots import scatter_planes as scatter_planes
+from ._render import render_map as render_map
 from ._report import summary_lines as summary_lines

@@ -283,7 +283,7 @@ HEAVY = ("jax", "jaxlib", "numba", "matplotlib", "trimesh", "meshio", "scipy", "
 
 
 @pytest.mark.parametrize("argv", [[], ["measure"], ["mesh"], ["mesh", "cube"], ["map"], ["optimize"], ["parametrize"],
-                                  ["run"], ["check-config"]], ids=lambda a: " ".join(a) or "voldist")  # fmt: skip
+                                  ["run"], ["check-config"], ["render"], ["view"]], ids=lambda a: " ".join(a) or "voldist")  # fmt: skip
 def test_help_loads_no_heavy_module(argv):
     """``voldist [VERB] --help`` builds every parser without JAX, numba, matplotlib, trimesh, meshio or scipy
     (what made it take seconds); which modules load is checked, not the time."""

@@ -7,6 +7,7 @@ reach into.
 
 from .app import _cli_domains as cli_domains
 from .app import _jaxsetup as jaxsetup
+from .app import _render as render
 from .app import _runner as runner
 from .core import _energies as energies
 from .core import _svd3 as svd3
@@ -27,6 +28,7 @@ __all__ = [
     "patch",
     "pipeline",
     "refine",
+    "render",
     "ring_untangle",
     "runner",
     "sliding",

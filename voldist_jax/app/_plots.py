@@ -10,7 +10,7 @@ import numpy as np
 from ..geometry import atomic_path
 
 
-def _plt():
+def headless_pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -20,7 +20,7 @@ def _plt():
 
 
 def _save(fig, path):
-    plt = _plt()
+    plt = headless_pyplot()
     atomic_path(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"))
     plt.close(fig)
     return path
@@ -57,7 +57,7 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
 
     Non-finite values (inverted elements) are left out; the figure's legend says how many.
     """
-    plt = _plt()
+    plt = headless_pyplot()
     qs = list(next(iter(series.values())).keys())
     fig, axes = plt.subplots(1, len(qs), figsize=(3.4 * len(qs), 3.6), layout="constrained")
     axes = np.atleast_1d(axes)
@@ -98,7 +98,7 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
 
 def curves(path, x, ys: dict, xlabel: str, ylabel: str, title: str = "", fits: dict | None = None):
     """Lines of ``ys`` (label → values) against ``x``; ``fits`` adds dashed fitted curves (label → (xf, yf))."""
-    plt = _plt()
+    plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
     for label, y in ys.items():
         ax.plot(x, y, "o-", label=label)
@@ -134,7 +134,7 @@ def _plane(ax, points: dict, xlabel, ylabel, title, groups: dict | None, log: bo
 
 def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", groups: dict | None = None):
     """Named points in a plane (paper Fig. 6), coloured by group."""
-    plt = _plt()
+    plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 4.0))
     _plane(ax, points, xlabel, ylabel, title, groups)
     return _save(fig, path)
@@ -142,7 +142,7 @@ def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", grou
 
 def scatter_planes(path, panels: list, groups: dict | None = None, log: bool = True):
     """Planes side by side, one per ``(title, points, xlabel, ylabel)`` in ``panels`` (log axes by default)."""
-    plt = _plt()
+    plt = headless_pyplot()
     fig, axs = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.2), squeeze=False)
     for ax, (title, points, xlabel, ylabel) in zip(axs[0], panels):
         _plane(ax, points, xlabel, ylabel, title, groups, log=log)
@@ -150,7 +150,7 @@ def scatter_planes(path, panels: list, groups: dict | None = None, log: bool = T
 
 
 def matrix_plot(path, names, mat, title="", label="distance"):
-    plt = _plt()
+    plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(0.5 * len(names) + 2, 0.5 * len(names) + 1.5))
     im = ax.imshow(mat, cmap="viridis")
     ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
@@ -167,7 +167,7 @@ def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None
 
     Each cut tet is drawn at its centroid's projection, coloured by ``tet_values`` (paper Fig. 2 c–f).
     """
-    plt = _plt()
+    plt = headless_pyplot()
     from matplotlib.colors import LogNorm
 
     p = mesh.points[mesh.tets]
@@ -200,7 +200,7 @@ def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None
 
 def energy_curve(path, history: list, title=""):
     """The optimizer's history against step: energy, mean K and max K, each on its own labelled axis."""
-    plt = _plt()
+    plt = headless_pyplot()
     rows = [h for h in history if "step" in h]
     s = [h["step"] for h in rows]
     panels = (("energy", "objective (energy)"), ("K_mean", "K̄, cell-averaged K (Eq. 26)"), ("K_max", "max K (Eq. 11)"))

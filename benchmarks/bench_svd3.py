@@ -21,6 +21,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp
 import numpy as np
+from _results import add_write_results_flag, write_results
 
 from voldist_jax.core._svd3 import signed_det_3x3, singular_values_3x3
 
@@ -55,7 +56,9 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e5, 4e5, 1e6])
+    add_write_results_flag(ap)
     args = ap.parse_args()
+    rows = []
     fns = {
         name: (jax.jit(sv), jax.jit(jax.value_and_grad(energy(sv))))
         for name, sv in (("svd3", singular_values_3x3), ("lapack", lapack))
@@ -79,6 +82,36 @@ def main():
             f" {d / b:5.1f}x | {ea:11.2e} {er:11.2e}",
             flush=True,
         )
+        rows.append(
+            (
+                f"{n:,}",
+                f"{a * 1e3:.1f}",
+                f"{c * 1e3:.1f}",
+                f"{c / a:.1f}×",
+                f"{b * 1e3:.1f}",
+                f"{d * 1e3:.1f}",
+                f"{d / b:.1f}×",
+                f"{ea:.1e}",
+                f"{er:.1e}",
+            )
+        )
+    if args.write_results:
+        headers = (
+            "matrices",
+            "σ: jacobi (ms)",
+            "σ: LAPACK (ms)",
+            "ratio",
+            "value+grad: jacobi (ms)",
+            "value+grad: LAPACK (ms)",
+            "ratio",
+            "max abs diff",
+            "max rel diff",
+        )
+        notes = (
+            f"float64, best of {args.repeats} after a warm-up call (compilation excluded), J = I + 0.3·noise "
+            "with det > 0; value+grad of Σ(K + C) with smooth maxima (δ = 1e-2); differences from LAPACK's σ",
+        )
+        write_results("svd3", headers, rows, notes)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from _results import add_write_results_flag, write_results
+
 DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "tets" / "abcd"
 
 CASES = [  # (label, stem, anchors file or None)
@@ -83,6 +85,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)  # the measures in float64, like the optimizer
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_write_results_flag(ap)
     ap.add_argument("--max-steps", type=int, default=100)
     ap.add_argument("--level", default="both", choices=("vertex", "tet", "both"))
     ap.add_argument("--only", help="run the cases whose label contains this text")
@@ -111,6 +114,12 @@ def main(argv=None) -> int:
     print("-|-".join("-" * width[k] for k in keys))
     for r in rows:
         print(" | ".join(fmt(r[k]).ljust(width[k]) for k in keys))
+    if args.write_results:
+        notes = (
+            f"{args.max_steps} optimizer steps, level {args.level}, boundary free, ABCD's anchors held bitwise; "
+            "inverted: the measure's relative rule (det ≤ ε^0.75·σ1³); seconds: untangling + steps",
+        )
+        write_results("abcd", keys, [[fmt(r[k]) for k in keys] for r in rows], notes)
     return 0 if all(r["inv_after"] == 0 and r["held bitwise"] for r in rows) else 1
 
 

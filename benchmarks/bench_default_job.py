@@ -15,6 +15,7 @@ import argparse
 import os
 
 import jax
+from _results import add_write_results_flag, write_results
 
 jax.config.update("jax_enable_x64", True)
 
@@ -32,6 +33,7 @@ def main(argv=None):
     ap.add_argument("--lbfgs-steps", type=int, default=300)
     ap.add_argument("--newton-steps", type=int, default=60)
     ap.add_argument("--thresholds", type=float, nargs="+", default=[1.60, 1.55, 1.52, 1.50, 1.497, 1.495])
+    add_write_results_flag(ap)
     a = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
     mesh = vj.wave_mesh([(0.1, 10)], edge_length=0.08, resolution=4)
@@ -45,12 +47,22 @@ def main(argv=None):
         )
     print("\n| K̄ reached | L-BFGS: step, seconds | Newton: step, seconds |")
     print("|---|---|---|")
+    table = []
     for k in a.thresholds:
         cells = []
         for s in ("lbfgs", "newton"):
             row = next((h for h in res[s].history if h["K_mean"] <= k), None)
             cells.append("not reached" if row is None else f"{row['step']}, {row['seconds']:.1f} s")
         print(f"| {k} | {cells[0]} | {cells[1]} |")
+        table.append((k, *cells))
+    if a.write_results:
+        notes = [
+            f"{s}: {r.steps} steps, {r.seconds:.1f} s, final K̄ {r.history[-1]['K_mean']:.4f}, "
+            f"max K {r.history[-1]['K_max']:.4g}, inverted {r.n_inverted_after}"
+            for s, r in res.items()
+        ]
+        notes.append("each solver's second run in one process (the first compiles); K̄: the history's vertex mean of K")
+        write_results("default_job", ("K̄ reached", "L-BFGS: step, seconds", "Newton: step, seconds"), table, notes)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import sys
 import time
 
 import jax
+from _results import add_write_results_flag, write_results
 
 jax.config.update("jax_enable_x64", True)
 
@@ -433,6 +434,7 @@ def main(argv=None):
     )
     ap.add_argument("--json", help="also write the table as JSON here")
     ap.add_argument("--sigma-method", default="jacobi", choices=("jacobi", "lapack"), help="3x3 kernel of the JAX side")
+    add_write_results_flag(ap)
     a = ap.parse_args(argv)
     global SIGMA_METHOD
     SIGMA_METHOD = a.sigma_method
@@ -442,7 +444,22 @@ def main(argv=None):
     log = lambda s: print(s, file=sys.stderr, flush=True)
     if a.linearity:
         print(f"machine: {info['cpu']}, {info['cpu_count']} CPUs, {info['mem_gib']} GiB; sigma_method {SIGMA_METHOD}")
-        run_linearity(log)
+        rows = run_linearity(log)
+        if a.write_results:
+            table = [
+                (
+                    f"{r['n_tets']:,}",
+                    f"{r['measure_s']:.2f}, {r['measure_ns_per_tet']:.0f}"
+                    if "measure_s" in r
+                    else r.get("measure_error"),
+                    f"{r['vg_s']:.2f}, {r['vg_ns_per_tet']:.0f}" if "vg_s" in r else r.get("vg_error"),
+                    f"{r['peak_rss_gib']:.1f}",
+                )
+                for r in rows
+            ]
+            headers = ("tets", "measure: s, ns/tet", "value+grad of Eq. 28: s, ns/tet", "peak RSS (GiB)")
+            notes = (f"JAX only, sigma_method {SIGMA_METHOD}; one warm-up and one timed run per size, one process",)
+            write_results("measure_linearity", headers, table, notes)
         return
     rows = []
     for label in sizes:
@@ -451,6 +468,42 @@ def main(argv=None):
         except MemoryError as e:
             rows.append({"size": label, "n_tets": 6 * SIZES[label] ** 3, "error": f"did not fit in memory: {e}"})
     print_table(rows, info)
+    if a.write_results:
+        table = [
+            (
+                f"{r['n_tets']:,}",
+                _fmt(r.get("jax_measure_tets_per_s"), ".3g"),
+                _fmt(r.get("numpy_measure_tets_per_s"), ".3g"),
+                _fmt(r.get("ratio_jax_over_numpy"), ".2f"),
+                _fmt(r.get("jax_vg_tets_per_s"), ".3g"),
+                _fmt(r.get("naive_vg_tets_per_s"), ".3g"),
+                _fmt(r.get("ratio_vg_over_naive"), ".2f"),
+                f"{_fmt(r.get('jax_measure_compile_s'), '.1f')}, {_fmt(r.get('jax_vg_compile_s'), '.1f')}",
+                _fmt(r.get("max_rel_diff"), ".1e"),
+                r.get("error"),
+            )
+            for r in rows
+        ]
+        headers = (
+            "tets",
+            "JAX measure (tets/s)",
+            "NumPy measure (tets/s)",
+            "JAX / NumPy",
+            "value+grad of Eq. 28 (tets/s)",
+            "naive value+grad (tets/s)",
+            "ours / naive",
+            "compile s (measure, v+g)",
+            "max rel diff",
+            "error",
+        )
+        notes = (
+            f"y = x + 0.1 sin(π x) on cube_mesh(n, split=6), float64, sigma_method {SIGMA_METHOD}; best of {repeats} "
+            "after warm-up (compilation reported separately)",
+            "naive value+grad: jnp.linalg.svd and a scatter-add ring average (naive_eq28); targets (issue 11): "
+            "JAX / NumPy ≥ 6, ours / naive ≥ 3",
+            f"peak RSS of the process {max(r.get('peak_rss_gib', 0) for r in rows):.2f} GiB",
+        )
+        write_results("measure", headers, table, notes)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(

@@ -21,6 +21,8 @@ import time
 import warnings
 from pathlib import Path
 
+from _results import add_write_results_flag, write_results
+
 DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 TETS = ["qc_tool/bunny_attributes.t", "qc_tool/lion_volume.t", "qc_tool/hippo.t"]
 SURFACES = (
@@ -123,6 +125,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_write_results_flag(ap)
     ap.add_argument("--max-steps", type=int, default=100, help="optimizer steps after untangling")
     ap.add_argument("--target-tets", type=int, default=20000, help="surfaces: tets of the volume mesh (±5%%)")
     ap.add_argument("--edge", type=float, default=0.04, help="surfaces: first edge length / bbox diagonal")
@@ -188,6 +191,18 @@ def main(argv=None) -> int:
         top = sorted(by_name.items(), key=lambda kv: -sum(kv[1]))[:15]
         for name, ts in top:
             print(f"  {sum(ts):6.2f} s  {len(ts):3d}×  {name}")
+    if args.write_results:
+        table = [
+            [r["shape"], f"error: {r['error']}"] + [None] * (len(keys) - 2) if "error" in r else [r[k] for k in keys]
+            for r in rows
+        ]
+        notes = [
+            f"max steps {args.max_steps}, target tets {args.target_tets} (surfaces), mesher {args.mesher}; "
+            "times include compilation"
+        ]
+        if args.compile_report:
+            notes.append(f"XLA compilation: {len(compiles)} programs, {sum(t for _, t in compiles):.1f} s")
+        write_results("parametrize", keys, table, notes)
     ok = [r for r in rows if "error" not in r]
     return 0 if all(r["injective"] for r in ok) else 1
 

@@ -34,6 +34,7 @@ import sys
 import time
 
 import jax
+from _results import add_write_results_flag, write_results
 
 jax.config.update("jax_enable_x64", True)
 
@@ -218,6 +219,7 @@ def main(argv=None):
     ap.add_argument("--png", default="/tmp/bench_slim.png")
     ap.add_argument("--json", default=None)
     ap.add_argument("--rows", type=int, default=25, help="rows printed per method (sampled; all go to --json)")
+    add_write_results_flag(ap)
     a = ap.parse_args(argv)
     n = a.n or (6 if a.quick else 12)
     steps = a.steps or (60 if a.quick else 300)
@@ -274,6 +276,9 @@ def main(argv=None):
         )
 
     e_o = oi["energy_after_common"]
+    table = [
+        ("voldist_jax L-BFGS", f"{e_o:.10f}", oi["steps"], f"{oi['total_seconds_no_reporting']:.2f}", oi["n_inverted"])
+    ]
     for sp, slim_rows, si, y_slim in slims:
         print()
         if slim_rows is None:
@@ -313,6 +318,9 @@ def main(argv=None):
             print(
                 f"  time to close {1 - tol:.2%} of the gap E(start) - best (boundary fixed): ours {f(to, io)}, SLIM {f(ts, is_)}"
             )
+        table.append(
+            (f"SLIM soft_p={sp:g}", f"{e_s:.10f}", iters, f"{si['total_seconds']:.2f}", si["n_inverted_snapped"])
+        )
         d = np.max(np.linalg.norm(y_ours - y_slim, axis=1))
         print(f"  max |y_ours - y_slim| over vertices: {d:.3e}  (mesh spacing {2 / n:.3g})")
 
@@ -348,6 +356,14 @@ def main(argv=None):
         print(f"wrote {a.png}")
     except Exception as e:
         print(f"plot failed: {type(e).__name__}: {e}")
+    if a.write_results:
+        headers = ("method", "final E (boundary fixed)", "steps / iterations", "seconds", "inverted")
+        notes = (
+            f"cube_mesh({n}), {mesh.n_tets} tets, start {a.start}, E(start) = {e0:.10g}; volume-weighted symmetric "
+            "Dirichlet; seconds: optimize_map without per-step reporting (compilation included), SLIM's "
+            "precompute + iterations",
+        )
+        write_results("slim", headers, table, notes)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(

@@ -33,6 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _results import add_write_results_flag, write_results
+
 SLIM_CHILD = r"""
 import sys, time, json
 t_start = time.time()
@@ -104,6 +106,7 @@ def main(argv=None):
     ap.add_argument("--n", type=int, nargs="+", default=[12, 24])
     ap.add_argument("--iters", type=int, default=200, help="SLIM's iteration cap (it stops at 1e-7 relative first)")
     ap.add_argument("--lbfgs", action="store_true", help="also run the default L-BFGS solver (one warm run)")
+    add_write_results_flag(ap)
     a = ap.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import jax
@@ -156,13 +159,36 @@ def main(argv=None):
         summary.append(res)
     print("\n| n | tets | SLIM: E, iterations, whole process | newton: E, steps, cold / warm cache | warm / SLIM |")
     print("|---|---|---|---|---|")
+    table = []
     for r in summary:
         c, w = r["newton_cold"], r["newton_warm"]
+        table.append(
+            (
+                r["n"],
+                f"{r['tets']:,}",
+                f"{r['slim_energy']:.7g}, {r['slim_iters']}, {r['slim_seconds']:.2f} s",
+                f"{w['energy']:.7g}, {w['steps']}, {c['seconds']:.2f} s / {w['seconds']:.2f} s",
+                f"{w['seconds'] / r['slim_seconds']:.2f}",
+            )
+        )
         print(
             f"| {r['n']} | {r['tets']:,} | {r['slim_energy']:.7g}, {r['slim_iters']}, {r['slim_seconds']:.2f} s | "
             f"{w['energy']:.7g}, {w['steps']}, {c['seconds']:.2f} s / {w['seconds']:.2f} s | "
             f"{w['seconds'] / r['slim_seconds']:.2f} |"
         )
+    if a.write_results:
+        headers = (
+            "n",
+            "tets",
+            "SLIM: E, iterations, whole process",
+            "Newton: E, steps, cold / warm cache",
+            "warm / SLIM",
+        )
+        notes = (
+            f"Newton's linear solver: {linear_solver_name()}; whole processes from spawn to exit; targets: "
+            "warm / SLIM ≤ 1 at n = 12, ≤ 0.5 at n = 24",
+        )
+        write_results("slim_process", headers, table, notes)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _results import add_write_results_flag, write_results
 
 import voldist_jax as vj
 from voldist_jax.geometry._harmonic import harmonic_extension
@@ -78,18 +79,27 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--edge", type=float, default=0.04, help="target edge length / bbox diagonal")
     ap.add_argument("--only", nargs="*", help="substrings of the shape names to run")
+    add_write_results_flag(ap)
     a = ap.parse_args(argv)
     names = [n for n in TETS + SURFACES if not a.only or any(s in n for s in a.only)]
-    print(
+    header = (
         "| shape | tets | boundary | mesher | Hausdorff/diag | sphere folded (Möbius → repaired) | s mesh / sphere "
         "| inverted radial | inverted sphere+harmonic (uniform) | (cotan) |"
     )
+    print(header)
+    lines = []
     print("|---|---|---|---|---|---|---|---|---|---|", flush=True)
     for n in names:
         try:
-            print(row(n, a.edge), flush=True)
+            lines.append(row(n, a.edge))
         except vj.VoldistError as e:
-            print(f"| {n} | error: {type(e).__name__}: {str(e)[:300]} |", flush=True)
+            lines.append(f"| {n} | error: {type(e).__name__}: {str(e)[:300]} |")
+        print(lines[-1], flush=True)
+    if a.write_results:
+        cells = lambda line: [c.strip() for c in line.strip().strip("|").split(" | ")]
+        write_results(
+            "sphere_map", cells(header), [cells(ln) for ln in lines], (f"edge length {a.edge} of the diagonal",)
+        )
 
 
 if __name__ == "__main__":

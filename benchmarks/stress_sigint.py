@@ -29,6 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _results import add_write_results_flag, write_results
+
 OUTPUTS = ("o.vtu", "o.history.csv", "o.json")
 
 
@@ -68,6 +70,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-delay", type=float, default=None, help="seconds (default: 1.2 × a full run)")
     ap.add_argument("--signal", choices=("INT", "TERM"), default="INT")
     ap.add_argument("--seed", type=int, default=0)
+    add_write_results_flag(ap)
     args = ap.parse_args(argv)
     import voldist_jax as vj
 
@@ -134,6 +137,14 @@ def main(argv=None) -> int:
     print(f"signals that did not stop a run (outputs checked complete or absent): {notes}")
     for b in bad:
         print("  ", b)
+    if args.write_results:
+        table = [(rc, "yes" if sent else "no (finished first)", k) for (rc, sent), k in sorted(counts.items())]
+        table.append(("problems (crash, hang, partial output)", "", len(bad)))
+        lines = (
+            f"{args.runs} runs of voldist optimize, SIG{args.signal} at uniform random times in [0, {max_delay:.1f}] s "
+            f"(a full run: {t_full:.1f} s); signals that did not stop a run: {len(notes)}",
+        )
+        write_results("stress_sigint", ("exit code", "signal sent", "runs"), table, lines)
     return 1 if bad else 0
 
 

@@ -282,8 +282,11 @@ def _check_one_program(compiles: list[str]) -> None:
 HEAVY = ("jax", "jaxlib", "numba", "matplotlib", "trimesh", "meshio", "scipy", "equinox", "optimistix")
 
 
-@pytest.mark.parametrize("argv", [[], ["measure"], ["mesh"], ["mesh", "cube"], ["map"], ["optimize"], ["parametrize"],
-                                  ["run"], ["check-config"], ["render"], ["view"]], ids=lambda a: " ".join(a) or "voldist")  # fmt: skip
+VERBS = [[], ["measure"], ["mesh"], ["mesh", "cube"], ["map"], ["optimize"], ["parametrize"], ["run"],
+         ["check-config"], ["render"], ["view"]]  # fmt: skip
+
+
+@pytest.mark.parametrize("argv", VERBS, ids=lambda a: " ".join(a) or "voldist")
 def test_help_loads_no_heavy_module(argv):
     """``voldist [VERB] --help`` builds every parser without JAX, numba, matplotlib, trimesh, meshio or scipy
     (what made it take seconds); which modules load is checked, not the time."""

@@ -27,6 +27,8 @@ SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
 @dataclasses.dataclass
 class RawMesh:
+    """A mesh file as read, before validation: points `(n, 3)`, tets `(t, 4)` or None, and point data."""
+
     points: np.ndarray
     tets: np.ndarray | None  # None: the file holds only image points (ABCD _t.mat)
     point_data: dict

@@ -47,6 +47,9 @@ def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128, vertex
 
 
 class UntangleArgs(eqx.Module):
+    """The arguments of the untangling objective ``fn(x, args)``: the rest geometry, the map's parametrization,
+    its scale, the barrier's ε and the ring averages' weights (None: tets only)."""
+
     rest: RestGeometry
     param: Any  # an eqx.Module: variables → image points
     scale: jax.Array

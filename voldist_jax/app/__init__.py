@@ -35,6 +35,7 @@ if TYPE_CHECKING:
     from ._plots import matrix_plot as matrix_plot
     from ._plots import scatter_plane as scatter_plane
     from ._plots import scatter_planes as scatter_planes
+    from ._progress import StageProgress as StageProgress
     from ._render import RenderResult as RenderResult
     from ._render import render_map as render_map
     from ._render import view_map as view_map

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..optim import OptimizeOptions
 from ._cli_options import add_option_arguments, options_from_args
 from ._cli_render import plan_before_after, stage_before_after
+from ._progress import StageProgress
 
 
 def history_csv(history: list) -> str:
@@ -79,7 +80,7 @@ def _cmd_optimize(args) -> int:
         init, rep = ball_map(mesh, return_report=True)
         start = "start map: radial ball map (Eq. 24, a=1, centre origin, radius 1)"
         con.print(f"{start}: {rep}")
-    res = optimize_map(mesh, init, opts, progress=None if args.quiet else con.print, fixed=fixed)
+    res = optimize_map(mesh, init, opts, progress=StageProgress(con, quiet=args.quiet), fixed=fixed)
     rest = res.rest  # the optimizer's rest geometry of res.mesh serves both measures
     before = measure(res.mesh, res.init, rest=rest).summary
     after = measure(res.mesh, res.points, rest=rest).summary

@@ -7,13 +7,14 @@ tetrahedralized on the topology-keeping path first. The flags come from ``Parame
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from pathlib import Path
 
 from ..optim import OptimizeOptions
 from ..parametrization import PARAMETRIZE_OPTIMIZE, ParametrizeOptions
 from ._cli_options import add_option_arguments, options_from_args
 from ._cli_render import plan_before_after, stage_before_after
+from ._progress import StageProgress
 
 SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
@@ -21,10 +22,12 @@ SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 def load_volume(source, edge_length: float, log) -> tuple:
     """The source tet mesh (and, for a surface file, how it was made: a dict, else None)."""
     from ..geometry import mesh_surface_keeping_topology, read_mesh
+    from ._config import resolve_path
 
-    p = Path(source)
+    p = resolve_path(str(source))  # data:REL and shipped:NAME too
     if p.suffix.lower() in SURFACE_EXTS:
-        mesh, rep, trep = mesh_surface_keeping_topology(p, edge_length=edge_length)
+        with log.spinner(f"meshing {p.name}") if isinstance(log, StageProgress) else contextlib.nullcontext():
+            mesh, rep, trep = mesh_surface_keeping_topology(p, edge_length=edge_length)
         log(str(rep))
         log(str(trep))
         made = {"repair": dataclasses.asdict(rep) if rep else None, "tetrahedralization": dataclasses.asdict(trep)}
@@ -49,7 +52,7 @@ def _cmd_parametrize(args) -> int:
     popt = options_from_args(ParametrizeOptions, args)
     oopt = options_from_args(OptimizeOptions, args, base=PARAMETRIZE_OPTIMIZE)
     con = Console()
-    log = (lambda s: None) if args.quiet else con.print
+    log = StageProgress(con, quiet=args.quiet)  # bars on a terminal, plain lines elsewhere
     mesh, made = load_volume(args.source, args.edge_length, log)
     res = parametrize(mesh, popt, oopt, progress=log)
     print_summary(res.summary_start, title=f"start map ({popt.start})", console=con)
@@ -85,7 +88,11 @@ def _cmd_parametrize(args) -> int:
 
 def register(sub):
     p = sub.add_parser("parametrize", help="injective map of a genus-0 volume onto the ball, then minimize ΣK+λC")
-    p.add_argument("source", help="tet mesh, or a closed triangle surface (.obj .off .stl .ply)")
+    p.add_argument(
+        "source",
+        help="tet mesh, or a closed triangle surface (.obj .off .stl .ply); data:REL (the shared data folder) "
+        "and shipped:NAME (the package's own files: shipped:ubend.obj) work too",
+    )
     p.add_argument("--out", required=True, help="image mesh (OUT.source.vtu holds the source when it was made)")
     p.add_argument("--json", metavar="PATH", help="report: measures, descriptors (Eq. 18–19), stages")
     p.add_argument("--edge-length", type=float, default=0.05, help="surface input: edge length / bbox diagonal")

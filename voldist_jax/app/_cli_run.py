@@ -25,7 +25,9 @@ def _cmd_check(args) -> int:
 
 def register(sub):
     p = sub.add_parser("run", help="run an experiment from a config (configs/*.yaml)")
-    p.add_argument("config")
+    p.add_argument(
+        "config", help="a config file, or the name of a shipped one (default, fig1, fig2, fig5, fig6, optimize)"
+    )
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (dotted key)")
     p.add_argument("--out", default="runs", help="output root (default: runs/)")
     p.add_argument(
@@ -36,6 +38,6 @@ def register(sub):
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
     c = sub.add_parser("check-config", help="validate configs without running them")
-    c.add_argument("configs", nargs="+")
+    c.add_argument("configs", nargs="+", help="config files or shipped config names")
     c.add_argument("--set", action="append", metavar="KEY=VALUE")
     c.set_defaults(func=_cmd_check)

@@ -257,10 +257,29 @@ def apply_override(raw: dict, dotted: str, value):
     d[parts[-1]] = value
 
 
-def load_raw(path) -> dict:
+def shipped_configs() -> dict[str, Path]:
+    """The configs that ship with the package (``voldist_jax.configs``), by name: ``{"default": path, ...}``."""
+    from importlib.resources import files
+
+    folder = files("voldist_jax.configs")
+    return {Path(str(f)).stem: Path(str(f)) for f in folder.iterdir() if str(f).endswith(".yaml")}
+
+
+def find_config(path) -> Path:
+    """A config file: ``path`` itself if it is a file, else the shipped config of that name (``default``,
+    ``fig1``, ... with or without ``.yaml``); an error lists the shipped names."""
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"config not found: {p}")
+    if p.is_file():
+        return p
+    shipped = shipped_configs()
+    name = p.name.removesuffix(".yaml") if p.parent == Path(".") else None
+    if name in shipped:
+        return shipped[name]
+    raise FileNotFoundError(f"config not found: {p} (neither a file nor a shipped config: {sorted(shipped)})")
+
+
+def load_raw(path) -> dict:
+    p = find_config(path)
     try:
         text = p.read_bytes().decode("utf-8")
     except UnicodeDecodeError:
@@ -339,7 +358,16 @@ def data_dir() -> Path:
 
 
 def resolve_path(path: str) -> Path:
-    """``data:REL`` → the shared data folder / REL (error naming where it looked); else the path itself."""
+    """``data:REL`` → the shared data folder / REL (error naming where it looked); ``shipped:NAME`` → the
+    package's own data file NAME (``shipped:ubend.obj``, a small non-star surface); else the path itself."""
+    if path.startswith("shipped:"):
+        from importlib.resources import files
+
+        p = Path(str(files("voldist_jax").joinpath("data", path[8:])))
+        if not p.is_file():
+            names = sorted(Path(str(f)).name for f in files("voldist_jax").joinpath("data").iterdir())
+            raise FileNotFoundError(f"{path}: no such file shipped with the package (shipped: {names})")
+        return p
     if path.startswith("data:"):
         p = data_dir() / path[5:]
         if not p.exists():

@@ -59,10 +59,12 @@ if TYPE_CHECKING:
     from ._surface_repair import simplify_surface as simplify_surface
     from ._surface_repair import tetrahedralize_keeping_topology as tetrahedralize_keeping_topology
     from ._surfaces import CACHE_FORMAT as CACHE_FORMAT
+    from ._surfaces import NO_PYTETWILD as NO_PYTETWILD
     from ._surfaces import cache_dir as cache_dir
     from ._surfaces import cache_key as cache_key
     from ._surfaces import check_surface as check_surface
     from ._surfaces import mesh_from_surface_file as mesh_from_surface_file
+    from ._surfaces import pytetwild_available as pytetwild_available
     from ._surfaces import read_surface as read_surface
     from ._surfaces import surface_defects as surface_defects
     from ._surfaces import tetrahedralize as tetrahedralize

@@ -23,7 +23,7 @@ import numpy as np
 
 from .._errors import MeshError, SurfaceError
 from ..core import TetMesh
-from ._surfaces import orient_positive, tetrahedralize
+from ._surfaces import NO_PYTETWILD, orient_positive, pytetwild_available, tetrahedralize
 from ._topology import SurfaceTopology, check_ball_topology, surface_topology
 
 
@@ -268,6 +268,9 @@ def tetrahedralize_keeping_topology(
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
     attempts = []
     for mesher in meshers:
+        if mesher == "pytetwild" and not pytetwild_available():
+            attempts.append((mesher, f"skipped: {NO_PYTETWILD}"))  # the report names the fallback
+            continue
         try:
             if mesher == "pytetwild":
                 pts, tets = run_pytetwild(v, f, edge_length, epsilon)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -19,6 +20,8 @@ import numpy as np
 
 from .._errors import MeshError, SurfaceError, VoldistError, first_indices
 from ..core import TetMesh, signed_volumes
+
+logger = logging.getLogger("voldist_jax")
 
 CACHE_FORMAT = "voldist-tetwild-cache-v1"
 
@@ -171,6 +174,22 @@ def orient_positive(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- tetrahedralize
+#: Why pytetwild may be missing: its 0.2.x wheels exist for x86_64 Linux and Windows only (pyproject's marker).
+NO_PYTETWILD = "pytetwild is not installed (its wheels are for x86_64 Linux and Windows only)"
+
+
+def pytetwild_available() -> bool:
+    """Whether pytetwild (fTetWild) imports; without it meshing falls back to TetGen.
+
+    **Returns:** True if ``import pytetwild`` works.
+    """
+    try:
+        import pytetwild  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _run_pytetwild(vertices, faces, params: dict):
     import pytetwild
 
@@ -236,6 +255,16 @@ def tetrahedralize(
         stop_energy=float(stop_energy),
         quiet=True,
     )
+    if not pytetwild_available():
+        from ._surface_repair import run_tetgen
+
+        diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+        logger.warning(
+            f"{name}: {NO_PYTETWILD}: meshing with TetGen instead, which keeps the surface exactly "
+            "(it must be free of self-intersections)"
+        )
+        pts, tets = run_tetgen(vertices, faces, edge_length_abs or edge_length * diag)
+        return TetMesh(pts, tets, name=name)
     path = cache_dir() / f"tets-{cache_key(vertices, faces, params)}.npz"
     hit = _cache_load(path) if cache and path.exists() else None
     if hit is None:

@@ -38,9 +38,11 @@ if TYPE_CHECKING:
     from ._solvers import JaxoptLBFGS as JaxoptLBFGS
     from ._solvers import OptimistixSolver as OptimistixSolver
     from ._solvers import Problem as Problem
+    from ._solvers import ProgressBar as ProgressBar
     from ._solvers import Solver as Solver
     from ._solvers import make_solver as make_solver
     from ._solvers import minimise as minimise
+    from ._solvers import progress_bar as progress_bar
     from ._solvers import recorder as recorder
 
 __getattr__, __dir__ = lazy_exports(__name__, __file__, submodules=("newton", "untangle"))

@@ -40,7 +40,7 @@ from ._objective import (
     value_and_grad_x,
 )
 from ._options import OptimizeOptions, OptimizeResult
-from ._solvers import JaxoptLBFGS, OptimistixSolver, Problem, Solver, minimise, recorder
+from ._solvers import JaxoptLBFGS, OptimistixSolver, Problem, Solver, minimise, progress_bar, recorder
 from .newton import (
     ProjectedNewton,
     hessian_blocks,
@@ -137,9 +137,16 @@ def optimize_map(
     if solve and (not run.untangled or opt.level != "tet"):
         _leave_out_inverted(run)
     history: list = []
-    record = recorder(_value_fn(run), _monitor_fn(run), opt.report_every, run.log, history)
+    bar = progress_bar(progress) if solve else None
+    record = recorder(_value_fn(run), _monitor_fn(run), opt.report_every, run.log, history, bar)
+    if bar is not None:
+        bar.begin(f"{opt.solver}, {opt.boundary} boundary", opt.max_steps)
     record(0, 0, run.x, True)
-    steps, accepted, converged = _solve(run, record) if solve else (0, 0, False)
+    try:
+        steps, accepted, converged = _solve(run, record) if solve else (0, 0, False)
+    finally:
+        if bar is not None:
+            bar.end()
     return _result(run, steps, accepted, converged, history)
 
 

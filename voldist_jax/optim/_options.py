@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # for the result's annotations only: the options load without
 SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
 LEVELS = ("vertex", "tet", "both")
 BOUNDARIES = ("fixed", "sphere", "free")
-LINEAR_SOLVERS = ("auto", "pardiso", "cholmod")
+LINEAR_SOLVERS = ("auto", "pardiso", "cholmod", "scipy")
 NEWTON_HESSIANS = ("full", "tet")
 
 
@@ -84,7 +84,8 @@ class OptimizeOptions:
     )
     linear_solver: str = option(
         "auto",
-        "newton's sparse solver: pardiso (MKL, the pardiso extra), cholmod (cholespy), or auto (pardiso if installed)",
+        "newton's sparse solver: pardiso (MKL; x86_64), cholmod (cholespy), scipy (SuperLU), or auto (the first "
+        "of these that is installed)",
         LINEAR_SOLVERS,
     )
     newton_hessian: str = option(

@@ -223,7 +223,33 @@ class JaxoptLBFGS:
         return int(state[3])
 
 
-def recorder(value, monitor, report_every: int, log, history: list):
+class ProgressBar(Protocol):
+    """What a ``progress`` argument may offer besides being called with each line: a bar per solver stage.
+
+    :func:`voldist_jax.optim.optimize_map` calls ``begin(name, total)`` when a solver starts (``total``: the
+    step budget), ``advance(step, row)`` after every step (``row``: the recorded measures, or None between
+    records) and ``end()`` when it stops. The CLI draws these with rich; a plain callable gets lines only.
+    """
+
+    def begin(self, name: str, total: int) -> None:
+        """A solver stage starts."""
+        ...
+
+    def advance(self, step: int, row: dict | None) -> None:
+        """A step was taken."""
+        ...
+
+    def end(self) -> None:
+        """The stage stopped."""
+        ...
+
+
+def progress_bar(progress) -> ProgressBar | None:
+    """``progress`` itself if it offers :class:`ProgressBar`'s methods, else None."""
+    return progress if all(callable(getattr(progress, m, None)) for m in ("begin", "advance", "end")) else None
+
+
+def recorder(value, monitor, report_every: int, log, history: list, bar: ProgressBar | None = None):
     """``record(step, accepted, x, force)``: append a history row every ``report_every`` steps and log it.
 
     **Arguments:**
@@ -233,6 +259,7 @@ def recorder(value, monitor, report_every: int, log, history: list):
     - `report_every`: the row and log interval in steps.
     - `log`: a callable receiving each progress line.
     - `history`: the list the rows are appended to.
+    - `bar`: a :class:`ProgressBar` advanced at every step, or None.
 
     **Returns:** the `record` callable.
     """
@@ -240,9 +267,13 @@ def recorder(value, monitor, report_every: int, log, history: list):
 
     def record(i, acc, x, force=False):
         if not (force or i % report_every == 0) or (force and history and history[-1]["step"] == i):
+            if bar is not None and not force:
+                bar.advance(i, None)
             return
         row = {"step": i, "accepted": acc, "energy": float(value(x)), **monitor(x), "seconds": time.perf_counter() - t0}
         history.append(row)
+        if bar is not None:
+            bar.advance(i, row)
         log(
             f"step {i:5d}  energy {row['energy']:.6g}  K̄ {row['K_mean']:.4f}  max K {row['K_max']:.4g}  "
             f"inverted {row['n_inverted']}"

@@ -1,4 +1,4 @@
-"""Sparse solves of the Newton systems: MKL PARDISO (``pypardiso``) or CHOLMOD (``cholespy``).
+"""Sparse solves of the Newton systems: MKL PARDISO (``pypardiso``), CHOLMOD (``cholespy``) or SciPy's SuperLU.
 
 :func:`solve_spd` solves (H + μ diag(H)) x = rhs for a symmetric PSD block matrix of a
 :class:`~._newton.NewtonSystem`, with more damping if a factorization fails. PARDISO keeps its
@@ -169,19 +169,34 @@ def _forget_pattern() -> None:
 
 def linear_solver_name(choice: str = "auto") -> str:
     """The sparse solver for ``choice``: ``auto`` is MKL PARDISO (``pypardiso``) if it loads, else CHOLMOD
-    (``cholespy``). Asking for ``pardiso`` without it is an error that says how to install it."""
-    if choice == "cholmod":
-        return "cholmod"
+    (``cholespy``) if it imports, else SciPy's SuperLU (the fallback where neither has a wheel, e.g.
+    linux-aarch64). Asking for ``pardiso`` or ``cholmod`` without it is an error that says how to install it.
+
+    **Arguments:**
+
+    - `choice`: one of ``auto``, ``pardiso``, ``cholmod``, ``scipy``.
+
+    **Returns:** the solver that will run: ``pardiso``, ``cholmod`` or ``scipy``.
+    """
+    if choice == "scipy":
+        return "scipy"
+    if choice != "cholmod":
+        try:
+            _pardiso()
+            return "pardiso"
+        except (ImportError, OSError) as e:  # not installed, or MKL's library not found
+            if choice == "pardiso":
+                raise VoldistError(
+                    f"linear_solver 'pardiso' needs pypardiso and MKL ({type(e).__name__}: {e}); they install "
+                    "with voldist_jax on x86_64 (pip install pypardiso)"
+                ) from None
     try:
-        _pardiso()
-        return "pardiso"
-    except (ImportError, OSError) as e:  # not installed, or MKL's library not found
-        if choice == "pardiso":
-            raise VoldistError(
-                f"linear_solver 'pardiso' needs pypardiso and MKL ({type(e).__name__}: {e}); "
-                "install them with: pip install 'voldist_jax[pardiso]'"
-            ) from None
-        return "cholmod"
+        import cholespy  # noqa: F401
+    except ImportError as e:
+        if choice == "cholmod":
+            raise VoldistError(f"linear_solver 'cholmod' needs cholespy ({e}): pip install cholespy") from None
+        return "scipy"
+    return "cholmod"
 
 
 def solve_spd(system, blocks, rhs: np.ndarray, mu: float = 1e-10, backend: str = "auto") -> np.ndarray:
@@ -207,7 +222,7 @@ def solve_spd(system, blocks, rhs: np.ndarray, mu: float = 1e-10, backend: str =
                 x = _pardiso().solve(system.upper(blocks, mu, radial), rhs, system.token_for(radial))
             else:
                 h = system.matrix(blocks)
-                x = _cholmod(h + sp.diags(mu * h.diagonal()), rhs)
+                x = (_cholmod if backend == "cholmod" else _superlu)(h + sp.diags(mu * h.diagonal()), rhs)
             if np.all(np.isfinite(x)):
                 return back(x)
         except (ValueError, RuntimeError, _pardiso_error()):
@@ -215,6 +230,13 @@ def solve_spd(system, blocks, rhs: np.ndarray, mu: float = 1e-10, backend: str =
         mu = max(100.0 * mu, 1e-8)
     diag = np.asarray(blocks)[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]].reshape(-1)
     return back(rhs / np.maximum(diag, 1e-300))  # a diagonal step: still a descent direction
+
+
+def _superlu(a, rhs: np.ndarray) -> np.ndarray:
+    """SciPy's SuperLU with a symmetric ordering: the solver of last resort (no CHOLMOD, no PARDISO)."""
+    from scipy.sparse.linalg import splu
+
+    return splu(sp.csc_matrix(a), permc_spec="MMD_AT_PLUS_A").solve(np.asarray(rhs, dtype=np.float64))
 
 
 def _cholmod(a, rhs: np.ndarray) -> np.ndarray:

@@ -98,6 +98,83 @@ def test_components_and_open_edges():
         check_ball_topology(b1.faces[1:], "open box")
 
 
+def _flip(faces, *ids):
+    f = np.array(faces)
+    f[list(ids)] = f[list(ids)][:, ::-1]
+    return f
+
+
+def _two_boxes_sharing_an_edge():
+    b1, b2 = trimesh.creation.box(), trimesh.creation.box()
+    b2.apply_translation([1.0, 1.0, 0.0])  # shares the vertical edge x = y = 0.5 with b1
+    return merge_by_position(np.r_[b1.vertices, b2.vertices], np.r_[b1.faces, b2.faces + 8])[1]
+
+
+_CUBE = trimesh.creation.box().faces
+# (name, faces, None if accepted else a regex the SurfaceError must match)
+TOPOLOGY_CASES = [
+    ("closed cube", _CUBE, None),
+    (
+        "cube, face 5 flipped",
+        _flip(_CUBE, 5),
+        r"1 faces oriented against their neighbours, first faces \[5\] \(3 edges",
+    ),
+    ("cube, faces 0 and 7 flipped", _flip(_CUBE, 0, 7), r"2 faces oriented .*first faces \[0, 7\]"),
+    ("cube, every face flipped (inward)", _CUBE[:, ::-1], None),
+    ("torus", trimesh.creation.torus(1.0, 0.3).faces, r"genus 1"),
+    ("open cube", _CUBE[1:], r"3 open \(boundary\) edges"),
+    (
+        "two cubes sharing an edge",
+        _two_boxes_sharing_an_edge(),
+        r"1 non-manifold edges \(in > 2 faces\), first \[\[\d+, \d+\]\]",
+    ),
+]
+
+
+@pytest.mark.parametrize(("name", "faces", "error"), TOPOLOGY_CASES, ids=[c[0] for c in TOPOLOGY_CASES])
+def test_ball_topology_table(name, faces, error):
+    if error is None:
+        topo = check_ball_topology(faces, name)
+        assert topo.is_sphere and topo.n_flipped_faces == 0 and topo.n_inconsistent_edges == 0
+    else:
+        with pytest.raises(vj.SurfaceError, match=rf"{name}: boundary is not a topological sphere .*{error}"):
+            check_ball_topology(faces, name)
+
+
+def test_flipped_face_named_on_a_large_surface_and_by_check_surface():
+    """The minority side is the one named, whatever the face order; check_surface names it too."""
+    s = trimesh.creation.icosphere(4)  # 5120 faces
+    f = _flip(s.faces, 4000)
+    topo = surface_topology(f)
+    assert (topo.n_flipped_faces, topo.flipped_faces, topo.n_inconsistent_edges) == (1, (4000,), 3)
+    assert topo.genus == 0 and topo.is_closed_manifold and not topo.is_sphere
+    with pytest.raises(vj.SurfaceError, match=r"1 faces oriented against their neighbours, first faces \[4000\]"):
+        vj.geometry.check_surface(s.vertices, f, "ico")
+    # a degenerate face before it does not shift the index check_surface reports
+    with pytest.raises(vj.SurfaceError, match=r"first faces \[4001\]"):
+        vj.geometry.check_surface(s.vertices, np.r_[[[0, 0, 1]], f], "ico")
+
+
+def test_many_flipped_faces_counted_first_few_named():
+    s = trimesh.creation.icosphere(3)
+    ids = list(range(0, 1280, 200))  # 7 faces, no two adjacent
+    topo = surface_topology(_flip(s.faces, *ids))
+    assert topo.n_flipped_faces == 7 and topo.flipped_faces == tuple(ids[:5])
+
+
+def test_nonorientable_patch():
+    """A Möbius band (a strip of 4 quads, its ends joined with a half twist) has no orientation."""
+    top, bot = [0, 1, 2, 3], [4, 5, 6, 7]
+    faces = []
+    for k in range(4):
+        a, b, c, d = top[k], top[(k + 1) % 4], bot[k], bot[(k + 1) % 4]
+        if k == 3:  # the twist: the strip's last quad joins top to bottom
+            b, d = bot[0], top[0]
+        faces += [[a, b, d], [a, d, c]]
+    topo = surface_topology(np.array(faces))
+    assert topo.n_nonorientable_faces == 8 and topo.n_flipped_faces == 0 and topo.genus is None
+
+
 # ---------------------------------------------------------------------------- repair
 def test_self_intersecting_boxes_repaired_to_genus_0():
     b1, b2 = trimesh.creation.box(), trimesh.creation.box()
@@ -179,8 +256,7 @@ def test_sphere_map_bijective_where_radial_folds(shape, request):
 
 
 def test_relaxing_the_sphere_map_uncrowds_a_limb_and_keeps_it_unfolded(ubend):
-    from voldist_jax.optim.untangle import relax_surface_on_sphere
-    from voldist_jax.parametrization import area_share
+    from voldist_jax.parametrization import area_share, relax_surface_on_sphere
 
     U, rep = sphere_map(ubend.vertices, ubend.faces, repair="local")
     assert rep.n_folded_after == 0

@@ -61,6 +61,10 @@ from ._surfaces import mesh_from_surface_file as mesh_from_surface_file
 from ._surfaces import read_surface as read_surface
 from ._surfaces import surface_defects as surface_defects
 from ._surfaces import tetrahedralize as tetrahedralize
+from ._topology import EdgeTable as EdgeTable
+from ._topology import FaceOrientation as FaceOrientation
 from ._topology import SurfaceTopology as SurfaceTopology
 from ._topology import check_ball_topology as check_ball_topology
+from ._topology import edge_table as edge_table
+from ._topology import face_orientation as face_orientation
 from ._topology import surface_topology as surface_topology

@@ -19,16 +19,9 @@ import numpy as np
 
 from .._errors import MeshError, SurfaceError, VoldistError, first_indices
 from ..core import TetMesh, signed_volumes
+from ._topology import edge_table, face_orientation
 
 CACHE_FORMAT = "voldist-tetwild-cache-v1"
-
-
-def _edge_table(faces: np.ndarray):
-    """Directed edges of the faces, their undirected keys and per-key counts."""
-    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    key = np.sort(directed, axis=1)
-    uniq, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    return directed, uniq, inv.ravel(), counts
 
 
 def surface_defects(vertices, faces) -> dict:
@@ -36,22 +29,35 @@ def surface_defects(vertices, faces) -> dict:
 
     Keys: ``degenerate_faces`` (a repeated vertex), ``boundary_edges`` (one face: not
     watertight), ``nonmanifold_edges`` (more than two faces), ``inconsistent_edges`` (two faces
-    that traverse the edge in the same direction: orientation flips), each a ``(count,
-    first_edges_or_faces)`` pair, and ``signed_volume``.
+    that traverse the edge in the same direction: orientation flips), ``flipped_faces`` (the faces
+    oriented against their neighbours, :func:`~voldist_jax.geometry.face_orientation`), each a ``(count,
+    first_edges_or_faces)`` pair, and ``signed_volume`` (``Σ p0 · (p1 × p2) / 6`` over the faces). The
+    edge facts come from the same :func:`~voldist_jax.geometry.edge_table` as
+    :func:`~voldist_jax.geometry.surface_topology`'s.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int.
+
+    **Returns:** a dict of the keys above; edges as ``[a, b]`` vertex pairs, faces as indices into `faces`.
+
+    >>> d = surface_defects([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+    >>> d["boundary_edges"], d["flipped_faces"], round(d["signed_volume"], 6)
+    ((0, []), (0, []), 0.166667)
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     degenerate = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    directed, uniq, inv, counts = _edge_table(f[~degenerate])
+    kept = np.flatnonzero(~degenerate)
+    table = edge_table(f[kept])
+    uniq, counts = table.edges, table.counts
+    orient = face_orientation(f[kept], table)
     out: dict = {"degenerate_faces": (int(degenerate.sum()), np.flatnonzero(degenerate)[:5].tolist())}
     out["boundary_edges"] = (int((counts == 1).sum()), uniq[counts == 1][:5].tolist())
     out["nonmanifold_edges"] = (int((counts > 2).sum()), uniq[counts > 2][:5].tolist())
-    # For a manifold edge shared by two faces, consistent orientation means opposite directions:
-    # the sum over its two directed copies of (a < b ? +1 : -1) is 0.
-    sign = np.where(directed[:, 0] < directed[:, 1], 1, -1)
-    net = np.bincount(inv, weights=sign, minlength=len(uniq))
-    bad = (counts == 2) & (net != 0)
-    out["inconsistent_edges"] = (int(bad.sum()), uniq[bad][:5].tolist())
+    out["inconsistent_edges"] = (orient.inconsistent_edges.size, uniq[orient.inconsistent_edges][:5].tolist())
+    out["flipped_faces"] = (orient.flipped_faces.size, kept[orient.flipped_faces][:5].tolist())
     p = v[f[~degenerate]]
     out["signed_volume"] = float(np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])).sum() / 6.0)
     return out
@@ -80,6 +86,7 @@ def check_surface(vertices, faces, name: str = "surface") -> None:
         "boundary_edges": "boundary edges (in 1 face: not watertight), first",
         "nonmanifold_edges": "non-manifold edges (in > 2 faces), first",
         "inconsistent_edges": "edges whose two faces disagree in orientation, first",
+        "flipped_faces": "faces oriented against their neighbours, first faces",
     }
     for key, label in labels.items():
         count, first = d[key]

@@ -251,10 +251,11 @@ def test_bounding_sphere_exact_and_k():
     assert r.summary["k"] == pytest.approx(3.0) and r.summary["Cb_mean"] == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("case", ["sphere_and_inside", "cap", "cap_and_opposite_point"])
+@pytest.mark.parametrize("case", ["sphere_and_inside", "cap", "cap_and_opposite_point", "flat", "cloud"])
 def test_bounding_sphere_of_cospherical_points_matches_miniball(case):
-    """The co-spherical shortcut (centre inside the hull) against miniball itself; off the shortcut (a
-    cap: the centre is outside the hull) miniball answers, and so does the one point that puts it back."""
+    """trimesh's answer against miniball's exact one (Welzl): co-spherical points with the center inside
+    their hull (trimesh's least-squares shortcut), a cap (center outside the hull: the furthest-site
+    Delaunay), the one point that puts it back, a flat set (trimesh's lower-dimensional branch) and a cloud."""
     import miniball
 
     rng = np.random.default_rng(7)
@@ -265,11 +266,23 @@ def test_bounding_sphere_of_cospherical_points_matches_miniball(case):
         "sphere_and_inside": np.vstack([1.5 * d + c0, c0 + 0.5 * d[:200] * rng.uniform(0, 1, (200, 1))]),
         "cap": 1.5 * d[d[:, 2] > 0.5] + c0,
         "cap_and_opposite_point": np.vstack([1.5 * d[d[:, 2] > 0.5] + c0, c0 - [0.0, 0.0, 1.5]]),
+        "flat": np.c_[rng.uniform(size=(300, 2)), np.full(300, 0.5)],
+        "cloud": rng.uniform(-1, 1, (3000, 3)) * [1.0, 2.0, 0.5],
     }[case]
     c, r = vj.smallest_enclosing_sphere(pts)
     cm, r2 = miniball.get_bounding_ball(pts, rng=np.random.default_rng(0))
     assert r == pytest.approx(float(np.sqrt(r2)), rel=1e-12) and np.allclose(c, cm, atol=1e-12)
     assert np.max(np.linalg.norm(pts - c, axis=1)) <= r * (1 + 1e-15)
+
+
+def test_least_squares_sphere_exact_on_a_sphere_and_close_near_one():
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(400, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    c, r = vj.core.least_squares_sphere(2.5 * d + [1.0, -2.0, 0.5])
+    assert r == pytest.approx(2.5, rel=1e-13) and np.allclose(c, [1.0, -2.0, 0.5], atol=1e-12)
+    c, r = vj.core.least_squares_sphere((2.5 + 1e-3 * rng.normal(size=(400, 1))) * d)
+    assert abs(r - 2.5) < 1e-3 and np.linalg.norm(c) < 1e-3
 
 
 def test_measure_under_jit_and_grad():

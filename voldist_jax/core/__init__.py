@@ -74,6 +74,7 @@ from ._stats import count_true as count_true
 from ._stats import distortion_fields as distortion_fields
 from ._stats import flat_tolerance as flat_tolerance
 from ._stats import is_inverted as is_inverted
+from ._stats import least_squares_sphere as least_squares_sphere
 from ._stats import measure as measure
 from ._stats import percentiles as percentiles
 from ._stats import smallest_enclosing_sphere as smallest_enclosing_sphere

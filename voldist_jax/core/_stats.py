@@ -220,55 +220,56 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
 
 
 def smallest_enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Exact smallest enclosing sphere (center, radius) of a point set (miniball, on hull vertices).
+    """Smallest enclosing sphere of a point set (the radius ``k`` compares, Eq. 21), by trimesh.
 
-    Points that all lie on one sphere with its centre inside their hull (a ball map's image) are answered
-    without miniball, whose recursion is slow on co-spherical points (0.26 s against 0.01 s for 3,000):
-    for c in the hull, c = Σ w_i p_i, any centre c' has max_i |p_i − c'|² ≥ Σ w_i |p_i − c'|² ≥ min_i
-    |p_i − c|², so that sphere is the smallest to within its spread (≤ 1e-12 relative).
+    ``trimesh.nsphere.minimum_nsphere`` (≥ 5.2.5): the convex hull, then the circumcentres of the faces
+    of the furthest-site Delaunay triangulation; points co-spherical to 1e-8 with their hull holding
+    the centre are answered by a least-squares sphere fit (minimal to within their spread), flat sets in
+    the plane or line they span. It agreed with the exact miniball answer (Welzl) to about 1e-13
+    relative and was faster on every set tried but co-spherical ones, where both take the fit (measured:
+    see docs/benchmarks.md, bench_library_parts). The radius is the largest distance to the centre, so
+    every point is covered.
+
+    **Arguments:**
+
+    - `points`: positions, shape `(n, 3)`, float (any dimension `d` works: shape `(n, d)`).
+
+    **Returns:** `(center, radius)`: the center, shape `(3,)`, float64, and the radius, a Python float.
+
+    >>> c, r = smallest_enclosing_sphere(np.array([[0.0, 0, 0], [2, 0, 0], [1, 0.1, 0.1]]))
+    >>> np.round(c, 9).tolist(), round(r, 9)
+    ([1.0, 0.0, 0.0], 1.0)
     """
-    import miniball
-    from scipy.spatial import ConvexHull, QhullError
+    from trimesh.nsphere import minimum_nsphere
 
     p = np.asarray(points, dtype=np.float64)
-    try:
-        hull = ConvexHull(p)
-    except (QhullError, ValueError):
-        hull = None  # flat or tiny point sets: use them all
-    if hull is not None:
-        p = p[hull.vertices]
-        fit = _cospherical_centre(p, hull.equations)
-        if fit is not None:
-            return fit
-    # miniball's Welzl recursion solves small linear systems that are singular for some orders of
-    # co-spherical support points (seen on cube→ball images); it randomizes the order, so retry.
-    err = None
-    for seed in range(8):
-        try:
-            c, r2 = miniball.get_bounding_ball(p, rng=np.random.default_rng(seed))
-        except np.linalg.LinAlgError as e:
-            err = e
-            continue
-        c = np.asarray(c)
-        return c, float(np.sqrt(np.max(np.sum((p - c) ** 2, axis=1))))
-    raise VoldistError(f"smallest_enclosing_sphere: miniball failed on {len(p)} hull points ({err})")
+    c, _ = minimum_nsphere(p)
+    c = np.asarray(c, dtype=np.float64)
+    return c, float(np.sqrt(np.max(np.sum((p - c) ** 2, axis=1))))
 
 
-def _cospherical_centre(p: np.ndarray, equations: np.ndarray, rtol: float = 1e-12):
-    """(centre, radius) of the least-squares sphere through ``p`` if every point is on it to ``rtol`` and
-    its centre is strictly inside the hull (facet planes ``equations``: n·x + b ≤ 0 inside); else None."""
-    if len(p) < 5:
-        return None
-    a = np.hstack([2.0 * p, np.ones((len(p), 1))])
+def least_squares_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through points: ``‖p − c‖² = R²`` is linear in ``(c, R² − ‖c‖²)``.
+
+    Solves ``[2 p, 1] [c; R² − ‖c‖²] = ‖p‖²`` in one ``numpy.linalg.lstsq`` (algebraic fit, not the
+    geometric one: exact for points on a sphere, close for points near one). trimesh's ``fit_nsphere``
+    fits the geometric residual iteratively (``scipy.optimize.leastsq``) and has no use here.
+
+    **Arguments:**
+
+    - `points`: positions, shape `(n, 3)`, float, at least four not on one plane.
+
+    **Returns:** `(center, radius)`: the center, shape `(3,)`, float64, and the radius, a Python float.
+
+    >>> c, r = least_squares_sphere(np.array([[3.0, 0, 0], [-1, 0, 0], [1, 2, 0], [1, 0, 2], [1, 0, -2]]))
+    >>> np.round(c, 9).tolist(), round(r, 9)
+    ([1.0, 0.0, 0.0], 2.0)
+    """
+    p = np.asarray(points, dtype=np.float64)
+    a = np.c_[2 * p, np.ones(len(p))]
     sol = np.linalg.lstsq(a, np.sum(p * p, axis=1), rcond=None)[0]
     c = sol[:3]
-    d = np.sqrt(np.sum((p - c) ** 2, axis=1))
-    r = float(d.max())
-    if not (r > 0 and r - float(d.min()) <= rtol * r):
-        return None
-    if not np.all(equations[:, :3] @ c + equations[:, 3] < -rtol * r):
-        return None
-    return c, r
+    return c, float(np.sqrt(sol[3] + c @ c))
 
 
 @dataclasses.dataclass

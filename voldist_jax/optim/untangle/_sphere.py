@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._errors import MapError
-from ...core import RestGeometry, TetMesh, barycentric_gradients, in_float64, signed_volumes
+from ...core import RestGeometry, TetMesh, barycentric_gradients, in_float64, least_squares_sphere, signed_volumes
 from ._untangle import untangle
 
 
@@ -68,14 +68,6 @@ class UnitSphereParam(eqx.Module):
     def __call__(self, x):
         v = x["boundary"]
         return jnp.concatenate([jnp.zeros((1, 3), v.dtype), v / jnp.linalg.norm(v, axis=1, keepdims=True)])
-
-
-def least_squares_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²)."""
-    a = np.c_[2 * p, np.ones(len(p))]
-    sol = np.linalg.lstsq(a, np.sum(p * p, 1), rcond=None)[0]
-    c = sol[:3]
-    return c, float(np.sqrt(sol[3] + c @ c))
 
 
 def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:

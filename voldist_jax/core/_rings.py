@@ -7,9 +7,9 @@ df_v = Σ_{τ∋v} w(τ, v) df_τ and df_τ = Σ_{u∈τ} y_u ⊗ ∇λ_u^τ (Eq
 a sum over the ring's vertices (v itself included) with coefficients fixed by the rest mesh. The
 ring average of per-tet Jacobians (:func:`~._jacobian.vertex_average`) is a scatter-add over 4
 corners × 9 entries per tet, which XLA runs slowly on CPU; this form gathers the ring's points
-instead, and its transpose (the gradient) is a scatter of 3 numbers per ring entry. Measured on
-``cube_mesh(55)`` (175,616 vertices): 27 ms against 160 ms for the Jacobians, 173 ms against
-451 ms for value+grad of Σ_v K + C.
+instead, and its transpose (the gradient) is a scatter of 3 numbers per ring entry. It is the faster
+of the two for the Jacobians and for value+grad of Σ_v K + C (measured: see docs/benchmarks.md,
+bench_measure).
 
 Vertices are grouped by ring size (padded to a multiple of 4); padding points at a zero row.
 
@@ -45,7 +45,7 @@ def build_rings(
 ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
     """(verts, coef, order) in NumPy from the tets, their Eq. 14 gradients and Eq. 15 weights (m, 4)."""
     m = tets.shape[0]
-    rows = np.repeat(tets, 4, axis=1).reshape(-1)  # (τ, corner c, corner a): centre v = tets[τ, c]
+    rows = np.repeat(tets, 4, axis=1).reshape(-1)  # (τ, corner c, corner a): center v = tets[τ, c]
     cols = np.tile(tets, (1, 4)).reshape(-1)  # the ring vertex u = tets[τ, a]
     g = (weights[:, :, None, None] * grads[:, None, :, :]).reshape(16 * m, 3)
     mats = [sp.coo_matrix((g[:, k], (rows, cols)), shape=(n, n)).tocsr() for k in range(3)]

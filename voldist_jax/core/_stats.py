@@ -128,8 +128,8 @@ def count_true(mask: Array) -> Array:
     """The number of True entries of ``mask`` (an integer array), summed as floats.
 
     Exact: the partial sums are integers below 2^53 (float64) or 2^24 (float32; larger masks are
-    summed as integers). XLA's CPU backend compiles an integer or boolean reduction 5× slower than a
-    float one (0.09–0.13 s against 0.02 s each here), and :func:`summarize` has ten of them.
+    summed as integers). XLA's CPU backend compiles an integer or boolean reduction several times slower
+    than a float one, and :func:`summarize` has ten of them (measured: see docs/benchmarks.md, bench_measure).
 
     >>> int(count_true(jnp.array([True, False, True])))
     2
@@ -180,8 +180,8 @@ def percentiles(values: Array, valid: Array, qs) -> Array:
     """``numpy.nanpercentile(where(valid, values, nan), qs)`` (linear interpolation) of finite values;
     nan if nothing is valid.
 
-    Sorts the values' bit patterns as integers (order-preserving, :func:`_order_key`), which XLA's
-    CPU sort does 4× faster than floats (64 ms against 257 ms for 1M float64 here).
+    Sorts the values' bit patterns as integers (order-preserving, :func:`_order_key`): XLA's CPU sort
+    orders integers several times faster than floats (measured: see docs/benchmarks.md, bench_measure).
 
     >>> import jax.numpy as jnp
     >>> valid = jnp.array([True, True, True, False])
@@ -222,12 +222,12 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
 def smallest_enclosing_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Smallest enclosing sphere of a point set (the radius ``k`` compares, Eq. 21), by trimesh.
 
-    ``trimesh.nsphere.minimum_nsphere`` (≥ 5.2.5): the convex hull, then the circumcentres of the faces
+    ``trimesh.nsphere.minimum_nsphere`` (≥ 5.2.5): the convex hull, then the circumcenters of the faces
     of the furthest-site Delaunay triangulation; points co-spherical to 1e-8 with their hull holding
-    the centre are answered by a least-squares sphere fit (minimal to within their spread), flat sets in
+    the center are answered by a least-squares sphere fit (minimal to within their spread), flat sets in
     the plane or line they span. It agreed with the exact miniball answer (Welzl) to about 1e-13
     relative and was faster on every set tried but co-spherical ones, where both take the fit (measured:
-    see docs/benchmarks.md, bench_library_parts). The radius is the largest distance to the centre, so
+    see docs/benchmarks.md, bench_library_parts). The radius is the largest distance to the center, so
     every point is covered.
 
     **Arguments:**

@@ -63,8 +63,8 @@ def same_width_int(dtype):
 def _exponent(x: Float[Array, ...]) -> Array:
     """e with x = m·2^e, m ∈ [½, 1) (``frexp``'s exponent) for normal x > 0, clipped to ±(the normal range).
 
-    Read off the bit pattern: XLA's ``frexp``/``ldexp`` go through ``pow`` and cost more than the whole
-    scaling needs (0.12 against 0.03 s of the kernel for 490k matrices here).
+    Read off the bit pattern: XLA's ``frexp``/``ldexp`` go through ``pow``, which costs a multiple of the
+    whole scaling (measured: see docs/benchmarks.md, bench_svd3).
     """
     fi = jnp.finfo(x.dtype)
     bits = jax.lax.bitcast_convert_type(x, same_width_int(x.dtype))
@@ -114,8 +114,8 @@ def svd_parts(j, sweeps=None, unroll: bool = False):
     """σ (..., 3), U (..., 3, 3) and V (..., 3, 3) (columns u_i, v_i; V a rotation).
 
     ``unroll``: the sweeps as straight-line code instead of an XLA loop (the same values). The
-    measure used it until its σ went block by block (:func:`blocked`): in blocks the loop ran faster
-    (σ of 487,614 matrices: 64–71 against 80–138 ms) and compiled in 0.3 against 0.55 s.
+    measure used it until its σ went block by block (:func:`blocked`): in blocks the loop both ran and
+    compiled faster (measured: see docs/benchmarks.md, bench_svd3).
     """
     big = jnp.max(jnp.abs(j), axis=(-2, -1))
     ex = _exponent(jnp.where(big > 0, big, 1.0))  # scale by 2^-ex (exact): no over/underflow in JᵀJ
@@ -166,9 +166,9 @@ def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int
     default backend is the CPU (on an accelerator, one piece).
 
     The kernel is a few dozen elementwise passes whose intermediates XLA writes to memory. Over a large
-    batch they spill out of the CPU's cache: σ of 488,000 matrices took 275 ns a matrix in one piece
-    against 115–130 ns for 16k–65k (2 cores, AMD EPYC), and 61–72 ms against 104–134 ms in blocks of
-    2,048; up to ~125k matrices one piece was as fast or faster.
+    batch they spill out of the CPU's cache, so the time per matrix grows with the batch; in blocks it
+    stays at the small-batch rate, and below :data:`BLOCKED_ABOVE` one piece is as fast (measured: see
+    docs/benchmarks.md, bench_svd3).
 
     Layout: with r = gcd(m, ``block``) for m matrices, the batch is cut into r contiguous groups of
     m / r, each padded at its end with identity matrices to (``block`` / r)·nb (nb blocks), and block b

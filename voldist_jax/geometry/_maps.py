@@ -28,14 +28,14 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 # ============================================================================ report
 @dataclasses.dataclass
 class RadialMapReport:
-    """What ray casting found for a radial map (one ray per vertex, from the centre / axis).
+    """What ray casting found for a radial map (one ray per vertex, from the center / axis).
 
     ``n_multi_hit``: rays that cross the boundary more than once (the domain is not star-shaped
     there; ζ is the furthest crossing, so those vertices' images may fold). ``n_missed``: rays
     for which no boundary crossing at or beyond the vertex was found even by the exact
     intersector (the vertex is then sent to the sphere/cylinder along its ray). ``n_recast``:
     rays embree missed that the exact float64 intersector re-cast. ``n_inverted``: tets whose
-    image has signed volume ≤ 0. ``n_center``: vertices at the centre (or on the axis), sent to it.
+    image has signed volume ≤ 0. ``n_center``: vertices at the center (or on the axis), sent to it.
     """
 
     kind: str
@@ -60,8 +60,8 @@ class RadialMapReport:
     def lines(self) -> list[str]:
         c = ", ".join(f"{v:.6g}" for v in self.center)
         return [
-            f"{self.kind} map: a={self.a:g}, radius={self.radius:g}, centre ({c}), ray engine {self.engine}",
-            f"  rays (one per vertex): {self.n_rays}; at the centre/axis: {self.n_center}",
+            f"{self.kind} map: a={self.a:g}, radius={self.radius:g}, center ({c}), ray engine {self.engine}",
+            f"  rays (one per vertex): {self.n_rays}; at the center/axis: {self.n_center}",
             f"  multi-hit directions (not star-shaped): {self.n_multi_hit}"
             + (f", first vertices {self.first_multi_hit}" if self.n_multi_hit else ""),
             f"  rays missed: {self.n_missed} (re-cast in float64: {self.n_recast})"
@@ -86,7 +86,7 @@ def _points_of(x) -> np.ndarray:
 
 
 def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
-    """The centre of a radial map: ``'origin'``, ``'bbox'`` (bounding-box centre), ``'centroid'``
+    """The center of a radial map: ``'origin'``, ``'bbox'`` (bounding-box center), ``'centroid'``
     (the solid's centroid: volume-weighted tet centroids), or 3 numbers."""
     if isinstance(center, str):
         if center == "origin":
@@ -100,7 +100,7 @@ def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
     return vector3(center, "center")
 
 
-CENTER_TOL = 1e-6  # a centre this close to the boundary (relative to the bounding-box diagonal) is on it
+CENTER_TOL = 1e-6  # a center this close to the boundary (relative to the bounding-box diagonal) is on it
 
 
 def check_center_inside(mesh: TetMesh, c, kind: str = "radial") -> None:
@@ -122,16 +122,16 @@ def check_center_inside(mesh: TetMesh, c, kind: str = "radial") -> None:
     tri = p[mesh.boundary_faces]
     near = trimesh.triangles.closest_point(tri, np.broadcast_to(c, (len(tri), 3)))
     dist = float(np.linalg.norm(near - c, axis=1).min())
-    where = f"centre ({', '.join(f'{v:.6g}' for v in c)})"
+    where = f"center ({', '.join(f'{v:.6g}' for v in c)})"
     if dist <= CENTER_TOL * diag:
         raise MapError(
             f"{kind} map: the {where} is on the boundary of {mesh.name} (distance {dist:.3g}); "
-            "choose a centre inside the domain (e.g. center='centroid')"
+            "choose a center inside the domain (e.g. center='centroid')"
         )
     if not inside:
         raise MapError(
             f"{kind} map: the {where} is outside {mesh.name} (distance {dist:.3g} to its boundary); "
-            "choose a centre inside the domain (e.g. center='centroid')"
+            "choose a center inside the domain (e.g. center='centroid')"
         )
 
 
@@ -178,10 +178,10 @@ def ball_map(
 
     In spherical coordinates (r, φ, θ) about ``center`` (see :func:`resolve_center`),
     ``(r, φ, θ) ↦ (radius · (r / ‖ζ(φ, θ)‖)^a, φ, θ)``, where ζ(φ, θ) is the furthest
-    intersection of the ray from the centre in direction (φ, θ) with the mesh's own boundary
-    surface (:meth:`TetMesh.surface`). The image ball is centred at the origin (the paper's
+    intersection of the ray from the center in direction (φ, θ) with the mesh's own boundary
+    surface (:meth:`TetMesh.surface`). The image ball is centered at the origin (the paper's
     B³ and qc_tool's convention): ``y = radius · (r/ζ)^a · d`` for ``x = center + r d``.
-    Directions are kept exactly; vertices at the centre go to the origin. For a star-shaped
+    Directions are kept exactly; vertices at the center go to the origin. For a star-shaped
     domain every boundary vertex lands on the sphere ‖y‖ = radius to rounding (≈1e-15).
 
     Returns the image points, or ``(points, RadialMapReport)`` with ``return_report=True``.
@@ -194,7 +194,7 @@ def ball_map(
     scale = float(np.ptp(mesh.points, axis=0).max())
     at_center = dist <= 1e-12 * scale
     dirs = np.divide(rel, dist[:, None], out=np.zeros_like(rel), where=~at_center[:, None])
-    dirs[at_center] = (1.0, 0.0, 0.0)  # any direction; the vertex maps to the centre
+    dirs[at_center] = (1.0, 0.0, 0.0)  # any direction; the vertex maps to the center
     origins = np.broadcast_to(c, rel.shape).copy()
     zeta, crossings, missed, n_recast, name = furthest_crossings(
         mesh.surface(), origins, dirs, dist, mesh.is_boundary_vertex, engine
@@ -224,7 +224,7 @@ def cylinder_map(
     ``(r, φ, z) ↦ (radius · (r / R(φ, z))^a, φ, z)``, where R(φ, z) is the furthest intersection
     of the ray from the axis point at height z in direction φ (perpendicular to the axis) with
     the mesh's boundary surface. The image axis passes through the origin; z (measured from the
-    centre) is kept. Rays lying in a planar end cap (the cube's top and bottom faces) are cast
+    center) is kept. Rays lying in a planar end cap (the cube's top and bottom faces) are cast
     again from a height nudged 1e-9·size toward the middle, giving R as the limit from inside.
     """
     _check_a_radius(a, radius)
@@ -311,9 +311,9 @@ def mobius_map(points, pole=None, radius=None, normal=(0.0, 0.0, 1.0)) -> np.nda
     K = C... = 1 in the continuum (Eq. 8) and the measured K of its simplicial approximation
     tends to 1 under refinement.
 
-    Defaults: ``pole`` = bounding-box centre + 2.5 × (half diagonal) along +x (outside the
+    Defaults: ``pole`` = bounding-box center + 2.5 × (half diagonal) along +x (outside the
     points' bounding box, so the map is smooth on the domain), ``radius`` = the distance from the
-    pole to that centre. Raises :class:`MapError` if the pole lies inside the bounding box.
+    pole to that center. Raises :class:`MapError` if the pole lies inside the bounding box.
     """
     p = _points_of(points)
     lo, hi = p.min(axis=0), p.max(axis=0)

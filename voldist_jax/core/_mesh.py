@@ -23,6 +23,13 @@ TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]], dtype=np.int6
 def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
     """Signed tet volumes ``det[p1-p0, p2-p0, p3-p0] / 6`` (positive = right-handed).
 
+    **Arguments:**
+
+    - `points`: vertex positions, shape `(n, 3)`, float.
+    - `tets`: vertex ids, shape `(t, 4)`, int.
+
+    **Returns:** signed volumes, shape `(t,)`, float (float64 for integer `points`, else their dtype).
+
     >>> signed_volumes(np.eye(4, 3)[[3, 0, 1, 2]], np.array([[0, 1, 2, 3]]))  # unit corner tet
     array([0.16666667])
     """
@@ -32,7 +39,10 @@ def signed_volumes(points: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 
 class OrientationNotice(UserWarning):
-    """Emitted when a consistently negative mesh is re-oriented."""
+    """Emitted when a consistently negative mesh is re-oriented.
+
+    A :class:`UserWarning`; its message names the mesh and the number of tets.
+    """
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -46,6 +56,17 @@ class TetMesh:
     re-oriented by swapping the last two vertices of every tet; ``reoriented`` records it and
     an :class:`OrientationNotice` warning says so. Re-orienting permutes vertices inside each
     tet only, so a map's image points need no change (``TetMesh.image`` checks them).
+
+    **Fields:**
+
+    - `points`: vertex positions, shape `(n, 3)`, real (stored as given).
+    - `tets`: vertex ids, shape `(t, 4)`, int, positively oriented after construction.
+    - `name`: what messages call the mesh.
+    - `reoriented`: whether the tets were re-oriented (by construction, or already before: pass-through).
+    - `allow_unreferenced`: accept vertices that belong to no tet.
+    - `volume_tol`: tets with ``|volume| ≤ max(volume_tol, 1e-14 · extent³)`` count as zero-volume (refused).
+
+    **Raises:** :class:`MeshError`, as above.
 
     >>> m = TetMesh(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 1, 2, 3]]))
     >>> m.n_vertices, m.n_tets, float(m.volumes[0])
@@ -211,5 +232,11 @@ class TetMesh:
 
 
 def one_tet() -> TetMesh:
-    """The unit corner tet (0,0,0), (1,0,0), (0,1,0), (0,0,1), volume 1/6."""
+    """The unit corner tet (0,0,0), (1,0,0), (0,1,0), (0,0,1), volume 1/6.
+
+    **Returns:** a :class:`TetMesh` of 4 vertices (float64) and 1 tet.
+
+    >>> one_tet().volumes.tolist()
+    [0.16666666666666666]
+    """
     return TetMesh(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 1, 2, 3]]), name="one_tet")

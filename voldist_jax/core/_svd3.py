@@ -50,7 +50,14 @@ def _sweeps(dtype) -> int:
 
 
 def signed_det_3x3(j: Float[Array, "... 3 3"]) -> Float[Array, ...]:
-    """det J as the triple product j0 · (j1 × j2) of its rows (signed)."""
+    """det J as the triple product j0 · (j1 × j2) of its rows (signed).
+
+    **Arguments:**
+
+    - `j`: matrices, shape `(..., 3, 3)`, float.
+
+    **Returns:** det J, shape `(...)`, in the dtype of `j`.
+    """
     return jnp.sum(j[..., 0, :] * jnp.cross(j[..., 1, :], j[..., 2, :]), axis=-1)
 
 
@@ -116,6 +123,20 @@ def svd_parts(j, sweeps=None, unroll: bool = False):
     ``unroll``: the sweeps as straight-line code instead of an XLA loop (the same values). The
     measure used it until its σ went block by block (:func:`blocked`): in blocks the loop both ran and
     compiled faster (measured: see docs/benchmarks.md, bench_svd3).
+
+    **Arguments:**
+
+    - `j`: matrices, shape `(..., 3, 3)`, float.
+    - `sweeps`: the number of cyclic Jacobi sweeps (`None`: the default for the dtype).
+    - `unroll`: see above.
+
+    **Returns:** `(sigma, u, v)`: σ of shape `(..., 3)`, descending, ≥ 0; U and V of shape `(..., 3, 3)`,
+    all in the dtype of `j`, with ``J ≈ U diag(σ) Vᵀ`` (U is a rotation too, ``u3 = sign(det) u1 × u2``).
+
+    >>> import jax.numpy as jnp
+    >>> s, u, v = svd_parts(jnp.diag(jnp.array([1., 3., 2.])))
+    >>> s.tolist(), bool(jnp.allclose(u @ jnp.diag(s) @ v.T, jnp.diag(jnp.array([1., 3., 2.]))))
+    ([3.0, 2.0, 1.0], True)
     """
     big = jnp.max(jnp.abs(j), axis=(-2, -1))
     ex = _exponent(jnp.where(big > 0, big, 1.0))  # scale by 2^-ex (exact): no over/underflow in JᵀJ
@@ -178,6 +199,14 @@ def blocked(fn, j: Float[Array, "... 3 3"], block: int | None = None, above: int
     two up to the largest one dividing m) stays sharded with no collective. Other device counts get
     the batch gathered (the values are the same).
 
+    **Arguments:**
+
+    - `fn`: a function of a batch of matrices, shape `(b, 3, 3)`, to a pytree of arrays with leading axis `b`.
+    - `j`: matrices, shape `(..., 3, 3)`, float.
+    - `block`, `above`: see above (`None`: :data:`BLOCK`, :data:`BLOCKED_ABOVE`).
+
+    **Returns:** ``fn(j)``: the same pytree, each leaf's leading axes the batch shape `(...)` of `j`.
+
     >>> import jax.numpy as jnp
     >>> j = jnp.broadcast_to(jnp.diag(jnp.array([1.0, 3.0, 2.0])), (10, 3, 3))
     >>> blocked(lambda m: svd_parts(m)[0], j, block=4, above=8)[-1].tolist()
@@ -221,7 +250,19 @@ def _gap_weights(sigma):
 @functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
 def singular_values_3x3(j: Float[Array, "... 3 3"], unroll: bool = False) -> Float[Array, "... 3"]:
     """σ1 ≥ σ2 ≥ σ3 ≥ 0 of each 3×3 matrix (see the module docstring for method and derivative;
-    ``unroll``: see :func:`svd_parts`, the same values)."""
+    ``unroll``: see :func:`svd_parts`, the same values).
+
+    **Arguments:**
+
+    - `j`: matrices, shape `(..., 3, 3)`, float.
+    - `unroll`: see :func:`svd_parts`.
+
+    **Returns:** σ, shape `(..., 3)`, in the dtype of `j`, descending, ≥ 0.
+
+    >>> import jax.numpy as jnp
+    >>> singular_values_3x3(jnp.diag(jnp.array([2., -1., 4.]))).tolist()
+    [4.0, 2.0, 1.0]
+    """
     return blocked(lambda m: svd_parts(m, unroll=unroll)[0], j)
 
 
@@ -234,5 +275,13 @@ def _singular_values_jvp(unroll, primals, tangents):
 
 
 def sigma_and_det(j: Float[Array, "... 3 3"]) -> tuple[Float[Array, "... 3"], Float[Array, ...]]:
-    """(σ, signed det) of each 3×3 matrix; det < 0 for orientation-reversing J."""
+    """(σ, signed det) of each 3×3 matrix; det < 0 for orientation-reversing J.
+
+    **Arguments:**
+
+    - `j`: matrices, shape `(..., 3, 3)`, float.
+
+    **Returns:** `(sigma, det)`: σ of shape `(..., 3)` (:func:`singular_values_3x3`) and det of shape `(...)`,
+    in the dtype of `j`.
+    """
     return singular_values_3x3(j), signed_det_3x3(j)

@@ -28,6 +28,12 @@ def face_area_normals(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 3"]:
     The sign is fixed geometrically (s_j points away from v_j), so the result does not depend on
     the tet's orientation.
 
+    **Arguments:**
+
+    - `xt`: rest positions of each tet's vertices, shape `(t, 4, 3)`, float.
+
+    **Returns:** s_j, shape `(t, 4, 3)`, in the dtype of `xt`.
+
     >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
     >>> face_area_normals(x)[0, 3].tolist()   # face (v0 v1 v2) lies in z = 0, points to -z, area 1/2
     [0.0, 0.0, -0.5]
@@ -44,6 +50,12 @@ def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 
 
     ``m(τ)`` is the unsigned volume; Σ_j ∇λ_j = 0 and Σ_j x_j ⊗ ∇λ_j = I. Jitted: called eagerly it is
     one compiled program per shape, not one per op (inside jit it is inlined).
+
+    **Arguments:**
+
+    - `xt`: rest positions of each tet's vertices, shape `(t, 4, 3)`, float.
+
+    **Returns:** ∇λ_j, shape `(t, 4, 3)`, in the dtype of `xt`.
     """
     s = face_area_normals(xt)
     e = xt[:, 1:] - xt[:, :1]
@@ -54,7 +66,15 @@ def barycentric_gradients(xt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 4 
 def tet_jacobians_from_gradients(
     yt: Float[Array, "tets 4 3"], grads: Float[Array, "tets 4 3"]
 ) -> Float[Array, "tets 3 3"]:
-    """Eq. 14: row i of df_τ is ∇f⁽ⁱ⁾(τ) = -1/(3m(τ)) Σ_j s_j f⁽ⁱ⁾(v_j) = Σ_j f⁽ⁱ⁾(v_j) ∇λ_j."""
+    """Eq. 14: row i of df_τ is ∇f⁽ⁱ⁾(τ) = -1/(3m(τ)) Σ_j s_j f⁽ⁱ⁾(v_j) = Σ_j f⁽ⁱ⁾(v_j) ∇λ_j.
+
+    **Arguments:**
+
+    - `yt`: image positions of each tet's vertices, shape `(t, 4, 3)`, float.
+    - `grads`: barycentric gradients, shape `(t, 4, 3)`, float (:func:`barycentric_gradients`).
+
+    **Returns:** df_τ, shape `(t, 3, 3)`, float.
+    """
     return jnp.einsum("tja,tjb->tab", yt, grads)
 
 
@@ -62,6 +82,13 @@ def tet_jacobians(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) ->
     """Per-tet Jacobian df_τ by the face-area-normal formula (Eq. 14).
 
     ``xt``/``yt``: the rest and mapped corner positions of each tet.
+
+    **Arguments:**
+
+    - `xt`: rest positions of each tet's vertices, shape `(t, 4, 3)`, float.
+    - `yt`: image positions of each tet's vertices, shape `(t, 4, 3)`, float.
+
+    **Returns:** df_τ, shape `(t, 3, 3)`, float.
 
     >>> x = jnp.array([[[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]])
     >>> tet_jacobians(x, 2.0 * x)[0].tolist()          # uniform scaling by 2
@@ -71,7 +98,15 @@ def tet_jacobians(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) ->
 
 
 def tet_jacobians_dsdm(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"]) -> Float[Array, "tets 3 3"]:
-    """The same Jacobian as Ds · Dm⁻¹ (edge matrices of image and rest), for cross-checking Eq. 14."""
+    """The same Jacobian as Ds · Dm⁻¹ (edge matrices of image and rest), for cross-checking Eq. 14.
+
+    **Arguments:**
+
+    - `xt`: rest positions of each tet's vertices, shape `(t, 4, 3)`, float.
+    - `yt`: image positions of each tet's vertices, shape `(t, 4, 3)`, float.
+
+    **Returns:** df_τ, shape `(t, 3, 3)`, float.
+    """
     dm = jnp.swapaxes(xt[:, 1:] - xt[:, :1], 1, 2)
     ds = jnp.swapaxes(yt[:, 1:] - yt[:, :1], 1, 2)
     return ds @ jnp.linalg.inv(dm)
@@ -80,10 +115,19 @@ def tet_jacobians_dsdm(xt: Float[Array, "tets 4 3"], yt: Float[Array, "tets 4 3"
 class RestGeometry(eqx.Module):
     """Everything about the rest mesh that the Jacobian pipeline needs (a JAX pytree).
 
-    Attributes: ``tets`` (m, 4); ``grads`` barycentric gradients (m, 4, 3) from Eq. 14;
-    ``volumes`` (m,); ``w_volume`` / ``w_uniform`` (m, 4): the weight of tet t in the ring of its
-    corner vertex, normalized over each ring (Eq. 15); ``cell_volumes`` (n,): volume of the
-    barycentric cell Cent(v) = Σ_{τ∋v} vol(τ)/8 (Eq. 27); ``is_boundary`` (n,).
+    **Fields:**
+
+    - `tets`: vertex ids, shape `(t, 4)`, int32 (int64 from 2³¹ vertices).
+    - `grads`: barycentric gradients ∇λ_j of each tet (Eq. 14), shape `(t, 4, 3)`, float.
+    - `volumes`: rest volumes m(τ), shape `(t,)`, float.
+    - `w_volume`, `w_uniform`: the weight of tet τ in the ring of its corner vertex, normalized over
+      each ring (Eq. 15): by volume, or uniform; shape `(t, 4)`, float.
+    - `cell_volumes`: volume of the barycentric cell Cent(v) = Σ_{τ∋v} vol(τ)/8 (Eq. 27), shape `(n,)`, float.
+    - `is_boundary`: whether each vertex is on the boundary surface, shape `(n,)`, bool.
+    - `n_vertices`: n (static).
+    - `rings`: Eq. 15 as a gather (:class:`~voldist_jax.core.VertexRings`, volume weights), or `None`.
+
+    The float fields share one dtype (:func:`rest_geometry`'s `dtype`).
     """
 
     tets: Int[Array, "tets 4"]
@@ -106,6 +150,15 @@ def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry
 
     ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled). ``rings`` also
     builds the gather form of Eq. 15 (:mod:`._rings`), which the vertex Jacobians of points use.
+
+    **Arguments:**
+
+    - `mesh`: the rest :class:`~voldist_jax.core.TetMesh`.
+    - `dtype`: the float dtype of the result (`None`: JAX's default float).
+    - `rings`: build the gather form of Eq. 15.
+
+    **Returns:** a :class:`RestGeometry`.
+
     """
     t = mesh.tets
     with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
@@ -144,7 +197,15 @@ def _rings(t, grads, w_vol, n, dtype, index) -> VertexRings:
 
 
 def ring_weights(rest: RestGeometry, weights: Weights = "volume") -> Float[Array, "tets 4"]:
-    """The normalized Eq. 15 weights w(c) for each (tet, corner): ``volume`` or ``uniform``."""
+    """The normalized Eq. 15 weights w(c) for each (tet, corner): ``volume`` or ``uniform``.
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `weights`: ``"volume"`` or ``"uniform"`` ring weights (Eq. 15).
+
+    **Returns:** w, shape `(t, 4)`, in the dtype of `rest`.
+    """
     if weights == "volume":
         return rest.w_volume
     if weights == "uniform":
@@ -153,12 +214,29 @@ def ring_weights(rest: RestGeometry, weights: Weights = "volume") -> Float[Array
 
 
 def mapped_jacobians(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Array, "tets 3 3"]:
-    """Per-tet Jacobians (Eq. 14) of the map sending rest vertex v to ``y[v]``."""
+    """Per-tet Jacobians (Eq. 14) of the map sending rest vertex v to ``y[v]``.
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `y`: image points, shape `(n, 3)`, float (the dtype of `rest`).
+
+    **Returns:** df_τ, shape `(t, 3, 3)`, in the dtype of `y`.
+    """
     return tet_jacobians_from_gradients(y[rest.tets], rest.grads.astype(y.dtype))
 
 
 def vertex_average(rest: RestGeometry, per_tet: Array, weights: Weights = "volume") -> Array:
-    """Σ_{c∈Ring(v)} w(c) · per_tet[c] for every vertex v (the ring average of Eq. 15)."""
+    """Σ_{c∈Ring(v)} w(c) · per_tet[c] for every vertex v (the ring average of Eq. 15).
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `per_tet`: values per tet, shape `(t, ...)`, float.
+    - `weights`: ``"volume"`` or ``"uniform"`` ring weights (Eq. 15).
+
+    **Returns:** the ring averages, shape `(n, ...)`, in the dtype of `per_tet`.
+    """
     w = ring_weights(rest, weights).astype(per_tet.dtype)
     contrib = w.reshape(w.shape + (1,) * (per_tet.ndim - 1)) * per_tet[:, None]
     contrib = contrib.reshape((-1,) + per_tet.shape[1:])
@@ -168,7 +246,16 @@ def vertex_average(rest: RestGeometry, per_tet: Array, weights: Weights = "volum
 def vertex_jacobians(
     rest: RestGeometry, tet_j: Float[Array, "tets 3 3"], weights: Weights = "volume"
 ) -> Float[Array, "vertices 3 3"]:
-    """Eq. 15: the vertex Jacobian df_v, rows ∇f⁽ⁱ⁾(v) = Σ_{c∈Ring(v)} ∇f⁽ⁱ⁾(c) w(c)."""
+    """Eq. 15: the vertex Jacobian df_v, rows ∇f⁽ⁱ⁾(v) = Σ_{c∈Ring(v)} ∇f⁽ⁱ⁾(c) w(c).
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `tet_j`: per-tet Jacobians df_τ, shape `(t, 3, 3)`, float.
+    - `weights`: ``"volume"`` or ``"uniform"`` ring weights (Eq. 15).
+
+    **Returns:** df_v, shape `(n, 3, 3)`, in the dtype of `tet_j`.
+    """
     return vertex_average(rest, tet_j, weights)
 
 
@@ -176,14 +263,31 @@ def vertex_jacobians_from_points(
     rest: RestGeometry, y: Float[Array, "vertices 3"], weights: Weights = "volume"
 ) -> Float[Array, "vertices 3 3"]:
     """Eq. 15 vertex Jacobians of the map ``v ↦ y[v]``: by the ring gather (:mod:`._rings`) for volume
-    weights when ``rest`` has it, else as :func:`vertex_jacobians` of the tet Jacobians. Equal to round-off."""
+    weights when ``rest`` has it, else as :func:`vertex_jacobians` of the tet Jacobians. Equal to round-off.
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `y`: image points, shape `(n, 3)`, float (the dtype of `rest`).
+    - `weights`: ``"volume"`` or ``"uniform"`` ring weights (Eq. 15).
+
+    **Returns:** df_v, shape `(n, 3, 3)`, in the dtype of `y`.
+    """
     if weights == "volume" and rest.rings is not None:
         return ring_jacobians(rest.rings, y)
     return vertex_jacobians(rest, mapped_jacobians(rest, y), weights)
 
 
 def volume_ratios(rest: RestGeometry, y: Float[Array, "vertices 3"]) -> Float[Array, " tets"]:
-    """Eq. 17: signed volume(f(τ)) / volume(τ) (= det df_τ)."""
+    """Eq. 17: signed volume(f(τ)) / volume(τ) (= det df_τ).
+
+    **Arguments:**
+
+    - `rest`: the rest mesh's :class:`RestGeometry`.
+    - `y`: image points, shape `(n, 3)`, float (the dtype of `rest`).
+
+    **Returns:** the ratios, shape `(t,)`, in the dtype of `y`.
+    """
     yt = y[rest.tets]
     e = yt[:, 1:] - yt[:, :1]
     return jnp.sum(e[:, 0] * jnp.cross(e[:, 1], e[:, 2]), axis=-1) / 6.0 / rest.volumes.astype(y.dtype)

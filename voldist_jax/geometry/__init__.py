@@ -55,7 +55,6 @@ if TYPE_CHECKING:
     from ._surface_repair import mesh_surface_keeping_topology as mesh_surface_keeping_topology
     from ._surface_repair import repair_surface as repair_surface
     from ._surface_repair import run_pytetwild as run_pytetwild
-    from ._surface_repair import run_tetgen as run_tetgen
     from ._surface_repair import simplify_surface as simplify_surface
     from ._surface_repair import tetrahedralize_keeping_topology as tetrahedralize_keeping_topology
     from ._surfaces import CACHE_FORMAT as CACHE_FORMAT
@@ -66,10 +65,15 @@ if TYPE_CHECKING:
     from ._surfaces import mesh_from_surface_file as mesh_from_surface_file
     from ._surfaces import pytetwild_available as pytetwild_available
     from ._surfaces import read_surface as read_surface
+    from ._surfaces import run_tetgen as run_tetgen
     from ._surfaces import surface_defects as surface_defects
     from ._surfaces import tetrahedralize as tetrahedralize
+    from ._topology import EdgeTable as EdgeTable
+    from ._topology import FaceOrientation as FaceOrientation
     from ._topology import SurfaceTopology as SurfaceTopology
     from ._topology import check_ball_topology as check_ball_topology
+    from ._topology import edge_table as edge_table
+    from ._topology import face_orientation as face_orientation
     from ._topology import surface_topology as surface_topology
 
 __getattr__, __dir__ = lazy_exports(__name__, __file__)

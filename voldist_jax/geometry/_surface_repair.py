@@ -23,7 +23,7 @@ import numpy as np
 
 from .._errors import MeshError, SurfaceError
 from ..core import TetMesh
-from ._surfaces import NO_PYTETWILD, orient_positive, pytetwild_available, tetrahedralize
+from ._surfaces import NO_PYTETWILD, pytetwild_available, run_tetgen, tetrahedralize
 from ._topology import SurfaceTopology, check_ball_topology, surface_topology
 
 
@@ -182,49 +182,6 @@ class TetReport:
     def __str__(self) -> str:
         extra = f"; surface {self.simplified}" if self.simplified else ""
         return f"{self.mesher}: {self.n_tets} tets ({self.reason}){extra}; {self.seconds:.1f} s"
-
-
-def _compact(points, tets):
-    used = np.unique(tets)
-    remap = -np.ones(len(points), np.int64)
-    remap[used] = np.arange(used.size)
-    return points[used], remap[tets]
-
-
-def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float = 2.0):
-    """TetGen (switches ``pYq{minratio}a{vol}``): constrained Delaunay of the surface with the surface kept
-    exactly (``Y``, no Steiner points on it: its topology cannot change), quality refinement inside, tet
-    volume bounded by that of a regular tet with edge ``edge_length_abs`` (``None``: no bound, the fewest
-    tets TetGen makes of this surface). Returns positive ``(points, tets)``.
-
-    Measured on the repaired Sumner cat-02 (6862 v), when the volume bound was not yet applied (tetgen
-    ignores ``maxvolume`` without ``fixedvolume``): ``q1.5`` without ``Y`` refines the fine surface to 260k
-    tets with 113 zero-volume slivers; ``pY q2.0`` gives 32.7k tets, 1871 interior vertices, none
-    degenerate; plain ``p`` gives 22.7k tets but no interior vertex at all.
-    """
-    import tetgen
-
-    tg = tetgen.TetGen(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces, dtype=np.int32))
-    maxvol = -1.0 if edge_length_abs is None else edge_length_abs**3 / (6.0 * np.sqrt(2.0))
-    try:
-        res = tg.tetrahedralize(
-            plc=True,
-            nobisect=True,
-            quality=True,
-            minratio=minratio,
-            fixedvolume=edge_length_abs is not None,  # without it tetgen ignores maxvolume
-            maxvolume=maxvol,
-            quiet=True,
-            nowarning=True,
-        )
-    except RuntimeError as e:  # tetgen's own failures
-        raise MeshError(f"tetgen failed: {e}") from e
-    pts = np.asarray(res[0], dtype=np.float64)
-    tets = np.asarray(res[1], dtype=np.int64)[:, :4]
-    if tets.size == 0:
-        raise MeshError(f"tetgen produced no tets (maxvolume {maxvol:.3g}, minratio {minratio})")
-    pts, tets = _compact(pts, tets)
-    return pts, orient_positive(pts, tets)
 
 
 def run_pytetwild(vertices, faces, edge_length: float, epsilon: float = 1e-3):

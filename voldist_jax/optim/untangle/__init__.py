@@ -24,7 +24,6 @@ if TYPE_CHECKING:
     from ._sphere import cone_rest_geometry as cone_rest_geometry
     from ._sphere import cone_volumes as cone_volumes
     from ._sphere import fit_boundary_sphere as fit_boundary_sphere
-    from ._sphere import least_squares_sphere as least_squares_sphere
     from ._sphere import report_folded_boundary as report_folded_boundary
     from ._sphere import unfold_surface_on_sphere as unfold_surface_on_sphere
     from ._sphere import untangle_boundary_on_sphere as untangle_boundary_on_sphere

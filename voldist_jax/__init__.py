@@ -132,8 +132,12 @@ if TYPE_CHECKING:  # the public API, for type checkers and documentation tools; 
     from .optim import untangle_map as untangle_map
     from .optim.untangle import SphereRepair as SphereRepair
     from .optim.untangle import untangle_boundary_on_sphere as untangle_boundary_on_sphere
+    from .parametrization import BallMap as BallMap
+    from .parametrization import BetweenOptions as BetweenOptions
+    from .parametrization import BetweenResult as BetweenResult
     from .parametrization import ParametrizeOptions as ParametrizeOptions
     from .parametrization import ParametrizeResult as ParametrizeResult
+    from .parametrization import map_between as map_between
     from .parametrization import parametrize as parametrize
     from .parametrization import shape_descriptors as shape_descriptors
 __getattr__, __dir__ = _lazy_exports(__name__, __file__, submodules=_SUBPACKAGES)

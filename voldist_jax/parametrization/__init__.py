@@ -9,6 +9,13 @@ from typing import TYPE_CHECKING
 from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
+    from ._between import BallMap as BallMap
+    from ._between import BetweenResult as BetweenResult
+    from ._between import ball_map_of as ball_map_of
+    from ._between import candidate_rotations as candidate_rotations
+    from ._between import map_between as map_between
+    from ._between_options import ALIGNMENTS as ALIGNMENTS
+    from ._between_options import BetweenOptions as BetweenOptions
     from ._harmonic import LAPLACIANS as LAPLACIANS
     from ._harmonic import harmonic_extension as harmonic_extension
     from ._harmonic import tet_laplacian as tet_laplacian

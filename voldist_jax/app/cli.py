@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_run
+from . import _cli_compare, _cli_domains, _cli_measure, _cli_optimize, _cli_parametrize, _cli_run
 
 EXIT_CODES = (
     "exit codes: 0 ok; 1 the result is not injective (optimize could not untangle); "
@@ -36,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
         _cli_domains.register,
         _cli_optimize.register,
         _cli_parametrize.register,
+        _cli_compare.register,
         _cli_run.register,
     ):
         register(sub)

@@ -387,7 +387,7 @@ def map_between(
             continue
         with st.time(name) as entry:
             log(f"{name[-1].upper()} ({m.name}, {m.n_tets} tets) onto the ball")
-            balls.append(ball_map_of(m, parametrize_options, progress=log))
+            balls.append(ball_map_of(m, parametrize_options, optimize, progress=log))
             entry["cached"] = False
     ball_a, ball_b = balls
     for b in balls:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import voldist_jax as vj
-from voldist_jax.app._cli_compare import pair_list, separation
+from voldist_jax.app import label_separation, pair_list
 from voldist_jax.app.cli import main
 from voldist_jax.geometry import cube_mesh
 
@@ -85,5 +85,5 @@ def test_many_resume_and_shards(boxes, tmp_path, capsys):
 def test_pair_list_and_separation():
     assert pair_list(3) == [(0, 1), (0, 2), (1, 2)] and pair_list(3, (1, 2)) == [(0, 1), (1, 2)]
     d = np.array([[0, 1, 3], [1, 0, 3], [3, 3, 0.0]])
-    s = separation(["a", "a", "b"], d)
+    s = label_separation(["a", "a", "b"], d)
     assert s["ratio_inter_intra"] == 3.0 and s["nn_accuracy"] == pytest.approx(2 / 3)

@@ -10,6 +10,8 @@ from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from ..geometry import write_text as write_text
+    from ._cli_compare import label_separation as label_separation
+    from ._cli_compare import pair_list as pair_list
     from ._cli_optimize import history_csv as history_csv
     from ._config import MAP_KINDS as MAP_KINDS
     from ._config import MESHERS as MESHERS

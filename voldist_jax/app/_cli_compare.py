@@ -109,11 +109,11 @@ def pair_list(n: int, shard: tuple[int, int] | None = None) -> list[tuple[int, i
     return pairs if shard is None else pairs[shard[0] - 1 :: shard[1]]
 
 
-def separation(labels, d: np.ndarray) -> dict:
+def label_separation(labels, d: np.ndarray) -> dict:
     """Mean inter-label over mean intra-label distance, and the leave-one-out 1-NN accuracy of the label.
 
     >>> d = np.array([[0, 1, 5, 5], [1, 0, 5, 5], [5, 5, 0, 1], [5, 5, 1, 0.0]])
-    >>> separation(["a", "a", "b", "b"], d)
+    >>> label_separation(["a", "a", "b", "b"], d)
     {'intra_mean': 1.0, 'inter_mean': 5.0, 'ratio_inter_intra': 5.0, 'nn_accuracy': 1.0}
     """
     lab = np.asarray(labels)
@@ -225,7 +225,7 @@ def _write_matrices(root: Path, names, labels, inputs) -> None:
         **{k: v.tolist() for k, v in mats.items()},
         "via_ball_bound": bound.tolist(),
         "injective": injective.tolist(),
-        "separation": {k: separation(labels, d) for k, d in dists.items()},
+        "separation": {k: label_separation(labels, d) for k, d in dists.items()},
     }
     outs = OutputSet(inputs=inputs)
     outs.stage(root / "matrix.json", lambda tmp: write_json(tmp, report))

@@ -40,7 +40,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import MapError
-from ..core import TetMesh, in_float64, measure, rest_geometry
+from ..core import (
+    TetMesh,
+    determinant,
+    in_float64,
+    is_inverted,
+    mapped_jacobians,
+    measure,
+    qc_terms,
+    rest_geometry,
+    safe_inputs,
+    singular_values,
+    vertex_jacobians_from_points,
+)
 from ..geometry import refine_around
 from ..optim import (
     Objective,
@@ -313,6 +325,7 @@ class BetweenResult:
     summary: dict  # measure() summaries: the result, the composed start, the held stage's map
     summary_start: dict
     summary_held: dict
+    summary_mean: dict  # the map after the mean-targeting stages (the result's own with target='mean')
     via_ball: dict  # K_max of both ball maps and their product, the via-ball bound of K(A, B)
     stages: dict
     seconds: float
@@ -333,6 +346,7 @@ class BetweenResult:
             "folded_boundary": self.folded_boundary,
             "start": {k: s0.get(k) for k in keys},
             "held": {k: self.summary_held.get(k) for k in keys},
+            "mean_optimal": {k: self.summary_mean.get(k) for k in keys},
             "via_ball": self.via_ball,
             "alignment": self.alignment,
             "rotation": self.rotation.tolist(),
@@ -430,6 +444,14 @@ def map_between(
         with st.time("slide") as entry:
             y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log)
             entry.update(info)
+    summary_mean = measure(mesh, y).summary
+    if opt.target == "max" and summary_mean["n_inverted"] == 0:
+        p = 4
+        while p <= opt.max_p:
+            with st.time(f"slide_p{p}") as entry:
+                y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log, p=p)
+                entry.update(info)
+            p *= 2
 
     with st.time("verdict"):
         summary = measure(mesh, y).summary
@@ -446,7 +468,8 @@ def map_between(
     return BetweenResult(
         mesh=mesh, points=y, start_points=y0, injective=injective, n_inverted=n_inv, folded_boundary=fold,
         rotation=rot, alignment=align_name, alignment_scores=scores, summary=summary, summary_start=summary_start,
-        summary_held=summary_held, via_ball={"K_A_B3": ka, "K_B_B3": kb, "bound": ka * kb}, stages=st.record,
+        summary_held=summary_held, summary_mean=summary_mean,
+        via_ball={"K_A_B3": ka, "K_B_B3": kb, "bound": ka * kb}, stages=st.record,
         seconds=time.perf_counter() - t0,
     )  # fmt: skip
 
@@ -474,12 +497,43 @@ def _value_and_grad(fn: Objective, y, args):
     return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, args, fn.sigma_method))(y)
 
 
-def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: OptimizeOptions, log):
+@eqx.filter_jit
+def _pnorm_value_and_grad(y, rest, p, scale):
+    """(E, ∂E/∂y) of E = ‖K‖_p over tets + ‖K‖_p over Eq. 15 vertices (volume-weighted means of K^p, then the
+    p-th root, in logs so K^p cannot overflow); +inf if a tet is inverted."""
+
+    def energy(yy):
+        yy = yy / scale
+        total, bad = jnp.zeros(()), jnp.zeros((), bool)
+        for jac, w in (
+            (mapped_jacobians(rest, yy), rest.volumes),
+            (vertex_jacobians_from_points(rest, yy, "volume"), rest.cell_volumes),
+        ):
+            sig, det = singular_values(jac), determinant(jac)
+            ok, s, d = safe_inputs(sig, det)
+            logk = jnp.log(jnp.maximum(*qc_terms(s, d)))
+            lse = jax.scipy.special.logsumexp(p * logk, b=w / jnp.sum(w))
+            total = total + jnp.exp(lse / p)
+            bad = bad | jnp.any(~ok)
+        inv = jnp.any(
+            is_inverted(
+                jax.lax.stop_gradient(singular_values(mapped_jacobians(rest, yy))),
+                determinant(mapped_jacobians(rest, yy)),
+            )
+        )
+        return jnp.where(bad | inv, jnp.inf, total)
+
+    return jax.value_and_grad(energy)(y)
+
+
+def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: OptimizeOptions, log, p=None):
     """L-BFGS on the interior vertices and the tangent moves of the boundary ones (B's surface), each trial
-    point put back on B's surface through g2's sphere coordinates. Returns (map, sphere directions, stats)."""
+    point put back on B's surface through g2's sphere coordinates; the optimizer's energy, or with ``p`` the
+    p-norm of K. Returns (map, sphere directions, stats)."""
     rest = rest_geometry(mesh)
     y = np.asarray(y, np.float64)
-    args = make_args(rest, None, oopt.lam, oopt.delta, mean_scale(rest, jnp.asarray(y)))
+    scale = mean_scale(rest, jnp.asarray(y))
+    args = make_args(rest, None, oopt.lam, oopt.delta, scale)
     fn = Objective(oopt.energy, oopt.level, oopt.sigma_method)
     tets = jnp.asarray(mesh.tets)
     bnd = mesh.boundary_vertices
@@ -487,7 +541,10 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
     nf = free.size
 
     def evaluate(yy):
-        e, g = _value_and_grad(fn, jnp.asarray(yy), args)
+        if p is None:
+            e, g = _value_and_grad(fn, jnp.asarray(yy), args)
+        else:
+            e, g = _pnorm_value_and_grad(jnp.asarray(yy), rest, jnp.asarray(float(p)), scale)
         return float(e), np.asarray(g)
 
     def put_back(pb):
@@ -543,7 +600,7 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
             if s_vec @ y_vec > 1e-12 * np.linalg.norm(s_vec) * np.linalg.norm(y_vec):
                 mem = (mem + [(s_vec, y_vec)])[-8:]
             y, e, g, gz, fid, u_bnd = yt, et, gt, gzt, fid_t, u_t
-        log(f"sliding round {rounds}: energy {e_round:.6g} → {e:.6g}")
+        log(f"sliding round {rounds}{f' (p = {p})' if p else ''}: energy {e_round:.6g} → {e:.6g}")
         if e_round - e <= opt.slide_rtol * abs(e_round):
             break
     return y, u_bnd, {"rounds": rounds, "steps": steps, "energy": [e_start, e]}

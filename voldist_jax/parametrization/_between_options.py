@@ -10,6 +10,9 @@ from ..optim import check_fields, option
 #: The ways :func:`~voldist_jax.parametrization.map_between` aligns the two balls.
 ALIGNMENTS = ("auto", "identity")
 
+#: What the sliding stage of :func:`~voldist_jax.parametrization.map_between` minimizes.
+TARGETS = ("mean", "max")
+
 
 @dataclasses.dataclass(frozen=True)
 class BetweenOptions:
@@ -38,6 +41,15 @@ class BetweenOptions:
         check=lambda v: v > 0,
         must="> 0",
     )
+
+    target: str = option(
+        "mean",
+        "mean: the sliding stage minimizes the optimizer's energy (ΣK + λC, a mean), and the max K of that map is "
+        "the estimate; max: then it minimizes the p-norm of K (tets and Eq. 15 vertices), p = 4, 8, ... up to "
+        "max_p, whose limit is max K (Eq. 11)",
+        TARGETS,
+    )
+    max_p: int = option(32, "target max: the last p of the p-norm stages", check=lambda v: v >= 4, must=">= 4")
 
     def __post_init__(self):
         check_fields(self)

@@ -104,7 +104,7 @@ def test_affine_image_of_non_star(wave):
     rx = Rotation.from_euler("x", 0.5).as_matrix()
     m = np.diag([np.sqrt(3.0), 1.0, 1.0]) @ rx  # σ = (√3, 1, 1): K = max(σ1³/det, det/σ3³) = 3
     b = vj.TetMesh(wave.points @ m.T, wave.tets, name="affine")
-    res = map_between(wave, b, **QUIET)
+    res = map_between(wave, b, vj.BetweenOptions(target="max"), **QUIET)  # measured: max K 4.31 (mean mode 7.14)
     assert res.summary["K_max"] <= 3.3, res.summary["K_max"]
     check_injective(res, b)
 

@@ -283,7 +283,7 @@ HEAVY = ("jax", "jaxlib", "numba", "matplotlib", "trimesh", "meshio", "scipy", "
 
 
 VERBS = [[], ["measure"], ["mesh"], ["mesh", "cube"], ["map"], ["optimize"], ["parametrize"], ["run"],
-         ["check-config"], ["render"], ["view"]]  # fmt: skip
+         ["check-config"], ["render"], ["view"], ["compare"]]  # fmt: skip
 
 
 @pytest.mark.parametrize("argv", VERBS, ids=lambda a: " ".join(a) or "voldist")

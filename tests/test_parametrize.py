@@ -32,7 +32,7 @@ def _check_injective_result(r):
     assert r.injective and r.n_inverted_after == 0 and r.folded_boundary_after == 0
     assert r.genus == 0 and r.sphere_report.n_folded_after == 0
     assert np.all(vj.signed_volumes(r.points, r.mesh.tets) > 0)
-    rad = np.linalg.norm(r.points[r.mesh.boundary_vertices] - r.centre, axis=1)
+    rad = np.linalg.norm(r.points[r.mesh.boundary_vertices] - r.center, axis=1)
     assert np.allclose(rad, r.radius, rtol=1e-9)  # the boundary lies on the sphere
     d = r.as_dict()
     for key in (
@@ -94,7 +94,7 @@ def test_cli_u_bend_surface_goes_through_pytetwild_and_comes_out_injective(tmp_p
     assert d["descriptors"]["K_D_B3_upper"] == d["K_max"] >= d["K_mean"] >= 1.0
     m, y = vj.read_pair(tmp_path / "o.source.vtu", out)
     assert m.n_tets == d["n_tets"] and np.all(vj.signed_volumes(y, m.tets) > 0)
-    c, r = np.asarray(d["centre"]), d["radius"]
+    c, r = np.asarray(d["center"]), d["radius"]
     assert np.allclose(np.linalg.norm(y[m.boundary_vertices] - c, axis=1), r, rtol=1e-9)
     assert _radial_folded(m) > 0.05 * len(m.boundary_faces)  # the radial map folds much of this boundary
 
@@ -151,7 +151,7 @@ def test_cli_parametrize_defaults_to_newton_held_then_sliding(tmp_path, monkeypa
     assert d["injective"] and d["optimize"]["solver"] == "newton"
     assert d["optimize"]["options"]["boundary"] == "sphere"
     assert d["stages"]["optimize_held"]["steps"] >= 1  # the held stage ran first
-    r = np.linalg.norm(vj.read_mesh(out).points[vj.read_mesh(out).boundary_vertices] - d["centre"], axis=1)
+    r = np.linalg.norm(vj.read_mesh(out).points[vj.read_mesh(out).boundary_vertices] - d["center"], axis=1)
     assert np.allclose(r, d["radius"], rtol=1e-12)  # the boundary slid on the sphere, and stayed on it
 
     # --boundary fixed holds the sphere map's boundary throughout: one stage

@@ -22,7 +22,7 @@ from voldist_jax.parametrization import (
     ball_automorphism,
     cone_dets,
     harmonic_extension,
-    mobius_centre,
+    mobius_center,
     n_folded,
     project_to_sphere,
     sphere_map,
@@ -162,7 +162,7 @@ def test_mobius_centring_puts_centroid_at_origin():
     w = s.area_faces
     u = project_to_sphere(ball_automorphism(np.asarray(s.vertices), np.array([0.1, -0.3, 0.5])))
     assert np.linalg.norm(area_centroid(u, s.faces, w)) > 0.1
-    u2, steps, norm = mobius_centre(u, s.faces, w, tol=1e-8)
+    u2, steps, norm = mobius_center(u, s.faces, w, tol=1e-8)
     assert norm < 1e-8 and np.linalg.norm(area_centroid(u2, s.faces, w)) < 1e-8 and steps > 0
     assert np.allclose(np.linalg.norm(u2, axis=1), 1.0) and n_folded(u2, s.faces) == 0
 

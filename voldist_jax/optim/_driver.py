@@ -394,11 +394,11 @@ def _unfold_on_sphere(mesh: TetMesh, y0, log):
     if not np.isfinite(tol):
         log(
             f"the start map puts no half of its {bnd.size} boundary vertices within 10% of one sphere; "
-            f"using the least-squares sphere, centre {np.round(c, 6).tolist()}, radius {r:.6g}"
+            f"using the least-squares sphere, center {np.round(c, 6).tolist()}, radius {r:.6g}"
         )
     else:
         log(
-            f"sphere of the start map: centre {np.round(c, 6).tolist()}, radius {r:.6g} "
+            f"sphere of the start map: center {np.round(c, 6).tolist()}, radius {r:.6g} "
             f"({int(on.sum())} of {bnd.size} boundary vertices on it to {tol:g}·r)"
         )
     repair = untangle_boundary_on_sphere(mesh, y0, c, r, log=log)

@@ -120,8 +120,8 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     > 1), the energy is finite and the Armijo condition holds. After a rejection the step shrinks
     by ``decrease_factor``, or to ``safety · t`` of the trial if that is smaller, so the next
     trial lies before the first flip. ``ignore`` (bool per tet) leaves tets out of the test.
-    ``cones`` (outward boundary triangles), with a sliding boundary: the cone tets (``to_points.centre``,
-    a, b, c) join the test, so no boundary triangle turns to face the sphere's centre either (with
+    ``cones`` (outward boundary triangles), with a sliding boundary: the cone tets (``to_points.center``,
+    a, b, c) join the test, so no boundary triangle turns to face the sphere's center either (with
     every tet positive, a triangle can still fold if an interior vertex leaves the ball beside it).
     Triangles already folded (det ≤ 0) at the current point are left out of that bound. The Newton
     solver's sliding stage uses it; for L-BFGS it stalled on the qc_tool bunny (K̄ 32 after 46 steps
@@ -142,11 +142,11 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
         yb = self.to_points((y**ω + y_diff**ω).ω)
         t = max_feasible_step(self.tets, ya, yb - ya, ignore=self.ignore)
         if self.cones is not None:
-            centre = self.to_points.centre  # type: ignore[attr-defined]
+            center = self.to_points.center  # type: ignore[attr-defined]
             cone = jnp.concatenate([jnp.full((self.cones.shape[0], 1), ya.shape[0]), self.cones], axis=1)
-            ya_c = jnp.concatenate([ya, centre[None]])
+            ya_c = jnp.concatenate([ya, center[None]])
             dy_c = jnp.concatenate([yb - ya, jnp.zeros((1, 3), ya.dtype)])
-            folded = determinant(ya[self.cones] - centre) <= 0  # already folded here: not a bound
+            folded = determinant(ya[self.cones] - center) <= 0  # already folded here: not a bound
             t = jnp.minimum(t, max_feasible_step(cone, ya_c, dy_c, ignore=folded))
         return t
 

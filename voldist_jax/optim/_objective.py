@@ -35,7 +35,7 @@ class MapParam(eqx.Module):
     y0: jax.Array
     free: jax.Array  # indices of the movable vertices (interior ones, or all but the fixed); the "movable" rows
     bnd: jax.Array  # indices of boundary vertices
-    centre: jax.Array
+    center: jax.Array
     radius: jax.Array
     slide: bool = eqx.field(static=True)
 
@@ -44,19 +44,19 @@ class MapParam(eqx.Module):
         y = self.y0.at[self.free].set(x["movable"])
         if self.slide:
             u = x["boundary"]
-            y = y.at[self.bnd].set(self.centre + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
+            y = y.at[self.bnd].set(self.center + self.radius * u / jnp.linalg.norm(u, axis=1, keepdims=True))
         return y
 
     @eqx.filter_jit  # one program (not a handful of eager ops, each compiled on its own per process)
     def variables(self):
         x = {"movable": self.y0[self.free]}
         if self.slide:
-            x["boundary"] = self.y0[self.bnd] - self.centre
+            x["boundary"] = self.y0[self.bnd] - self.center
         return x
 
     def held(self, x) -> MapParam:
         """The same variables with the boundary held where ``x`` puts it."""
-        return MapParam(self(x), self.free, self.bnd, self.centre, self.radius, False)
+        return MapParam(self(x), self.free, self.bnd, self.center, self.radius, False)
 
 
 @jax.jit

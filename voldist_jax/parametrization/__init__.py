@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from ._sphere_map import cmcf as cmcf
     from ._sphere_map import cone_dets as cone_dets
     from ._sphere_map import cotan_laplacian as cotan_laplacian
-    from ._sphere_map import mobius_centre as mobius_centre
+    from ._sphere_map import mobius_center as mobius_center
     from ._sphere_map import n_folded as n_folded
     from ._sphere_map import project_to_sphere as project_to_sphere
     from ._sphere_map import repair_folds as repair_folds

@@ -6,10 +6,10 @@
    (:func:`~voldist_jax.geometry._topology.check_ball_topology`); otherwise no map onto the ball is
    injective, and the error names the components, non-manifold edges and genus.
 2. **Boundary onto the sphere, bijective by construction.** Conformalized mean-curvature flow,
-   Möbius centring and fold repair (:func:`~._sphere_map.sphere_map`), with the
+   Möbius centering and fold repair (:func:`~._sphere_map.sphere_map`), with the
    Garanzha barrier over cone tets (:func:`~voldist_jax.optim.untangle.unfold_surface_on_sphere`) where local repair
    does not suffice. The sphere has the radius of the source's smallest enclosing sphere, so k = 1
-   (Eq. 21) and C compares across shapes, and its centre at the source's centroid.
+   (Eq. 21) and C compares across shapes, and its center at the source's centroid.
    Then the conformal crowding of protrusions is evened out (:func:`~._relax.relax_surface_on_sphere`:
    Newton on the cone tets' symmetric Dirichlet energy, the vertices sliding, no triangle folding).
 3. **Interior start.** Every interior edge between two boundary vertices is split first
@@ -24,7 +24,7 @@
    ``boundary='fixed'``).
 
 The map is *injective* when no tet has det ≤ 0 (the relative rule of
-:func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's centre.
+:func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's center.
 :func:`shape_descriptors` turns it into upper estimates of the qc and qi coefficients
 K(D, B³) and C(D, B³) (Eq. 18–19): the maximum and the cell average of K and C.
 """
@@ -60,11 +60,11 @@ class ParametrizeResult:
     mesh: TetMesh  # the source mesh the map is defined on (refined if chords or all-boundary tets were split)
     points: np.ndarray  # the image points: an injective map onto the ball if ``injective``
     start_points: np.ndarray  # the start map on ``mesh``
-    centre: np.ndarray
+    center: np.ndarray
     radius: float
     injective: bool
     n_inverted_after: int
-    folded_boundary_before: int  # boundary triangles facing the centre in the start map
+    folded_boundary_before: int  # boundary triangles facing the center in the start map
     folded_boundary_after: int
     genus: int
     boundary_method: str
@@ -87,7 +87,7 @@ class ParametrizeResult:
             folded_boundary_before=self.folded_boundary_before,
             folded_boundary_after=self.folded_boundary_after,
             stages=self.stages,
-            centre=self.centre.tolist(),
+            center=self.center.tolist(),
             radius=self.radius,
             descriptors=shape_descriptors(s) if self.injective else None,
             start=self.summary_start,
@@ -114,17 +114,17 @@ def shape_descriptors(summary: dict) -> dict:
     }
 
 
-def _verdict(res, centre) -> tuple[dict, int, bool]:
+def _verdict(res, center) -> tuple[dict, int, bool]:
     """An optimize result's measure summary, folded boundary triangles, and whether it is injective (no
     inverted tet by its own count nor by the relative rule, no folded boundary triangle)."""
     summary = measure(res.mesh, res.points, rest=res.rest).summary  # the optimizer's rest geometry of res.mesh
-    fold = folded_boundary(res.mesh, res.points, centre)
+    fold = folded_boundary(res.mesh, res.points, center)
     return summary, fold, res.n_inverted_after == 0 and summary["n_inverted"] == 0 and fold == 0
 
 
-def folded_boundary(mesh: TetMesh, y, centre) -> int:
-    """Boundary triangles whose image faces the sphere's centre (cone tet volume ≤ 0)."""
-    return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
+def folded_boundary(mesh: TetMesh, y, center) -> int:
+    """Boundary triangles whose image faces the sphere's center (cone tet volume ≤ 0)."""
+    return int(np.sum(cone_volumes(np.asarray(y) - center, mesh.boundary_faces) <= 0))
 
 
 class Stages:
@@ -184,11 +184,11 @@ def parametrize(
     t0, st = time.perf_counter(), Stages()
     topo = check_ball_topology(mesh.boundary_faces, mesh.name)
     radius = smallest_enclosing_sphere(mesh.points)[1]  # the ball as large as the source: k = 1 (Eq. 21)
-    centre = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
+    center = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
     mesh = _split_chords(mesh, opt, st, log)
     u, srep = _sphere_boundary(mesh, opt, st, log)
-    y0, method = _start_map(mesh, u, srep, opt, centre, radius, st)
-    start, fold0 = measure(mesh, y0).summary, folded_boundary(mesh, y0, centre)
+    y0, method = _start_map(mesh, u, srep, opt, center, radius, st)
+    start, fold0 = measure(mesh, y0).summary, folded_boundary(mesh, y0, center)
     log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
     if fold0 and oopt.boundary == "fixed":  # a held boundary keeps its folds: on the sphere the cone tets unfold it
         log(f"{fold0} folded boundary triangles: the boundary slides on the sphere instead")
@@ -197,13 +197,13 @@ def parametrize(
         # untangling against a fixed convex boundary is the robust part; then the boundary slides from there
         mesh, y_unt, init = _untangle_held(mesh, y0, oopt, opt, st, log)
         held = _held_newton(mesh, y_unt, init, oopt, st, log)
-        res, (after, fold1, injective) = _sliding_newton(held, oopt, centre, st, log)
+        res, (after, fold1, injective) = _sliding_newton(held, oopt, center, st, log)
     else:
         res = optimize_map(mesh, y0, oopt, progress=log)
-        after, fold1, injective = _verdict(res, centre)
+        after, fold1, injective = _verdict(res, center)
     st.result("optimize", res)
     return ParametrizeResult(
-        mesh=res.mesh, points=res.points, start_points=res.init, centre=np.asarray(centre), radius=float(radius),
+        mesh=res.mesh, points=res.points, start_points=res.init, center=np.asarray(center), radius=float(radius),
         injective=bool(injective), n_inverted_after=max(res.n_inverted_after, int(after["n_inverted"])),
         folded_boundary_before=fold0, folded_boundary_after=fold1, genus=int(topo.genus or 0),
         boundary_method=method, stages=st.record, summary_start=start, summary=after, optimize=res,
@@ -261,11 +261,11 @@ def _boundary_faces(mesh: TetMesh) -> tuple[np.ndarray, np.ndarray]:
     return bnd, local[mesh.boundary_faces]
 
 
-def _start_map(mesh: TetMesh, u, srep, opt: ParametrizeOptions, centre, radius, st: Stages):
+def _start_map(mesh: TetMesh, u, srep, opt: ParametrizeOptions, center, radius, st: Stages):
     """The interior start: the harmonic extension of the sphere map, or the radial map (Eq. 24)."""
     with st.time("start") as entry:
         if opt.start == "harmonic":
-            y0, method = harmonic_extension(mesh, centre + radius * u, laplacian=opt.laplacian), srep.method
+            y0, method = harmonic_extension(mesh, center + radius * u, laplacian=opt.laplacian), srep.method
         else:
             y0, method = ball_map(mesh, center="centroid", radius=radius), "radial (Eq. 24)"
         if not np.isfinite(y0).all():
@@ -313,15 +313,15 @@ def _held_newton(mesh: TetMesh, y, init, oopt: OptimizeOptions, st: Stages, log)
     return held
 
 
-def _sliding_newton(held, oopt: OptimizeOptions, centre, st: Stages, log):
+def _sliding_newton(held, oopt: OptimizeOptions, center, st: Stages, log):
     """From the held map the boundary slides on the sphere (its untangling can move boundary vertices too);
     the held map is kept if only it is injective. Returns (result, its verdict)."""
     log(f"the boundary slides on the sphere now ({held.n_inverted_after} tets inverted)")
     slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
     res = optimize_map(held.mesh, held.points, slide, progress=log)
     res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
-    verdict = _verdict(res, centre)
-    if not verdict[2] and (held_verdict := _verdict(held, centre))[2]:
+    verdict = _verdict(res, center)
+    if not verdict[2] and (held_verdict := _verdict(held, center))[2]:
         log("the sliding stage's map is not injective; the held stage's map is kept")
         st.record["sliding_rejected"] = True
         return held, held_verdict

@@ -5,10 +5,10 @@ Pipeline (:func:`sphere_map`):
 1. **Conformalized mean curvature flow** (Kazhdan, Solomon, Ben-Chen 2012, "Can mean-curvature flow
    be modified to be non-singular?"): implicit steps ``(M_t − δ L₀) x_{t+1} = M_t x_t`` with the cotangent
    Laplacian ``L₀`` of the *input* surface kept fixed and the lumped mass matrix ``M_t`` of the current
-   one; after each step the surface is re-centred and rescaled to area 4π. It converges to a round sphere
+   one; after each step the surface is re-centered and rescaled to area 4π. It converges to a round sphere
    without the pinches of plain mean curvature flow; the limit is (discretely) conformal to the input.
 2. **Projection** of each vertex onto the unit sphere around the area centroid.
-3. **Möbius centring** (Baden, Crane, Kazhdan 2018, "Möbius registration"): among the conformal
+3. **Möbius centering** (Baden, Crane, Kazhdan 2018, "Möbius registration"): among the conformal
    automorphisms of the sphere, pick the one that puts the centroid of the *source* area measure (pushed
    to the sphere) at the origin. Iterated: with μ the current centroid, apply the ball automorphism
    ``φ_a(x) = ((1 − |a|²)(x − a) − |x − a|² a) / (1 − 2 a·x + |a|²|x|²)`` with ``a = ¾ μ`` (φ_a moves
@@ -19,7 +19,7 @@ Pipeline (:func:`sphere_map`):
    one at a time into the kernel of their star: in the gnomonic chart of the star (central projection
    onto the tangent plane, which maps great circles to lines, so the cone-tet signs become 2-D
    orientations) the kernel is a polygon given by one half-plane per incident triangle; a linear program
-   finds the point of maximal margin (the Chebyshev centre), then the vertex moves to the point of the
+   finds the point of maximal margin (the Chebyshev center), then the vertex moves to the point of the
    segment from the ring's centroid toward it that keeps that margin positive (Gauss–Seidel passes).
    Where that stalls (many folds: long thin limbs shrink by up to 1e-30 in area under a conformal map, below
    round-off), a global untangler passed in as ``unfold`` takes over (the optimizer layer's Garanzha et
@@ -48,13 +48,13 @@ class SphereMapReport:
     method: str
     n_faces: int
     n_folded_flow: int  # folded after the flow and projection
-    n_folded_mobius: int  # after the Möbius centring (the "before repair" count)
+    n_folded_mobius: int  # after the Möbius centering (the "before repair" count)
     n_folded_after: int  # after the repair
     flow_steps: int
     mobius_steps: int
     repair_passes: int
     n_moved: int  # vertex moves made by the repair
-    centroid_norm: float  # |area centroid| after the Möbius centring
+    centroid_norm: float  # |area centroid| after the Möbius centering
     min_cone_volume: float  # min det[a, b, c] over faces at the end (positive: bijective)
     seconds: dict
 
@@ -152,7 +152,7 @@ def project_to_sphere(x):
     """Central projection of the points onto the unit sphere around the origin."""
     r = np.linalg.norm(x, axis=1, keepdims=True)
     if np.any(r == 0):
-        raise MapError(f"{int(np.sum(r == 0))} vertices sit at the sphere's centre: no direction to project along")
+        raise MapError(f"{int(np.sum(r == 0))} vertices sit at the sphere's center: no direction to project along")
     return x / r
 
 
@@ -170,7 +170,7 @@ def area_centroid(u, faces, weights):
     return (weights[:, None] * u[faces].mean(1)).sum(0) / weights.sum()
 
 
-def mobius_centre(u, faces, weights, tol: float = 1e-6, max_steps: int = 100, max_norm: float = 0.9):
+def mobius_center(u, faces, weights, tol: float = 1e-6, max_steps: int = 100, max_norm: float = 0.9):
     """Iterate ball automorphisms until the ``weights``-centroid of the image is within ``tol`` of 0.
 
     Returns ``(u, steps, |centroid|)``. ``weights`` are the source triangle areas (Baden et al. 2018).
@@ -239,7 +239,7 @@ def _kernel_point(u, v, fids, corner, faces):
     if res.status != 0:
         return None
     p, t = res.x[:2], res.x[2]
-    if t > 0:  # pull toward the ring centroid while keeping half the margin (smoother than the Chebyshev centre)
+    if t > 0:  # pull toward the ring centroid while keeping half the margin (smoother than the Chebyshev center)
         for s in (0.0, 0.5, 0.8, 0.95):
             q = s * p + (1 - s) * ctr if s > 0 else ctr
             marg = (ed[:, 0] * (q[1] - pb[:, 1]) - ed[:, 1] * (q[0] - pb[:, 0])) / ln
@@ -311,8 +311,8 @@ def sphere_map(
 ):
     """Map a closed genus-0 outward-oriented triangle surface bijectively onto the unit sphere.
 
-    ``method``: ``"cmcf"`` (conformalized mean curvature flow, then Möbius centring) or ``"tutte"``
-    (spherical Tutte: projected uniform-Laplacian relaxation, re-centred each step, started from the cMCF
+    ``method``: ``"cmcf"`` (conformalized mean curvature flow, then Möbius centering) or ``"tutte"``
+    (spherical Tutte: projected uniform-Laplacian relaxation, re-centered each step, started from the cMCF
     image; Gotsman, Gu, Sheffer 2003 / Alexa 2003; measured much worse: 3233 of 13720 triangles folded on
     the repaired Sumner cat-02 against 7 for cMCF + Möbius).
 
@@ -354,7 +354,7 @@ def sphere_map(
     t1 = time.perf_counter()
     msteps, cn = 0, float(np.linalg.norm(area_centroid(u, fl, src)))
     if mobius:
-        u, msteps, cn = mobius_centre(u, fl, src)
+        u, msteps, cn = mobius_center(u, fl, src)
     if method == "tutte":
         u, ts = spherical_tutte(u, fl)
         msteps += ts
@@ -383,10 +383,10 @@ def sphere_map(
 
 
 def spherical_tutte(u, faces, steps: int = 200, tol: float = 1e-9):
-    """Projected Gauss–Jacobi relaxation ``u_i ← normalize(mean of neighbours)`` re-centred each step.
+    """Projected Gauss–Jacobi relaxation ``u_i ← normalize(mean of neighbours)`` re-centered each step.
 
     The spherical analogue of Tutte's barycentric embedding (Gotsman, Gu, Sheffer 2003; Alexa 2003's
-    re-centring keeps it from collapsing to a point). Returns ``(u, steps)``.
+    re-centering keeps it from collapsing to a point). Returns ``(u, steps)``.
     """
     n = len(u)
     e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 
 #: Levenberg–Marquardt damping of the sliding boundary's tangent moves, relative to the mean diagonal.
-#: With the boundary sliding, a rotation of the whole map about the sphere's centre leaves the energy
+#: With the boundary sliding, a rotation of the whole map about the sphere's center leaves the energy
 #: unchanged: the Hessian is singular along the 3 rotations, and the Newton step got a large
 #: rotation component. Taken along straight lines (interior vertices) and projected back on the
 #: sphere (boundary ones), that component is no rigid motion: the flip-free bound cut every step to

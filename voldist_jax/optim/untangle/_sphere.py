@@ -8,7 +8,7 @@ repairs it here.
 
 Every boundary vertex is projected onto the sphere and the boundary triangulation is untangled
 there. A boundary triangle (a, b, c) with outward orientation is unfolded on the sphere exactly
-when its *cone tet* (centre, a, b, c) has positive volume, and a tet whose four vertices are
+when its *cone tet* (center, a, b, c) has positive volume, and a tet whose four vertices are
 all on the boundary is positive only if the boundary places them so. Both kinds of element go
 into the regularized barrier energy of Garanzha et al. 2021 (:func:`untangle_energy`), with the
 boundary vertices as the variables, normalized onto the sphere.
@@ -62,7 +62,7 @@ class SphereRepair:
 
 
 class UnitSphereParam(eqx.Module):
-    """Variables → points: the centre (row 0), then the boundary directions normalized onto the unit sphere."""
+    """Variables → points: the center (row 0), then the boundary directions normalized onto the unit sphere."""
 
     @eqx.filter_jit  # one program when called outside jit, as MapParam
     def __call__(self, x):
@@ -79,7 +79,7 @@ def least_squares_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:
-    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask, tolerance).
+    """The sphere a ball map put most boundary points ``yb`` on: (center, radius, on-sphere mask, tolerance).
 
     A least-squares fit, refitted to the points within a shrinking relative tolerance of it (a
     radial map of a domain that is not star-shaped leaves some boundary vertices inside the
@@ -100,7 +100,7 @@ def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, 
 def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """6 × signed volume of the cone tets (0, a, b, c) over outward triangles of points ``u`` around 0.
 
-    Positive where the triangle faces away from the centre (unfolded on a sphere around 0).
+    Positive where the triangle faces away from the center (unfolded on a sphere around 0).
 
     >>> u = np.eye(3); float(cone_volumes(u, np.array([[0, 1, 2]]))[0])   # e1·(e2 × e3)
     1.0
@@ -124,7 +124,7 @@ def _cone_rest(points: np.ndarray, faces: np.ndarray, radius: float) -> tuple[np
 
 @in_float64  # the boundary must land on the sphere to round-off
 def untangle_boundary_on_sphere(
-    mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80, inner_steps: int = 300, log=None
+    mesh: TetMesh, y: np.ndarray, center, radius: float, max_outer: int = 80, inner_steps: int = 300, log=None
 ) -> SphereRepair:
     """Project every boundary vertex of the map ``y`` onto the sphere and unfold the boundary there.
 
@@ -139,18 +139,18 @@ def untangle_boundary_on_sphere(
     (True, 0, True)
     """
     log = log or (lambda s: None)
-    centre = np.asarray(centre, dtype=np.float64)
+    center = np.asarray(center, dtype=np.float64)
     y = np.array(y, dtype=np.float64)
     bnd = mesh.boundary_vertices
     local = np.full(mesh.n_vertices, -1)
-    local[bnd] = np.arange(bnd.size) + 1  # 0 is the centre
+    local[bnd] = np.arange(bnd.size) + 1  # 0 is the center
     faces = local[mesh.boundary_faces]
     allb = mesh.all_boundary_tets
-    d = y[bnd] - centre
+    d = y[bnd] - center
     rad = np.linalg.norm(d, axis=1)
     if np.any(rad == 0):
         raise MapError(
-            f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's centre (first: "
+            f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's center (first: "
             f"{bnd[rad == 0][:5].tolist()}): they have no direction to project along"
         )
     off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
@@ -169,19 +169,19 @@ def untangle_boundary_on_sphere(
     extra = (local[mesh.tets[allb]], s * mesh.points[mesh.tets[allb]], s**3 * mesh.volumes[allb])
     u, it = _untangle_cones(mesh.points, mesh.boundary_faces, faces, u, extra, max_outer, inner_steps, log)
     out = y.copy()
-    out[bnd] = centre + radius * u[1:]
+    out[bnd] = center + radius * u[1:]
     rep = SphereRepair(out, off, fold0, int(np.sum(cone_volumes(u, faces) <= 0)), inv0, inv_allb(u), it)
     log(str(rep))
     return rep
 
 
 def report_folded_boundary(mesh: TetMesh, y, log) -> int:
-    """Say when a start that looks like a ball map has boundary triangles facing its sphere's centre.
+    """Say when a start that looks like a ball map has boundary triangles facing its sphere's center.
 
     If every boundary vertex is on the sphere, such a triangle is folded: the boundary image then
     covers part of the sphere more than once, and no injective map has this boundary. If some
     boundary vertices are inside the ball, it only shows that the boundary image is not a star
-    about the centre (as a radial map of a domain that is not star-shaped leaves it).
+    about the center (as a radial map of a domain that is not star-shaped leaves it).
     """
     bnd = mesh.boundary_vertices
     c, r, on, tol = fit_boundary_sphere(y[bnd])
@@ -192,22 +192,22 @@ def report_folded_boundary(mesh: TetMesh, y, log) -> int:
     if n and off == 0:
         log(
             f"the start map folds its boundary on its sphere: {n} of {len(mesh.boundary_faces)} boundary triangles "
-            "face its centre, so no injective map has this boundary (boundary='sphere' unfolds it)"
+            "face its center, so no injective map has this boundary (boundary='sphere' unfolds it)"
         )
     elif n:
         log(
-            f"the start map's boundary image is not a star about its sphere's centre: {off} boundary vertices lie "
-            f"inside the ball and {n} boundary triangles face the centre (boundary='sphere' projects and unfolds "
+            f"the start map's boundary image is not a star about its sphere's center: {off} boundary vertices lie "
+            f"inside the ball and {n} boundary triangles face the center (boundary='sphere' projects and unfolds "
             "them)"
         )
     return n
 
 
 def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, log):
-    """Garanzha untangling of cone tets (centre = row 0 of ``u``, then the triangles ``faces``) and of the
+    """Garanzha untangling of cone tets (center = row 0 of ``u``, then the triangles ``faces``) and of the
     ``extra`` tets (local tets, reference corners, reference volumes), with the vertices on the unit sphere.
 
-    Returns (points on the unit sphere with the centre as row 0, outer rounds).
+    Returns (points on the unit sphere with the center as row 0, outer rounds).
     """
     xt_cone, vol_cone = _cone_rest(points, faces_src, 1.0)
     tets = np.c_[np.zeros(len(faces), int), faces]
@@ -246,7 +246,7 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
 
 
 def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
-    """The cone tets (centre = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
+    """The cone tets (center = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
     :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
     xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
     tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]

@@ -202,7 +202,7 @@ def local_untangle(
     """Reposition single vertices of inverted tets, one at a time, a few passes.
 
     Free (interior) vertices: a small LP maximizes the smallest det of the vertex's ring with the
-    other vertices fixed. With ``sphere=(centre, radius)``, instead, the ``slidable`` boundary
+    other vertices fixed. With ``sphere=(center, radius)``, instead, the ``slidable`` boundary
     vertices of inverted tets that no interior move can fix (no movable vertex, or only vertices
     with index >= ``n_orig`` if that is given) move on that sphere (best of random nearby positions).
     With ``grads`` (the rest barycentric gradients), tets flat to working precision count as
@@ -277,7 +277,7 @@ def untangle_start(
     movable[free] = True
     slidable = np.zeros(mesh.n_vertices, bool)
     slidable[bnd] = slide
-    sphere = (np.asarray(param.centre), float(param.radius))
+    sphere = (np.asarray(param.center), float(param.radius))
 
     def repair(xx):
         """Single-vertex LP moves (cheap, fix most start-map inversions); then boundary slides."""
@@ -289,7 +289,7 @@ def untangle_start(
             yl, n = local_untangle(mesh, yl, movable, log=log, grads=g)
         out = {"movable": jnp.asarray(yl[free])}
         if slide:
-            out["boundary"] = jnp.asarray(yl[bnd]) - param.centre
+            out["boundary"] = jnp.asarray(yl[bnd]) - param.center
         return out, n
 
     def patches(xx):

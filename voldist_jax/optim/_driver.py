@@ -1,8 +1,9 @@
 """Minimize a distortion energy (default: Eq. 28, ΣK + λC) over interior vertex positions.
 
 Stages of :func:`optimize_map`: (1) optionally refine tets whose four vertices are all on the
-boundary (:mod:`._refine`); (2) with ``boundary='sphere'``, unfold the boundary image on the
-start's sphere (:mod:`._sphere`); (3) untangle an inverted start (:mod:`._untangle`); (4) minimize
+boundary (:func:`~voldist_jax.geometry.refine_all_boundary_tets`); (2) with ``boundary='sphere'``, unfold
+the boundary image on the start's sphere (:func:`~voldist_jax.optim.untangle.untangle_boundary_on_sphere`);
+(3) untangle an inverted start (:func:`~voldist_jax.optim.untangle.untangle_start`); (4) minimize
 the energy (:mod:`._objective`) with a solver whose line search never steps past a flip
 (:mod:`._linesearch`, :mod:`._solvers`). Boundary vertices keep the start map's positions bitwise
 (or slide on the sphere).

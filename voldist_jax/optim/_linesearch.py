@@ -30,7 +30,19 @@ def _adj(m):
 
 
 def det_cubic(e: Float[Array, "tets 3 3"], de: Float[Array, "tets 3 3"]) -> Float[Array, "tets 4"]:
-    """Coefficients (a0, a1, a2, a3) of det(E + t·dE)."""
+    """Coefficients (a0, a1, a2, a3) of det(E + t·dE).
+
+    **Arguments:**
+
+    - `e`: edge matrices E, shape `(tets, 3, 3)`, float.
+    - `de`: their directions dE, the same shape.
+
+    **Returns:** the coefficients, shape `(tets, 4)`. For E = dE = I, det((1 + t) I) = 1 + 3t + 3t² + t³:
+
+    >>> import jax.numpy as jnp
+    >>> det_cubic(jnp.eye(3)[None], jnp.eye(3)[None]).tolist()
+    [[1.0, 3.0, 3.0, 1.0]]
+    """
     a0 = determinant(e)
     a1 = jnp.einsum("...ij,...ji->...", _adj(e), de)
     a2 = jnp.einsum("...ij,...ji->...", _adj(de), e)
@@ -47,9 +59,16 @@ def smallest_positive_root(coef: Float[Array, "tets 4"]) -> Float[Array, " tets"
     u = ∛(−q/2 − sign(q)√Δ)) where Δ = (q/2)² + (p/3)³ > 0, else three, the largest
     2√(−p/3) cos(φ/3) (Viète). Two Newton steps on the cubic polish it (kept where |p(s)| falls). A
     near-double complex pair (|Im| ≤ 10⁻⁶ max(1, |Re|): det touches 0) counts as real, to be safe.
-    It replaced ``jnp.linalg.eigvals`` of the companion matrices (batched LAPACK ``geev``): 48 ms
-    against 3 ms for 30,000 tets here; on random cubics both agree to 3·10⁻¹⁴, at double and
-    triple roots (ill-conditioned) to 3·10⁻⁵.
+    It replaced ``jnp.linalg.eigvals`` of the companion matrices (batched LAPACK ``geev``, one
+    general eigenproblem per tet, for a root the closed form gives in a few fused elementwise ops);
+    on random cubics both agree to 3·10⁻¹⁴, at double and triple roots (ill-conditioned) to 3·10⁻⁵.
+
+    **Arguments:**
+
+    - `coef`: the coefficients (a0, a1, a2, a3) of :func:`det_cubic`, shape `(tets, 4)`, float.
+
+    **Returns:** t per tet, shape `(tets,)`: `inf` where no root is positive, 0 where a0 ≤ 0 (already
+    inverted).
 
     >>> import jax.numpy as jnp
     >>> round(float(smallest_positive_root(jnp.array([[6.0, -11.0, 6.0, -1.0]]))[0]), 6)  # (1 − t)(2 − t)(3 − t)
@@ -91,6 +110,15 @@ def max_feasible_step(
 
     Tets already inverted at ``y`` give 0, unless ``ignore`` (bool per tet) leaves them out.
 
+    **Arguments:**
+
+    - `tets`: the tets, shape `(tets, 4)`, int.
+    - `y`: image points, shape `(n, 3)`, float.
+    - `dy`: the direction, shape `(n, 3)`.
+    - `ignore`: shape `(tets,)`, bool: tets left out of the bound; None: none.
+
+    **Returns:** t, a scalar array (`inf` if no tet flips along `dy`).
+
     >>> import jax.numpy as jnp
     >>> y = jnp.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     >>> dy = jnp.zeros((4, 3)).at[3, 2].set(-2.0)      # apex moves down by 2 per unit t
@@ -126,6 +154,17 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     Triangles already folded (det ≤ 0) at the current point are left out of that bound. The Newton
     solver's sliding stage uses it; for L-BFGS it stalled on the qc_tool bunny (K̄ 32 after 46 steps
     against 16.4 after 60 without it, no triangle folded either way), so there the result is checked.
+
+    **Fields:**
+
+    - `to_points`: variables → image points `(n, 3)`; with `cones`, it has a `center` `(3,)`.
+    - `tets`: the mesh's tets, shape `(tets, 4)`, int.
+    - `ignore`: shape `(tets,)`, bool, or None: tets left out of the flip test.
+    - `cones`: the outward boundary triangles, shape `(faces, 3)`, int, or None (no cone test).
+    - `decrease_factor`: the step's shrink factor after a rejection.
+    - `slope`: the Armijo constant.
+    - `step_init`: the first trial step (and the one after an acceptance).
+    - `safety`: the fraction of the first flip a step shrinks to after a rejection before a flip.
     """
 
     to_points: eqx.Module
@@ -138,6 +177,12 @@ class FlipAvoidingBacktracking(optx.AbstractSearch):
     safety: float = 0.8
 
     def max_step(self, y, y_diff):
+        """The first step length along ``y_diff`` at which a tet (or, with ``cones``, a cone tet) flips.
+
+        **Arguments:** `y`, the variables; `y_diff`, a direction shaped like `y`.
+
+        **Returns:** t, a scalar array (`inf` if none flips).
+        """
         ya = self.to_points(y)
         yb = self.to_points((y**ω + y_diff**ω).ω)
         t = max_feasible_step(self.tets, ya, yb - ya, ignore=self.ignore)

@@ -30,11 +30,25 @@ from ..core import (
 
 class MapParam(eqx.Module):
     """Full image points from the optimization variable: the movable rows (``x["movable"]``: the interior
-    vertices, or every vertex but the fixed ones) and, on a sphere, the boundary rows (``x["boundary"]``)."""
+    vertices, or every vertex but the fixed ones) and, on a sphere, the boundary rows (``x["boundary"]``).
+
+    Calling it, ``param(x)``, gives the image points `(n, 3)`; with ``slide`` a boundary row is
+    ``center + radius · u/|u|`` for its variable ``u``.
+
+    **Fields:**
+
+    - `y0`: the base image points, shape `(n, 3)`, float64: every row that is not a variable.
+    - `free`: ids of the movable vertices (interior ones, or all but the fixed), shape `(m,)`, int: the
+      rows of `x["movable"]` `(m, 3)`.
+    - `bnd`: ids of the boundary vertices, shape `(b,)`, int: the rows of `x["boundary"]` `(b, 3)`.
+    - `center`: the sphere's center, shape `(3,)`, float64.
+    - `radius`: the sphere's radius, a scalar array, float64.
+    - `slide`: whether the boundary rows are variables on the sphere (static).
+    """
 
     y0: jax.Array
-    free: jax.Array  # indices of the movable vertices (interior ones, or all but the fixed); the "movable" rows
-    bnd: jax.Array  # indices of boundary vertices
+    free: jax.Array
+    bnd: jax.Array
     center: jax.Array
     radius: jax.Array
     slide: bool = eqx.field(static=True)
@@ -49,6 +63,8 @@ class MapParam(eqx.Module):
 
     @eqx.filter_jit  # one program (not a handful of eager ops, each compiled on its own per process)
     def variables(self):
+        """The variables of ``y0``: ``{"movable": (m, 3)}``, plus ``{"boundary": (b, 3)}`` (offsets from the
+        center) with ``slide``."""
         x = {"movable": self.y0[self.free]}
         if self.slide:
             x["boundary"] = self.y0[self.bnd] - self.center
@@ -61,7 +77,21 @@ class MapParam(eqx.Module):
 
 @jax.jit
 def mean_scale(rest: RestGeometry, y) -> jax.Array:
-    """(total image volume / total rest volume)^(1/3), the map's mean linear scale."""
+    """(total image volume / total rest volume)^(1/3), the map's mean linear scale.
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry`.
+    - `y`: image points, shape `(n, 3)`, float.
+
+    **Returns:** the scale, a scalar array of `y`'s dtype. A tet doubled in size has scale 2:
+
+    >>> import numpy as np
+    >>> from voldist_jax.core import TetMesh, rest_geometry
+    >>> m = TetMesh(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 1, 2, 3]]))
+    >>> round(float(mean_scale(rest_geometry(m), 2 * m.points)), 6)
+    2.0
+    """
     yt = y[rest.tets]
     v = determinant(yt[:, 1:] - yt[:, :1]) / 6.0
     return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
@@ -72,6 +102,14 @@ class ObjectiveArgs(eqx.Module):
 
     ``keep_t`` / ``keep_v``: tets / vertices that count (None: all). Those inverted beyond repair
     are left out of the energy and of the +inf guard, so the rest of the map can be optimized.
+
+    **Fields:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices, `t` tets).
+    - `param`: the :class:`MapParam` from the variables to image points.
+    - `params`: the energy's :class:`~voldist_jax.core.EnergyParams` (λ, δ, ...), float64 scalars.
+    - `scale`: the map's mean scale (:func:`mean_scale`), a scalar; the energies see `y / scale`.
+    - `keep_t`: shape `(t,)`, bool, or None. `keep_v`: shape `(n,)`, bool, or None.
     """
 
     rest: RestGeometry
@@ -86,8 +124,18 @@ def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method:
     """The energy of image points ``y``; +inf if any kept tet is inverted (to working precision).
 
     The energies see the map divided by its mean scale (K is scale-free anyway). The vertex (Eq. 15)
-    and tet Jacobians go through one singular-value call (one compiled kernel: 8.2 → 5.5 s to
-    compile value and gradient at 29k tets); the same values as ``vertex_energy`` + ``tet_energy``.
+    and tet Jacobians go through one singular-value call, so value and gradient compile one σ kernel,
+    not two; the same values as ``vertex_energy`` + ``tet_energy``.
+
+    **Arguments:**
+
+    - `energy`: a name from :data:`voldist_jax.ENERGIES`.
+    - `level`: ``"vertex"``, ``"tet"`` or ``"both"`` (:data:`~voldist_jax.optim.LEVELS`).
+    - `y`: image points, shape `(n, 3)`, float64.
+    - `args`: the :class:`ObjectiveArgs` (`param` is not used).
+    - `sigma_method`: the 3×3 singular-value kernel, ``"jacobi"`` or ``"lapack"``.
+
+    **Returns:** the energy, a scalar array of `y`'s dtype (`inf` where a kept tet is inverted).
     """
     rest = args.rest
     y = y / args.scale
@@ -111,6 +159,12 @@ class Objective(eqx.Module):
     """``fn(x, args) -> (energy, None)`` over the optimization variables (optimistix's contract).
 
     Only the energy's name and its level are part of the function; everything else is in ``args``.
+
+    **Fields** (all static): `energy`, a name from :data:`voldist_jax.ENERGIES`; `level`, one of
+    :data:`~voldist_jax.optim.LEVELS`; `sigma_method`, ``"jacobi"`` or ``"lapack"``.
+
+    **Call:** `fn(x, args)` with `x` the variables of `args.param` (a dict of `(m, 3)` arrays) and `args`
+    an :class:`ObjectiveArgs`; returns `(E, None)`, `E` a float64 scalar.
     """
 
     energy: str = eqx.field(static=True)
@@ -123,7 +177,13 @@ class Objective(eqx.Module):
 
 @eqx.filter_jit
 def objective_value(fn: Objective, x, args: ObjectiveArgs):
-    """The objective's value, compiled once per (energy, level, mesh size)."""
+    """The objective's value, compiled once per (energy, level, mesh size).
+
+    **Arguments:** `fn`, an :class:`Objective`; `x`, its variables (a dict of `(m, 3)` arrays); `args`, the
+    :class:`ObjectiveArgs`.
+
+    **Returns:** `E`, a float64 scalar array.
+    """
     return fn(x, args)[0]
 
 
@@ -158,7 +218,18 @@ def value_and_grad_x(fn: Objective, x, args: ObjectiveArgs, pargs: ObjectiveArgs
 
 
 def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=None) -> ObjectiveArgs:
-    """:class:`ObjectiveArgs` with the energy parameters as float64 arrays (so they are traced)."""
+    """:class:`ObjectiveArgs` with the energy parameters as float64 arrays (so they are traced).
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry`.
+    - `param`: the :class:`MapParam`.
+    - `lam`, `delta`: λ of Eq. 28 and the smooth max's δ.
+    - `scale`: the map's mean scale (:func:`mean_scale`).
+    - `keep_t`, `keep_v`: bool masks `(t,)` and `(n,)` of the tets and vertices that count; None: all.
+
+    **Returns:** the :class:`ObjectiveArgs`.
+    """
     params = EnergyParams(
         lam=jnp.asarray(lam, jnp.float64),
         delta=jnp.asarray(delta, jnp.float64),

@@ -22,15 +22,32 @@ from ..core import ENERGY_NAMES, SIGMA_METHODS
 if TYPE_CHECKING:  # for the result's annotations only: the options load without JAX (voldist --help)
     from ..core import RestGeometry, TetMesh
 
+#: The choices of :attr:`OptimizeOptions.solver`: the optimistix minimisers, projected Newton, jaxopt's L-BFGS.
 SOLVERS = ("lbfgs", "newton", "bfgs", "nonlinear_cg", "gradient_descent", "jaxopt_lbfgs")
+#: The choices of :attr:`OptimizeOptions.level`: Eq. 15 vertex Jacobians, tet Jacobians, or both terms.
 LEVELS = ("vertex", "tet", "both")
+#: The choices of :attr:`OptimizeOptions.boundary`.
 BOUNDARIES = ("fixed", "sphere", "free")
+#: The choices of :attr:`OptimizeOptions.linear_solver` (Newton's sparse solve).
 LINEAR_SOLVERS = ("auto", "pardiso", "cholmod")
+#: The choices of :attr:`OptimizeOptions.newton_hessian`.
 NEWTON_HESSIANS = ("full", "tet")
 
 
 def option(default, help: str, choices=None, check: Callable[[Any], bool] | None = None, must: str = ""):
-    """A dataclass field with its help text, its choices (a tuple) and its check (value → ok)."""
+    """A dataclass field with its help text, its choices (a tuple) and its check (value → ok).
+
+    **Arguments:**
+
+    - `default`: the field's default value.
+    - `help`: the help text (the CLI flag's and the config key's).
+    - `choices`: the allowed values, a tuple; None: any value of the field's type.
+    - `check`: `value -> bool`, True where the value is allowed; None: no check.
+    - `must`: what `check` requires, in words, for the error message (`"finite and > 0"`).
+
+    **Returns:** a `dataclasses.field` whose metadata holds `help`, `choices`, `check` and `must`, read by
+    :func:`check_fields`.
+    """
     return dataclasses.field(default=default, metadata={"help": help, "choices": choices, "check": check, "must": must})
 
 
@@ -43,7 +60,16 @@ def _finite_pos(v) -> bool:
 
 
 def check_fields(obj) -> None:
-    """Check (and coerce int → float) every field of a frozen options dataclass built with :func:`option`."""
+    """Check (and coerce int → float) every field of a frozen options dataclass built with :func:`option`.
+
+    **Arguments:**
+
+    - `obj`: the dataclass instance (:class:`OptimizeOptions`, :class:`~voldist_jax.ParametrizeOptions`);
+      an `int` given for a `float` field is replaced by its float in place.
+
+    **Returns:** None. **Raises:** :class:`~voldist_jax.VoldistError` naming the first field of the wrong
+    type, outside its choices, or failing its check.
+    """
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
         want = f.type if isinstance(f.type, type) else {"int": int, "float": float, "bool": bool, "str": str}[f.type]
@@ -62,6 +88,12 @@ def check_fields(obj) -> None:
 @dataclasses.dataclass(frozen=True)
 class OptimizeOptions:
     """Options of :func:`~voldist_jax.optimize_map` (all validated on construction).
+
+    **Fields:** each field's help text (its metadata, shown by ``voldist optimize --help``) is its
+    documentation; the groups are the energy (`energy`, `lam`, `delta`, `level`, `sigma_method`), the solver
+    (`solver`, `linear_solver`, `newton_hessian`, `max_steps`, `rtol`, `atol`), what moves (`boundary`,
+    `split_boundary_tets`), the untangling (`untangle_steps`, `untangle_patch_rings`, `untangle_eps0`) and
+    the record (`report_every`). Every field is a Python `str`, `int`, `float` or `bool`.
 
     >>> OptimizeOptions(lam=2.0).lam
     2.0
@@ -148,7 +180,18 @@ class OptimizeOptions:
 
     @classmethod
     def from_kwargs(cls, base: OptimizeOptions | None = None, **kwargs) -> OptimizeOptions:
-        """``base`` with ``kwargs`` replaced; an unknown name is an error naming the valid ones."""
+        """``base`` with ``kwargs`` replaced; an unknown name is an error naming the valid ones.
+
+        **Arguments:**
+
+        - `base`: the options to start from; None: the defaults.
+        - `**kwargs`: field names and their new values.
+
+        **Returns:** a new :class:`OptimizeOptions` (validated). **Raises:** :class:`~voldist_jax.VoldistError`.
+
+        >>> OptimizeOptions.from_kwargs(OptimizeOptions(lam=2.0), max_steps=5).lam
+        2.0
+        """
         names = [f.name for f in dataclasses.fields(cls)]
         unknown = sorted(set(kwargs) - set(names))
         if unknown:
@@ -156,6 +199,7 @@ class OptimizeOptions:
         return dataclasses.replace(base or cls(), **kwargs)
 
     def as_dict(self) -> dict:
+        """Every field by name (the ``options`` object of the JSON report)."""
         return dataclasses.asdict(self)
 
 
@@ -166,11 +210,36 @@ def report(default=None, *, json: bool = True):
 
 @dataclasses.dataclass
 class OptimizeResult:
-    """What :func:`~voldist_jax.optimize_map` returns. :meth:`as_dict` gives every JSON-able field."""
+    """What :func:`~voldist_jax.optimize_map` returns. :meth:`as_dict` gives every JSON-able field.
 
-    mesh: TetMesh = report(json=False)  # the source mesh (with split tets, if any were split)
-    points: np.ndarray = report(json=False)  # optimized image points
-    init: np.ndarray = report(json=False)  # the start map on ``mesh``
+    **Fields:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (with split tets, if any were split), `n'` vertices.
+    - `points`: the optimized image points, shape `(n', 3)`, float64.
+    - `init`: the start map on `mesh`, shape `(n', 3)`, float64.
+    - `options`: the :class:`OptimizeOptions` of the run.
+    - `energy_before`, `energy_after`: the energy of the start map (`inf` if it inverts tets) and of the result.
+    - `steps`, `accepted_steps`: solver iterations, and those whose step was taken.
+    - `seconds`: the wall time of the whole call.
+    - `solver`: the solver's name; `converged`: whether its stopping test held (else the budget ran out).
+    - `n_inverted_start`, `n_inverted_after`: tets inverted (det ≤ 0 or flat by the measure's rule) in the
+      start map and in the result.
+    - `untangled`: every tet positive after untangling; `untangle_iterations`: the global Garanzha rounds.
+    - `n_split`: interior vertices added by `split_boundary_tets`
+      (:func:`~voldist_jax.geometry.refine_all_boundary_tets`); `all_boundary_tets`: tets of the source with
+      all four vertices on the boundary.
+    - `sphere_repair`: a :class:`~voldist_jax.optim.untangle.SphereRepair` (`boundary='sphere'`), else None.
+    - `n_pinned_vertices`: vertices whose Eq. 15 Jacobian no allowed move changes (`pinned_vertices`);
+      `K_max_pinned`: their largest K (a floor for max K; nan if there are none).
+    - `history`: one dict per recorded step (`step`, `accepted`, `energy`, `K_mean`, `K_max`, `C_mean`,
+      `n_inverted`, `seconds`).
+    - `message`: the outcome in words.
+    - `rest`: `mesh`'s :class:`~voldist_jax.core.RestGeometry` (float64) the optimizer used.
+    """
+
+    mesh: TetMesh = report(json=False)
+    points: np.ndarray = report(json=False)
+    init: np.ndarray = report(json=False)
     options: OptimizeOptions = report(json=False)
     energy_before: float = report()
     energy_after: float = report()
@@ -183,14 +252,14 @@ class OptimizeResult:
     n_inverted_start: int = report()
     untangled: bool = report()
     untangle_iterations: int = report()
-    n_split: int = report()  # interior vertices added by split_boundary_tets (refine_all_boundary_tets)
+    n_split: int = report()
     all_boundary_tets: int = report()
-    sphere_repair: Any = report()  # a SphereRepair (boundary='sphere'), else None
-    n_pinned_vertices: int = report()  # vertices whose Eq. 15 Jacobian no allowed move changes (pinned_vertices)
-    K_max_pinned: float = report()  # their largest K (a floor for max K; nan if there are none)
+    sphere_repair: Any = report()
+    n_pinned_vertices: int = report()
+    K_max_pinned: float = report()
     history: list = report(json=False)
     message: str = report()
-    rest: RestGeometry | None = report(json=False)  # ``mesh``'s rest geometry (float64) the optimizer used
+    rest: RestGeometry | None = report(json=False)
 
     def as_dict(self) -> dict:
         """The JSON-able fields (``sphere_repair`` as its counts), plus ``options``."""

@@ -56,7 +56,11 @@ class Problem:
 
 
 class Solver(Protocol):
-    """What :func:`minimise` needs of a solver (optimistix's ``AbstractMinimiser`` contract, on the host)."""
+    """What :func:`minimise` needs of a solver (optimistix's ``AbstractMinimiser`` contract, on the host).
+
+    Every method takes the :class:`Problem` and the variables `x` (a dict of `(n, 3)` float64 arrays);
+    the state is the solver's own (any pytree or tuple).
+    """
 
     def init(self, problem: Problem, x) -> Any:
         """The solver's state at the start ``x``."""
@@ -102,6 +106,7 @@ def minimise(solver: Solver, problem: Problem, x, max_steps: int, record) -> tup
 
 
 # ---------------------------------------------------------------------------------------------- optimistix
+#: The solver names that :func:`make_solver` builds from optimistix.
 OPTIMISTIX = ("lbfgs", "bfgs", "nonlinear_cg", "gradient_descent")
 
 

@@ -7,9 +7,8 @@ modes Q_k and their eigenvalues λ_k (clamped at 0; see :mod:`._newton`), W_k = 
 vertices: m × 3), and Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ added straight into the system's block (a, b).
 
 XLA on the CPU ran this part slowly (batched 3×3 and 9×9 products, a 3×3 ``eigh`` per element, a
-scatter-add of m² blocks per element): 0.14–0.24 s per step at 29,478 tets, and 3.8–4.7 s to compile
-each element count. Here it is one pass over the elements in two threads (the loop releases the GIL),
-compiled once per install: numba caches it on disk (4.6 s the first time, 0.4 s to load after).
+scatter-add of m² blocks per element) and compiled it again for each element count. Here it is one pass over the elements in two threads (the loop releases the GIL),
+compiled once per install: numba caches it on disk, and later processes only load it.
 """
 
 from __future__ import annotations
@@ -132,8 +131,9 @@ def congruence_blocks(blocks, rows, cols, q, first):  # pragma: no cover
     """blocks[k] ← Q_rᵀ blocks[k] Q_c in place (r, c = rows[k], cols[k]): Q_v = q[v − first] for v ≥ first,
     the identity below (then the block is left as it is).
 
-    The sliding boundary's change of variables (:func:`~._sliding.sphere_tangent_blocks`): 0.5–1 ms for
-    spot's 82,998 blocks, where NumPy's gathers and batched products took 12–13 ms."""
+    The sliding boundary's change of variables (:func:`~._sliding.sphere_tangent_blocks`): one pass in
+    place that skips the blocks with no boundary unknown, where NumPy's gathers and batched products made
+    temporary copies of the blocks."""
     tmp = np.empty((3, 3))
     for k in range(blocks.shape[0]):
         r, c = rows[k], cols[k]

@@ -20,7 +20,9 @@ import scipy.sparse as sp
 
 from ..._errors import VoldistError
 
-REFINE_TOL = 1e-8  # relative residual a single-precision factorization's refined solution must reach
+#: Relative residual ‖b − A x‖ / ‖b‖ that a single-precision factorization's refined solution must reach.
+REFINE_TOL = 1e-8
+#: Refinement steps in double precision at most before the double-precision factorization solves instead.
 REFINE_STEPS = 3
 _FAILED = ()  # a handle's pattern while its analysis has not succeeded
 
@@ -32,14 +34,15 @@ class _Pardiso:
     ``single``: factor in single precision (MKL's ``iparm[27] = 1``) and refine the solution in double
     precision (x += A⁻¹(b − A x) with the float64 matrix) until ‖b − A x‖ ≤ ``REFINE_TOL`` ‖b‖, at most
     ``REFINE_STEPS`` times; if it fails there, or the factorization fails, the double-precision
-    factorization solves. On spot's sliding Newton system (18,918 unknowns, 4.26 M nonzeros in the
-    factor) the single factorization took 60–74 ms against 105–119 ms, and one refinement step reached
-    a relative residual of 10⁻⁸–10⁻¹⁰.
+    factorization solves. In float32 the factor takes half the memory and each SIMD instruction twice the
+    numbers, so it factors faster, and the refinement restores double precision: on spot's sliding Newton
+    system (18,918 unknowns, 4.26 M nonzeros in the factor) one step reached a relative residual of
+    10⁻⁸–10⁻¹⁰.
     """
 
     def __init__(self, single: bool = True):
         # reproducible factorizations: MKL_CBWR is set on the package's import (voldist_jax/__init__.py)
-        if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches sys.prefix recursively (0.5 s)
+        if "PYPARDISO_MKL_RT" not in os.environ:  # else pypardiso searches all of sys.prefix for MKL
             found = sorted(glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt.so*")), key=len)
             if found:
                 os.environ["PYPARDISO_MKL_RT"] = found[0]
@@ -67,8 +70,7 @@ class _Pardiso:
                 )
                 ps.iparm[27] = 1  # single precision: a, b and x are float32
                 # no refinement inside MKL (in float32 it cannot pass float32's accuracy): _solve_refined
-                # refines in float64. With MKL's default 2 steps a factorization and refined solve of spot's
-                # systems took 91 and 134 ms, without them 71 and 109 ms.
+                # refines in float64, so MKL's default 2 steps would be two more solves that gain nothing
                 ps.iparm[7] = 0
             self.handles[single] = ps
         return self.handles[single]
@@ -136,9 +138,10 @@ class _Pardiso:
 def openblas_one_thread():
     """numpy's and scipy's OpenBLAS on one thread inside the block (``threadpoolctl``; MKL keeps its threads).
 
-    After each call OpenBLAS's idle threads spin for a while, and on 2 cores they took the cores from
-    the PARDISO factorization that follows (and from XLA's programs): a factorization and refined solve
-    of spot's sliding system took a median 116–157 ms with them and 72–88 ms without.
+    After each call OpenBLAS's idle threads spin for a while, and on few cores they take the cores from
+    the PARDISO factorization that follows (and from XLA's programs), which then runs slower.
+
+    **Returns:** a context manager (no value).
     """
     from threadpoolctl import ThreadpoolController
 
@@ -169,7 +172,16 @@ def _forget_pattern() -> None:
 
 def linear_solver_name(choice: str = "auto") -> str:
     """The sparse solver for ``choice``: ``auto`` is MKL PARDISO (``pypardiso``) if it loads, else CHOLMOD
-    (``cholespy``). Asking for ``pardiso`` without it is an error that says how to install it."""
+    (``cholespy``). Asking for ``pardiso`` without it is an error that says how to install it.
+
+    **Arguments:** `choice`, one of :data:`~voldist_jax.optim.LINEAR_SOLVERS`.
+
+    **Returns:** ``"pardiso"`` or ``"cholmod"``. **Raises:** :class:`~voldist_jax.VoldistError` for
+    ``"pardiso"`` without pypardiso and MKL.
+
+    >>> linear_solver_name("cholmod")
+    'cholmod'
+    """
     if choice == "cholmod":
         return "cholmod"
     try:
@@ -191,8 +203,20 @@ def solve_spd(system, blocks, rhs: np.ndarray, mu: float = 1e-10, backend: str =
 
     ``system`` is the :class:`~._newton.NewtonSystem` the blocks belong to (not imported here: no cycle).
 
-    MKL PARDISO where ``pypardiso`` is installed (``pip install voldist_jax[pardiso]``; 15× faster
-    than CHOLMOD on a 36k-unknown 3-D Hessian here), else CHOLMOD through ``cholespy``.
+    MKL PARDISO where ``pypardiso`` is installed (``pip install voldist_jax[pardiso]``: it keeps the
+    ordering and symbolic factorization across steps, factors in single precision and runs threaded), else
+    CHOLMOD through ``cholespy``, which analyses every matrix afresh.
+
+    **Arguments:**
+
+    - `system`: the :class:`~._newton.NewtonSystem` (`n_free` unknown vertices).
+    - `blocks`: shape `(n_blocks, 3, 3)`, float64, or a :class:`~._sliding.FramedBlocks`.
+    - `rhs`: shape `(3 n_free,)`, float64.
+    - `mu`: the first damping μ (multiplied by 100, at least to 10⁻⁸, after each failure).
+    - `backend`: one of :data:`~voldist_jax.optim.LINEAR_SOLVERS`.
+
+    **Returns:** x, shape `(3 n_free,)`, float64 (in the global frame); after six failures, the diagonal
+    step `rhs / diag(H)`.
     """
     backend = linear_solver_name(backend)
     framed = hasattr(blocks, "frames")  # a _sliding.FramedBlocks: solve in its frames

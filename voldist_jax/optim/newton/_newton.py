@@ -81,6 +81,15 @@ def _sigma_fn(energy: str, params):
 def projected_hessian_j(energy: str, j, params, project: bool = True):
     """∂²f/∂J² (9×9, row-major vec(J)) of one element's energy at ``j`` (det > 0), PSD-projected by default.
 
+    **Arguments:**
+
+    - `energy`: a name from :data:`voldist_jax.ENERGIES`.
+    - `j`: one Jacobian, shape `(3, 3)`, float, det > 0.
+    - `params`: the energy's :class:`~voldist_jax.core.EnergyParams`.
+    - `project`: clamp the eigenvalues at 0 (the PSD projection); False: the exact Hessian.
+
+    **Returns:** shape `(9, 9)`, `j`'s dtype, symmetric.
+
     >>> import jax.numpy as jnp
     >>> from voldist_jax.core._energies import EnergyParams
     >>> h = projected_hessian_j("arap", jnp.eye(3), EnergyParams())   # Σ(σ−1)²: 2 on stretch, 0 on rotation
@@ -101,17 +110,28 @@ class ElementGroup(eqx.Module):
 
     ``block[e, a, b]`` is the index of the (verts[e, a], verts[e, b]) 3×3 block in the system
     (or the dump index ``n_blocks`` where either vertex is held or padding).
+
+    **Fields:**
+
+    - `verts`: shape `(E, m)`, int; padding points at the dummy vertex `n`.
+    - `grads`: shape `(E, m, 3)`, float64.
+    - `coef`: shape `(E,)`, float64.
+    - `block`: shape `(E, m, m)`, int32.
     """
 
-    verts: jax.Array  # (E, m) int; padding points at the dummy vertex n
-    grads: jax.Array  # (E, m, 3)
-    coef: jax.Array  # (E,)
-    block: jax.Array  # (E, m, m) int32
+    verts: jax.Array
+    grads: jax.Array
+    coef: jax.Array
+    block: jax.Array
 
 
 class Elements(NamedTuple):
     """Elements of m vertices in NumPy: J_e = Σ_a y[verts[e, a]] ⊗ grads[e, a], weight ``coef``; ``ids``:
-    the tet or vertex each element is."""
+    the tet or vertex each element is.
+
+    **Fields:** `verts` `(E, m)` int (padding: the dummy vertex `n`), `grads` `(E, m, 3)` float64, `coef`
+    `(E,)` float64, `ids` `(E,)` int.
+    """
 
     verts: np.ndarray
     grads: np.ndarray
@@ -120,14 +140,30 @@ class Elements(NamedTuple):
 
 
 def tet_group(rest: RestGeometry, coef) -> Elements:
-    """The per-tet energy's elements: the tets and their Eq. 14 gradients."""
+    """The per-tet energy's elements: the tets and their Eq. 14 gradients.
+
+    **Arguments:** `rest`, the mesh's :class:`~voldist_jax.core.RestGeometry` (`t` tets); `coef`, the
+    per-tet weights, shape `(t,)`, float.
+
+    **Returns:** :class:`Elements` with `m = 4`, `E = t`.
+    """
     t = np.asarray(rest.tets)
     return Elements(t, np.asarray(rest.grads, np.float64), np.asarray(coef, np.float64), np.arange(t.shape[0]))
 
 
 def vertex_groups(rest: RestGeometry, coef, weights: str = "volume", bucket: int = 8) -> list[Elements]:
     """The Eq. 15 vertex energy's elements, one group per ring size (padded to a multiple of ``bucket``):
-    J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ g_vu, the rings of :func:`~voldist_jax.core._rings.build_rings`."""
+    J_v = Σ_{t∋v} w(t, v) J_t = Σ_u y_u ⊗ g_vu, the rings of :func:`~voldist_jax.core.build_rings`.
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices).
+    - `coef`: the per-vertex weights, shape `(n,)`, float.
+    - `weights`: the ring weights w(t, v), ``"volume"`` or ``"uniform"``.
+    - `bucket`: ring sizes are padded to a multiple of this (fewer groups, fewer compiled sizes).
+
+    **Returns:** a list of :class:`Elements`, one per padded ring size; together every vertex once.
+    """
     from ...core import build_rings
 
     w = np.asarray(rest.w_volume if weights == "volume" else rest.w_uniform, np.float64)
@@ -144,7 +180,20 @@ def vertex_groups(rest: RestGeometry, coef, weights: str = "volume", bucket: int
 
 
 class NewtonSystem:
-    """The block-sparse pattern (3×3 blocks over the movable vertices) of a set of element groups."""
+    """The block-sparse pattern (3×3 blocks over the movable vertices) of a set of element groups.
+
+    **Arguments:**
+
+    - `n_vertices`: the mesh's vertex count `n`.
+    - `free`: the unknown vertices in order, shape `(n_free,)`, int (with a sliding boundary: the
+      movable ones, then the boundary ones).
+    - `groups`: the :class:`Elements` of the energy (:func:`tet_group`, :func:`vertex_groups`).
+
+    **Attributes:** `n_free`; `n_blocks`, the 3×3 blocks of the pattern; `block_rows`, `block_cols`
+    `(n_blocks,)` int, their unknowns, sorted by row; `diag_blocks`, the ids of the diagonal blocks;
+    `groups`, the :class:`ElementGroup` s (elements sorted by their first unknown); `token`, the name of
+    the pattern for the solver's symbolic factorization.
+    """
 
     def __init__(self, n_vertices: int, free: np.ndarray, groups):
         self.token = next(_TOKENS)  # names this sparsity pattern for the solver's symbolic factorization
@@ -169,7 +218,7 @@ class NewtonSystem:
         self.groups = []
         for verts, grads, coef, _ in groups:
             # elements in the order of their first unknown: the block sums of blocks_of_groups then write
-            # to nearby blocks (spot's 29,113 tets: 41 against 73 ms in one thread, in TetGen's order)
+            # to nearby blocks, which stay in cache (a mesher's tet order scatters them)
             d = dof[verts]
             order = np.argsort(np.min(np.where(d >= 0, d, free.size), axis=1), kind="stable")
             verts, grads, coef, d = verts[order], np.asarray(grads)[order], np.asarray(coef)[order], d[order]
@@ -242,8 +291,21 @@ def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
     Two steps: :func:`element_parts` (one compiled program over the Jacobians of every group at once:
     the 3×3 SVD and the energy's σ-derivatives, shared by every system with the same element count),
     then :func:`~._blocks.blocks_of_groups` (the eigensystem and the sum into the blocks, numba).
+
+    **Arguments:**
+
+    - `energy`: a name from :data:`voldist_jax.ENERGIES`.
+    - `groups`: the :class:`NewtonSystem`'s :class:`ElementGroup` s.
+    - `y`: image points, shape `(n, 3)`, float64.
+    - `scale`: the map's mean scale s.
+    - `params`: the energy's :class:`~voldist_jax.core.EnergyParams`.
+    - `n_blocks`: the system's block count.
+
+    **Returns:** shape `(n_blocks, 3, 3)`, float64 (NumPy), each block of a PSD sum.
     """
-    from ._blocks import blocks_of_groups  # here, not at the top: importing numba's compiled loop costs ~0.5 s
+    # here, not at the top: importing numba and loading its cached loop is slow, and only Newton needs it
+    # (voldist --help and the L-BFGS runs load no numba)
+    from ._blocks import blocks_of_groups
 
     js, coef = group_jacobians(groups, y, scale)
     return blocks_of_groups(element_parts(energy, js, coef, params), groups, n_blocks, float(scale), TIE)
@@ -251,7 +313,12 @@ def hessian_blocks(energy: str, groups: list, y, scale, params, n_blocks: int):
 
 @eqx.filter_jit
 def group_jacobians(groups: list, y, scale):
-    """J_e(y)/s of every element of every group, concatenated (E, 3, 3), and their weights (E,)."""
+    """J_e(y)/s of every element of every group, concatenated (E, 3, 3), and their weights (E,).
+
+    **Arguments:** `groups`, the :class:`ElementGroup` s; `y`, image points `(n, 3)`, float64; `scale`, s.
+
+    **Returns:** `(js, coef)`: shape `(E, 3, 3)` and `(E,)`, float64.
+    """
     yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)]) / scale
     js = [jnp.einsum("eai,eaj->eij", yp[g.verts], g.grads) for g in groups]
     return jnp.concatenate(js), jnp.concatenate([g.coef for g in groups])
@@ -259,7 +326,14 @@ def group_jacobians(groups: list, y, scale):
 
 @eqx.filter_jit
 def element_parts(energy: str, js, coef, params):
-    """(σ, U, V, ∂g/∂σ, ∂²g/∂σ², coef) of each element (E, ...), coef 0 where det J_e ≤ 0 (or coef ≤ 0)."""
+    """(σ, U, V, ∂g/∂σ, ∂²g/∂σ², coef) of each element (E, ...), coef 0 where det J_e ≤ 0 (or coef ≤ 0).
+
+    **Arguments:** `energy` (a name from :data:`voldist_jax.ENERGIES`, static), `js` `(E, 3, 3)` and `coef`
+    `(E,)` from :func:`group_jacobians`, `params` (:class:`~voldist_jax.core.EnergyParams`).
+
+    **Returns:** σ `(E, 3)`, U `(E, 3, 3)`, V `(E, 3, 3)`, ∂g/∂σ `(E, 3)`, ∂²g/∂σ² `(E, 3, 3)`, coef `(E,)`;
+    float64.
+    """
     ok = (signed_det_3x3(js) > 0) & (coef > 0)
     sigma, u, v = svd_parts(jnp.where(ok[:, None, None], js, jnp.eye(3, dtype=js.dtype)))
     g = _sigma_fn(energy, params)
@@ -365,9 +439,22 @@ def newton_parts(rest: RestGeometry, param, energy: str, level: str, args, free:
     then the boundary ones). ``hessian='tet'``: the matrix is the per-tet term's Hessian, times the
     number of terms of ``level`` (a vertex Jacobian is a ring average of tet Jacobians, so the
     vertex term's curvature is close to the tet term's), on the 1-ring pattern of the tets.
-    On spot (29,113 tets, boundary sliding) it has 82,998 blocks against 362,748, and a step took
-    0.63 s against 1.28 s; 100 steps reached energy 8.909 in 63 s, against 8.882 in 130 s
-    (8.909 after 70 steps, 91 s) with the full Hessian."""
+    On spot (29,113 tets, boundary sliding) it has 82,998 blocks against 362,748: each step is cheaper
+    and the same energy is reached sooner, though the full Hessian's steps go further each (a lower
+    energy after as many steps) (measured: docs/benchmarks.md, bench_parametrize ``--newton-hessian``).
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices).
+    - `param`: the run's :class:`~voldist_jax.optim.MapParam` (not read: the pattern depends on `free`).
+    - `energy`: the energy's name (not read either); `level`: ``"vertex"``, ``"tet"`` or ``"both"``.
+    - `args`: the :class:`~voldist_jax.optim.ObjectiveArgs`; its `keep_t`, `keep_v` zero the weights of
+      what is left out.
+    - `free`: the unknown vertices, shape `(n_free,)`, int.
+    - `hessian`: ``"full"`` or ``"tet"`` (:data:`~voldist_jax.optim.NEWTON_HESSIANS`).
+
+    **Returns:** `(system, seconds)`: the :class:`NewtonSystem` and the seconds its pattern took to build.
+    """
     keep_t = None if args.keep_t is None else np.asarray(args.keep_t)
     keep_v = None if args.keep_v is None else np.asarray(args.keep_v)
     groups = []

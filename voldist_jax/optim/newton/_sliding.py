@@ -33,17 +33,22 @@ class FramedBlocks(NamedTuple):
     turns the solution back. Where the third (radial) unknown couples to nothing, it leaves that
     unknown's off-diagonal entries out of the pattern: PARDISO's factor of spot's sliding system
     (18,918 unknowns, 2,930 of them radial) has 4.26 M nonzeros instead of 5.40 M.
+
+    **Fields:**
+
+    - `blocks`: the system's blocks, shape `(n_blocks, 3, 3)`, float64, the framed vertices' in their frames.
+    - `frames`: shape `(k, 3, 3)`, float64, rotations: the frames of the system's last `k` unknown vertices.
     """
 
     blocks: np.ndarray
     frames: np.ndarray
 
     def to_local(self, v: np.ndarray) -> np.ndarray:
-        """Rᵀ v for the framed vertices' 3-vectors of the flat ``v``."""
+        """Rᵀ v for the framed vertices' 3-vectors of the flat ``v`` (shape `(3 n_free,)`); a new array."""
         return self._turn(v, "kab,ka->kb")
 
     def to_global(self, v: np.ndarray) -> np.ndarray:
-        """R v for the framed vertices' 3-vectors of the flat ``v``."""
+        """R v for the framed vertices' 3-vectors of the flat ``v`` (shape `(3 n_free,)`); a new array."""
         return self._turn(v, "kab,kb->ka")
 
     def _turn(self, v: np.ndarray, spec: str) -> np.ndarray:
@@ -53,7 +58,8 @@ class FramedBlocks(NamedTuple):
         return out.reshape(-1)
 
     def global_blocks(self, system: NewtonSystem) -> np.ndarray:
-        """The same blocks in the global frame (R B Rᵀ)."""
+        """The same blocks in the global frame (R B Rᵀ), shape `(n_blocks, 3, 3)`, for the ``system`` they
+        belong to."""
         r = np.broadcast_to(np.eye(3), (system.n_free, 3, 3)).copy()
         r[system.n_free - self.frames.shape[0] :] = self.frames
         rows, cols = system.block_rows, system.block_cols
@@ -61,7 +67,15 @@ class FramedBlocks(NamedTuple):
 
 
 def tangent_frames(uh: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotations with columns (t1, t2, û) for unit vectors ``uh`` (n, 3)."""
+    """(n, 3, 3) rotations with columns (t1, t2, û) for unit vectors ``uh`` (n, 3).
+
+    **Arguments:** `uh`, unit vectors, shape `(n, 3)`, float.
+
+    **Returns:** shape `(n, 3, 3)`, float64: orthonormal, det 1, third column `uh`.
+
+    >>> tangent_frames(np.array([[0.0, 0.0, 1.0]]))[0].tolist()   # t1 = û × e1, t2 = û × t1
+    [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    """
     axis = np.eye(3)[np.argmin(np.abs(uh), axis=1)]  # the axis least aligned with û
     t1 = np.cross(uh, axis)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
@@ -80,8 +94,18 @@ def sphere_tangent_blocks(
 
     Returned in each boundary vertex's frame (t1, t2, û) (:class:`FramedBlocks`): there PR has a zero
     third column, so the radial unknown couples to nothing and the solver leaves it out of the pattern.
+
+    **Arguments:**
+
+    - `system`: the :class:`~._newton.NewtonSystem`, whose last `b` unknowns are the boundary vertices.
+    - `blocks`: the Hessian blocks in the image points, shape `(n_blocks, 3, 3)`, float64 (not modified).
+    - `u`: the sliding variables, shape `(b, 3)`, float, nonzero rows.
+    - `radius`: the sphere's radius r.
+    - `damping`: the tangent damping, relative to α (:data:`TANGENT_DAMPING`).
+
+    **Returns:** the :class:`FramedBlocks`.
     """
-    from ._blocks import congruence_blocks  # here: importing numba costs ~0.5 s (see _newton.hessian_blocks)
+    from ._blocks import congruence_blocks  # here: numba is slow to import (see _newton.hessian_blocks)
 
     u = np.asarray(u, np.float64)
     nb = u.shape[0]

@@ -21,8 +21,10 @@ import numpy as np
 from ...core import TetMesh, flat_tolerance
 from ._garanzha import chi, garanzha_density, garanzha_terms
 
+#: Garanzha et al. 2021's weight θ of the volume term (their 1/128).
 THETA = 1.0 / 128
-PATCH_RINGS = (2, 6, 12, 24)  # the growing patches of patch_untangle, in vertex rings
+#: The growing patches of :func:`patch_untangle`, in vertex rings.
+PATCH_RINGS = (2, 6, 12, 24)
 
 
 def bad_jacobians(j) -> np.ndarray:
@@ -31,6 +33,10 @@ def bad_jacobians(j) -> np.ndarray:
     Inverted, or flat to working precision: a det of 10⁻¹⁶ is positive but not a tet. Counting by
     sign alone let single-vertex moves "untangle" ABCD's 30K bar into 18 such flat tets, and the
     optimizer then could not take one step (its energy was +inf).
+
+    **Arguments:** `j`, Jacobians of shape `(m, 3, 3)`, float.
+
+    **Returns:** shape `(m,)`, bool.
 
     >>> import numpy as np
     >>> bad_jacobians(np.stack([np.eye(3), np.diag([1.0, 1.0, 1e-13]), -np.eye(3)])).tolist()
@@ -41,7 +47,16 @@ def bad_jacobians(j) -> np.ndarray:
 
 
 def bad_tets(y, tets, grads) -> np.ndarray:
-    """:func:`bad_jacobians` of the map ``y`` on ``tets`` (rest barycentric gradients ``grads``)."""
+    """:func:`bad_jacobians` of the map ``y`` on ``tets`` (rest barycentric gradients ``grads``).
+
+    **Arguments:**
+
+    - `y`: image points, shape `(n, 3)`, float.
+    - `tets`: shape `(t, 4)`, int.
+    - `grads`: the rest barycentric gradients of those tets, shape `(t, 4, 3)`, float.
+
+    **Returns:** shape `(t,)`, bool: inverted or flat to working precision.
+    """
     q = np.asarray(y, dtype=np.float64)[tets]
     return bad_jacobians(np.swapaxes(q, 1, 2) @ np.asarray(grads, dtype=np.float64))
 
@@ -56,7 +71,16 @@ def garanzha_energy_grad(q, grads, weights, eps, theta: float = THETA):
     """Σ w·f(J) / Σ w and its gradient with respect to the tets' corner points ``q`` (m, 4, 3).
 
     f = (1−θ) tr(JᵀJ)/(3 χ^{2/3}) + θ (det² + 1)/(2χ), χ = (det + √(ε² + det²))/2 (Garanzha et al. 2021),
-    J = Σ_i q_i ⊗ ∇λ_i. At the identity f = 1:
+    J = Σ_i q_i ⊗ ∇λ_i.
+
+    **Arguments:**
+
+    - `q`: the tets' corner points, shape `(m, 4, 3)`, float64.
+    - `grads`: their rest barycentric gradients ∇λ_i, shape `(m, 4, 3)`, float64.
+    - `weights`: per-tet weights w (rest volumes), shape `(m,)`, float64, positive sum.
+    - `eps`: the regularization ε; `theta`: the weight θ of the volume term.
+
+    **Returns:** `(E, dE/dq)`: a float, and shape `(m, 4, 3)`, float64. At the identity f = 1:
 
     >>> import numpy as np
     >>> q = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]])
@@ -185,7 +209,21 @@ def untangle_patch(
     ``eps0`` itself.
 
     ``polish``: the patch is untangled already; one Newton solve at ε = 10⁻¹² (a barrier) whose
-    line search rejects any step that makes a det ≤ 0, to lift nearly flat tets. Returns (y, inverted patch tets).
+    line search rejects any step that makes a det ≤ 0, to lift nearly flat tets.
+
+    **Arguments:**
+
+    - `tets`: shape `(t, 4)`, int; `y`: image points, shape `(n, 3)`, float (not modified).
+    - `grads`, `volumes`: the rest barycentric gradients `(t, 4, 3)` and volumes `(t,)`, float64.
+    - `patch`: the movable vertex ids, shape `(p,)`, int.
+    - `scale`: the map's scale; ε and the dets are of `y / scale`.
+    - `eps0`: the largest first ε (None: Garanzha's rule alone); `max_outer`: ε rounds at most.
+    - `log`: a callable receiving one line per round, or None.
+    - `newton_steps`: Newton iterations per ε at most.
+    - `polish`, `restart`: as above.
+
+    **Returns:** `(y, n_inverted)`: the points, shape `(n, 3)`, float64, and the int count of the patch's
+    tets left inverted or flat.
     """
     y = np.array(y, dtype=np.float64)
     touch = np.flatnonzero(np.isin(tets, patch).any(axis=1))
@@ -288,7 +326,21 @@ def patch_untangle(
     it in one round. On a small patch the damage a large ε can do stays small.
     A patch's result is kept only if the mesh then has fewer inverted tets; the restarts are not
     repeated on a map they already ran on (lion_volume: 1 tet left, the same three restarts after
-    the 6-, 12- and 24-ring patches). Returns (points, n_inverted).
+    the 6-, 12- and 24-ring patches).
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.TetMesh` (`n` vertices, `t` tets).
+    - `y`: image points, shape `(n, 3)`, float (not modified).
+    - `movable`: shape `(n,)`, bool: the vertices a patch may move.
+    - `grads`, `volumes`: the rest barycentric gradients `(t, 4, 3)` and volumes `(t,)`, float64.
+    - `scale`: the map's scale.
+    - `rings`: the patch sizes, in vertex rings, in order (:data:`PATCH_RINGS`).
+    - `log`: a callable receiving one line per patch, or None.
+    - `eps0`, `max_outer`: each patch's largest first ε and its ε rounds at most.
+    - `small_rings`, `eps_small`: the small patches' sizes and their restarted ε.
+
+    **Returns:** `(points, n_inverted)`: shape `(n, 3)`, float64, and the int count left inverted or flat.
     """
     tets = np.asarray(mesh.tets)
     y = np.array(y, dtype=np.float64)
@@ -330,7 +382,19 @@ def polish_flat_tets(mesh: TetMesh, y, movable, grads, volumes, scale, threshold
     ``rings`` around the tets whose det (of the map divided by ``scale``) is below ``threshold``.
 
     Single-vertex LP moves leave such tets (a det of 10⁻⁹ is still positive, with K near 10⁹); every
-    det stays positive. Returns the points.
+    det stays positive.
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.TetMesh` (`n` vertices, `t` tets); `y`: image points `(n, 3)`, float,
+      with no tet inverted (else `y` comes back as it is).
+    - `movable`: shape `(n,)`, bool.
+    - `grads`, `volumes`: the rest barycentric gradients `(t, 4, 3)` and volumes `(t,)`, float64.
+    - `scale`: the map's scale; `threshold`: the det (of `y / scale`) below which a tet is nearly flat.
+    - `rings`: the patch around the flat tets, in vertex rings.
+    - `log`: a callable receiving the line, or None.
+
+    **Returns:** the points, shape `(n, 3)`, float64: the polished map, or `y` if the polish lifted nothing.
     """
     tets = np.asarray(mesh.tets)
     y = np.array(y, dtype=np.float64)

@@ -29,6 +29,19 @@ def untangle_rings(
     The result is kept if no tet ends inverted, fewer ring averages are inverted, and the smallest tet
     det is at least ``keep_det`` times what it was (ABCD's 30K bar: every ring average positive, but a
     tet at det 6·10⁻⁶ of the mean scale instead of 0.011); else ``x`` is returned as it was.
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices).
+    - `param`: the run's :class:`~voldist_jax.optim.MapParam` (its boundary is held here).
+    - `x`: the variables (a dict of `(m, 3)` float64 arrays).
+    - `scale`: the map's mean scale.
+    - `counted`: shape `(n,)`, bool.
+    - `log`: a callable receiving each progress line.
+    - `max_outer`, `eps0`: the Garanzha ε rounds at most and the first ε.
+    - `keep_det`: the smallest tet det may fall to this fraction of what it was.
+
+    **Returns:** the variables, a dict like `x`: untangled, or `x` itself.
     """
     w = np.where(counted, np.asarray(rest.cell_volumes, np.float64), 0.0)
     if not (w > 0).any():

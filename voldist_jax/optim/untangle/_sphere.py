@@ -34,13 +34,26 @@ from ._untangle import untangle
 
 @dataclasses.dataclass
 class SphereRepair:
-    """What :func:`untangle_boundary_on_sphere` did."""
+    """What :func:`untangle_boundary_on_sphere` did.
 
-    points: np.ndarray  # the map with every boundary vertex on the sphere
-    n_off_sphere: int  # boundary vertices the start map left off the sphere (projected onto it)
-    n_folded_before: int  # boundary triangles flipped on the sphere, after the projection
+    **Fields:**
+
+    - `points`: the map with every boundary vertex on the sphere, shape `(n, 3)`, float64.
+    - `n_off_sphere`: boundary vertices the start map left off the sphere (projected onto it).
+    - `n_folded_before`, `n_folded_after`: boundary triangles flipped on the sphere, after the projection
+      and after the untangling.
+    - `n_boundary_tets_inverted_before`, `n_boundary_tets_inverted_after`: inverted tets with all four
+      vertices on the boundary, before and after.
+    - `iterations`: the Garanzha ε rounds run (0: nothing to repair).
+
+    ``ok``: nothing is folded or inverted after.
+    """
+
+    points: np.ndarray
+    n_off_sphere: int
+    n_folded_before: int
     n_folded_after: int
-    n_boundary_tets_inverted_before: int  # inverted tets with all four vertices on the boundary
+    n_boundary_tets_inverted_before: int
     n_boundary_tets_inverted_after: int
     iterations: int
 
@@ -50,6 +63,7 @@ class SphereRepair:
 
     @property
     def ok(self) -> bool:
+        """No boundary triangle folded and no all-boundary tet inverted after the repair."""
         return self.n_folded_after == 0 and self.n_boundary_tets_inverted_after == 0
 
     def __str__(self) -> str:
@@ -62,7 +76,11 @@ class SphereRepair:
 
 
 class UnitSphereParam(eqx.Module):
-    """Variables → points: the center (row 0), then the boundary directions normalized onto the unit sphere."""
+    """Variables → points: the center (row 0), then the boundary directions normalized onto the unit sphere.
+
+    No fields. **Call:** `param({"boundary": v})` with `v` shape `(b, 3)`, float, nonzero rows; returns
+    shape `(b + 1, 3)`: the origin, then `v / |v|` row by row.
+    """
 
     @eqx.filter_jit  # one program when called outside jit, as MapParam
     def __call__(self, x):
@@ -71,7 +89,18 @@ class UnitSphereParam(eqx.Module):
 
 
 def least_squares_sphere(p: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²)."""
+    """Least-squares sphere through points: ‖p − c‖² = R² is linear in (c, R² − ‖c‖²).
+
+    **Arguments:**
+
+    - `p`: points, shape `(n, 3)`, float, n ≥ 4 and not coplanar.
+
+    **Returns:** `(center, radius)`: shape `(3,)`, float64, and a float.
+
+    >>> c, r = least_squares_sphere(np.array([[3., 2, 3], [1, 2, 3], [2, 3, 3], [2, 2, 4]]))
+    >>> np.round(c, 9).tolist(), round(r, 9)
+    ([2.0, 2.0, 3.0], 1.0)
+    """
     a = np.c_[2 * p, np.ones(len(p))]
     sol = np.linalg.lstsq(a, np.sum(p * p, 1), rcond=None)[0]
     c = sol[:3]
@@ -84,6 +113,14 @@ def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, 
     A least-squares fit, refitted to the points within a shrinking relative tolerance of it (a
     radial map of a domain that is not star-shaped leaves some boundary vertices inside the
     ball). ``tolerance`` is the last one that kept at least half of the points (inf if none did).
+
+    **Arguments:**
+
+    - `yb`: the boundary image points, shape `(b, 3)`, float.
+
+    **Returns:** `(center, radius, on, tolerance)`: shape `(3,)` float64, a float, a bool mask `(b,)` of
+    the points on the sphere to `tolerance · radius`, and that tolerance (a float, `inf` if no refit kept
+    half of the points).
     """
     on = np.ones(len(yb), bool)
     c, r = least_squares_sphere(yb)
@@ -101,6 +138,13 @@ def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """6 × signed volume of the cone tets (0, a, b, c) over outward triangles of points ``u`` around 0.
 
     Positive where the triangle faces away from the center (unfolded on a sphere around 0).
+
+    **Arguments:**
+
+    - `u`: points around the origin, shape `(n, 3)`, float.
+    - `faces`: outward triangles, shape `(f, 3)`, int.
+
+    **Returns:** det[a, b, c] per triangle, shape `(f,)`, float64.
 
     >>> u = np.eye(3); float(cone_volumes(u, np.array([[0, 1, 2]]))[0])   # e1·(e2 × e3)
     1.0
@@ -131,6 +175,17 @@ def untangle_boundary_on_sphere(
     Returns a :class:`SphereRepair` whose ``points`` equal ``y`` on interior vertices. If the
     boundary was already unfolded (no projection needed, no flipped triangle, no inverted
     all-boundary tet), ``points`` is ``y`` unchanged.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: image points, shape `(n, 3)`, float.
+    - `center`: the sphere's center, shape `(3,)`, float; `radius`: its radius.
+    - `max_outer`, `inner_steps`: the Garanzha ε rounds, and L-BFGS steps per round, at most.
+    - `log`: a callable receiving each progress line, or None.
+
+    **Returns:** the :class:`SphereRepair`. **Raises:** :class:`~voldist_jax.MapError` if a boundary vertex
+    maps to the center.
 
     >>> import voldist_jax as vj
     >>> m = vj.cube_mesh(2); y = vj.cube_ball_map(m.points)
@@ -182,6 +237,15 @@ def report_folded_boundary(mesh: TetMesh, y, log) -> int:
     covers part of the sphere more than once, and no injective map has this boundary. If some
     boundary vertices are inside the ball, it only shows that the boundary image is not a star
     about the center (as a radial map of a domain that is not star-shaped leaves it).
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: the start map's image points, shape `(n, 3)`, float.
+    - `log`: a callable receiving the line (nothing is logged when no triangle faces the center).
+
+    **Returns:** the number of boundary triangles facing the center (int; 0 where the boundary image is
+    not on one sphere to 10⁻³).
     """
     bnd = mesh.boundary_vertices
     c, r, on, tol = fit_boundary_sphere(y[bnd])
@@ -236,7 +300,17 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
 
     The Garanzha et al. 2021 barrier over the cone tets (0, a, b, c), whose reference shapes are the
     source triangles scaled to the sphere's area with the apex at depth 1, so the energy also evens out
-    the area. The variables are the vertices, normalized onto the unit sphere. Returns (u, rounds).
+    the area. The variables are the vertices, normalized onto the unit sphere.
+
+    **Arguments:**
+
+    - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+    - `u`: the sphere image, shape `(n, 3)`, float, on the unit sphere.
+    - `max_outer`, `inner_steps`: the Garanzha ε rounds, and L-BFGS steps per round, at most.
+    - `log`: a callable receiving each progress line, or None.
+
+    **Returns:** `(u, rounds)`: shape `(n, 3)`, float64, on the unit sphere, and the ε rounds run.
     """
     log = log or (lambda s: None)
     f = np.asarray(faces, np.int64)
@@ -247,7 +321,16 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
 
 def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
     """The cone tets (center = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
-    :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
+    :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1).
+
+    **Arguments:**
+
+    - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+
+    **Returns:** a :class:`~voldist_jax.core.RestGeometry` of `f` tets over `n + 1` vertices (float64; no
+    vertex weights: only the per-tet energy applies).
+    """
     xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
     tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]
     return _reference_geometry(tets, xt, vol, int(np.max(faces)) + 2)
@@ -257,8 +340,8 @@ def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:
     """A RestGeometry of ``tets`` whose reference corners are ``xt`` (t, 4, 3) with volumes ``vol``
     (tets that share no rest mesh: cone tets); no vertex weights (the per-tet energy needs none)."""
     # transfers, not jnp: called eagerly, every jnp op was a program of its own (13 compiles with the
-    # gradients, 1.3 s on a cube_mesh(6) parametrize), and jnp.asarray of a NumPy array compiles one too
-    # (a "stage" program per shape and dtype); jax.device_put compiles nothing
+    # gradients, each paid again per process), and jnp.asarray of a NumPy array compiles one too (a
+    # "stage" program per shape and dtype); jax.device_put compiles nothing
     put = jax.device_put
     return RestGeometry(
         tets=put(tets.astype(np.int32)),

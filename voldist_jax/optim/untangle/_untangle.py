@@ -36,7 +36,18 @@ from ._patch import PATCH_RINGS, bad_tets, patch_untangle, polish_flat_tets
 
 def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128, vertex_weights=None):
     """Σ vol · :func:`garanzha_density` / Σ vol over the tets of the map ``y``; with ``vertex_weights``
-    (n_vertices,), plus Σ w_v · density / Σ w_v over the vertices' Eq. 15 Jacobians (volume weights)."""
+    (n_vertices,), plus Σ w_v · density / Σ w_v over the vertices' Eq. 15 Jacobians (volume weights).
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry`.
+    - `y`: image points, shape `(n, 3)`, float64 (already divided by the map's scale).
+    - `eps`: the regularization ε of :func:`chi`, a scalar.
+    - `theta`: the weight θ of the volume term.
+    - `vertex_weights`: shape `(n,)`, float64, or None (tets only).
+
+    **Returns:** the energy, a float64 scalar array (1 for the identity map on any mesh, as ε → 0).
+    """
     f = garanzha_density(mapped_jacobians(rest, y), eps, theta)
     w = rest.volumes.astype(f.dtype)
     e = jnp.sum(w * f) / jnp.sum(w)
@@ -47,11 +58,24 @@ def untangle_energy(rest: RestGeometry, y, eps, theta: float = 1.0 / 128, vertex
 
 
 class UntangleArgs(eqx.Module):
+    """The data of the untangling objective ``fn(x, args)`` (all arrays: traced, so one compiled inner solve
+    serves every ε and every call on a mesh of the same size).
+
+    **Fields:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices).
+    - `param`: an `eqx.Module`, variables → image points `(n, 3)` (a held :class:`~voldist_jax.optim.MapParam`,
+      or :class:`UnitSphereParam`).
+    - `scale`: the map's scale, a float64 scalar: the energy sees `param(x) / scale`.
+    - `eps`: the current ε, a float64 scalar.
+    - `vertex_weights`: the ring averages' terms, shape `(n,)`, float64, or None (tets only).
+    """
+
     rest: RestGeometry
-    param: Any  # an eqx.Module: variables → image points
+    param: Any
     scale: jax.Array
     eps: jax.Array
-    vertex_weights: jax.Array | None = None  # the ring averages' terms (None: tets only)
+    vertex_weights: jax.Array | None = None
 
 
 def _untangle_objective(x, args: UntangleArgs):
@@ -65,7 +89,13 @@ _untangle_value = jax.jit(_untangle_objective)
 @jax.jit
 def count_inverted(x, args: UntangleArgs):
     """(n, smallest det, n over the tets, smallest tet det): n counts the inverted tets and the vertices of
-    positive weight whose Eq. 15 Jacobian is inverted, the smallest det is over both."""
+    positive weight whose Eq. 15 Jacobian is inverted, the smallest det is over both.
+
+    **Arguments:** `x`, the variables of `args.param`; `args`, the :class:`UntangleArgs` (`eps` unused).
+
+    **Returns:** `(n, dmin, n_t, dmin_t)`: two int counts and two float64 dets (of the scaled map), scalar
+    arrays. Inverted means the measure's rule (:func:`~voldist_jax.is_inverted`: det ≤ 0 or flat).
+    """
     y = args.param(x) / args.scale
     jt = mapped_jacobians(args.rest, y)
     d = determinant(jt)
@@ -91,7 +121,7 @@ def untangle(
     eps0: float | None = None,
     vertex_weights=None,
 ):
-    """Make every tet positive, if possible. Returns (x, n_inverted, outer iterations).
+    """Make every tet positive, if possible.
 
     ``vertex_weights`` (n_vertices,): also every vertex of positive weight's Eq. 15 Jacobian (its
     density, weighted, joins the energy; its inverted ones join the count and the ε rule).
@@ -101,6 +131,20 @@ def untangle(
     (small when the start is nearly untangled, so the first round cannot undo it), at most ``eps0``.
     Keep ``eps0`` well below θ: a tet collapsed to a point costs θ/ε, less than the identity's 1 for
     ε > θ, so a large ε flattens thousands of tets (a Sumner cat, ε₀ = 0.01: 462 → 9,644 inverted).
+
+    **Arguments:**
+
+    - `rest`: the mesh's :class:`~voldist_jax.core.RestGeometry` (`n` vertices).
+    - `param`: variables → image points `(n, 3)`, an `eqx.Module`.
+    - `x`: the start variables (a dict of `(m, 3)` float64 arrays).
+    - `scale`: the map's scale; the energy and the dets are of `param(x) / scale`.
+    - `max_outer`: the ε rounds at most; `inner_steps`: L-BFGS steps per round at most.
+    - `log`: a callable receiving one line per round, or None.
+    - `eps0`: the largest first ε; None: Garanzha's rule alone.
+    - `vertex_weights`: shape `(n,)`, float, or None (tets only).
+
+    **Returns:** `(x, n_inverted, rounds)`: the variables, the count left inverted (int; 0: untangled) and
+    the ε rounds run.
     """
     vw = None if vertex_weights is None else jax.device_put(np.asarray(vertex_weights, np.float64))
     args = UntangleArgs(rest, param, jnp.asarray(scale, jnp.float64), jnp.asarray(1.0, jnp.float64), vw)
@@ -207,7 +251,20 @@ def local_untangle(
     with index >= ``n_orig`` if that is given) move on that sphere (best of random nearby positions).
     With ``grads`` (the rest barycentric gradients), tets flat to working precision count as
     inverted too (:func:`~._patch.bad_tets`, the measure's rule); without, det ≤ 0 only.
-    Returns (points, n_inverted).
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.TetMesh` (`n` vertices, `t` tets).
+    - `y`: image points, shape `(n, 3)`, float (not modified).
+    - `movable`: shape `(n,)`, bool: the vertices the LP may move.
+    - `passes`: passes over the vertices of inverted tets at most.
+    - `log`: a callable receiving one line per pass, or None.
+    - `sphere`: `(center (3,), radius)`, or None (LP moves).
+    - `slidable`: shape `(n,)`, bool: the vertices that may slide (default `~movable`).
+    - `n_orig`: vertices with an id at least this are not counted as movable for the sliding test.
+    - `grads`: the rest barycentric gradients, shape `(t, 4, 3)`, float64, or None.
+
+    **Returns:** `(points, n_inverted)`: shape `(n, 3)`, float64, and the int count left inverted.
     """
     rng = np.random.default_rng(0)
 
@@ -267,7 +324,22 @@ def untangle_start(
 
     The global rounds hold the boundary fixed, also in sphere mode (sliding while tangled folds
     the boundary); there the boundary only moves by local slides. ``patch_rings``: the largest patch
-    (rings 2, 6, 12, 24 up to it). Returns (x, untangled, rounds).
+    (rings 2, 6, 12, 24 up to it).
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.TetMesh`; `rest`: its :class:`~voldist_jax.core.RestGeometry`.
+    - `param`: the :class:`~voldist_jax.optim.MapParam` of the run; `x`: its variables (a dict of `(m, 3)`
+      float64 arrays).
+    - `scale`: the map's mean scale (:func:`~voldist_jax.optim.mean_scale`).
+    - `boundary`: ``"fixed"``, ``"sphere"`` or ``"free"`` (:data:`~voldist_jax.optim.BOUNDARIES`).
+    - `untangle_steps`: the first global round's ε rounds (0: no global rounds); `untangle_eps0`: its
+      largest first ε.
+    - `log`: a callable receiving each progress line.
+    - `patch_rings`: the largest patch, in vertex rings.
+
+    **Returns:** `(x, untangled, rounds)`: the variables, whether every tet is positive (bool), and the
+    global ε rounds run (int).
     """
     if param.free.size == 0:
         return x, False, 0

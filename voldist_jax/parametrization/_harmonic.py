@@ -21,11 +21,25 @@ import scipy.sparse.linalg as spla
 from .._errors import MapError
 from ..core import TetMesh
 
+#: The choices of :func:`tet_laplacian`'s ``kind`` (and of ``ParametrizeOptions.laplacian``).
 LAPLACIANS = ("cotan", "uniform")
 
 
 def tet_laplacian(mesh: TetMesh, kind: str = "cotan") -> sp.csr_matrix:
-    """The ``(n, n)`` Laplacian of the tet mesh (negative semi-definite, rows sum to 0)."""
+    """The ``(n, n)`` Laplacian of the tet mesh (negative semi-definite, rows sum to 0).
+
+    **Arguments:** `mesh`, the :class:`~voldist_jax.TetMesh` (`n` vertices); `kind`, one of
+    :data:`LAPLACIANS`.
+
+    **Returns:** a `scipy.sparse.csr_matrix`, shape `(n, n)`, float64. **Raises:**
+    :class:`~voldist_jax.MapError` for another `kind`. On one tet the uniform one is 1 off the diagonal:
+
+    >>> import numpy as np
+    >>> from voldist_jax.core import TetMesh
+    >>> m = TetMesh(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.array([[0, 1, 2, 3]]))
+    >>> tet_laplacian(m, "uniform").toarray()[0].tolist()
+    [-3.0, 1.0, 1.0, 1.0]
+    """
     if kind == "cotan":
         import igl
 
@@ -45,6 +59,15 @@ def harmonic_extension(mesh: TetMesh, boundary_positions, laplacian: str = "unif
     ``boundary_positions`` is either ``(n_vertices, 3)`` (only the rows of ``mesh.boundary_vertices`` are
     read) or ``(len(mesh.boundary_vertices), 3)`` in that order. Returns the full ``(n_vertices, 3)`` map.
     One sparse LU factorization (SciPy ``splu``) solves all three coordinates.
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.TetMesh` (`n` vertices, `b` on the boundary).
+    - `boundary_positions`: shape `(n, 3)` or `(b, 3)`, float, finite.
+    - `laplacian`: one of :data:`LAPLACIANS`.
+
+    **Returns:** the map, shape `(n, 3)`, float64, equal to the data on the boundary. **Raises:**
+    :class:`~voldist_jax.MapError` for a wrong shape or non-finite data.
     """
     bnd = mesh.boundary_vertices
     yb = np.asarray(boundary_positions, dtype=np.float64)

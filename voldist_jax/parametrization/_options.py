@@ -10,7 +10,16 @@ from ..optim import OptimizeOptions, check_fields, option
 
 @dataclasses.dataclass(frozen=True)
 class ParametrizeOptions:
-    """Options of the start map of :func:`parametrize` (the optimizer's are an :class:`OptimizeOptions`)."""
+    """Options of the start map of :func:`parametrize` (the optimizer's are an :class:`OptimizeOptions`).
+
+    **Fields:** each field's help text (its metadata, shown by ``voldist parametrize --help``) is its
+    documentation: the interior start (`start`, `laplacian`), the boundary's sphere map (`flow_steps`,
+    `flow_dt`, `relax_steps`) and the refinement (`refine_rounds`, `split_chords`). Validated on
+    construction (:func:`~voldist_jax.optim.check_fields`).
+
+    >>> ParametrizeOptions(start="radial").laplacian
+    'uniform'
+    """
 
     start: str = option(
         "harmonic",
@@ -44,6 +53,7 @@ class ParametrizeOptions:
         check_fields(self)
 
     def as_dict(self) -> dict:
+        """Every field by name (the ``options`` object of the JSON report)."""
         return dataclasses.asdict(self)
 
 

@@ -55,27 +55,51 @@ logger = logging.getLogger("voldist_jax")
 
 @dataclasses.dataclass
 class ParametrizeResult:
-    """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report."""
+    """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report.
 
-    mesh: TetMesh  # the source mesh the map is defined on (refined if chords or all-boundary tets were split)
-    points: np.ndarray  # the image points: an injective map onto the ball if ``injective``
-    start_points: np.ndarray  # the start map on ``mesh``
+    **Fields:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` the map is defined on (refined if chords or
+      all-boundary tets were split), `n'` vertices.
+    - `points`: the image points, shape `(n', 3)`, float64: an injective map onto the ball if `injective`.
+    - `start_points`: the start map on `mesh`, shape `(n', 3)`, float64.
+    - `center`: the ball's center (the source's centroid), shape `(3,)`, float64; `radius`: its radius (the
+      source's smallest enclosing sphere's), a float.
+    - `injective`: no tet inverted (the relative rule) and no boundary triangle folded.
+    - `n_inverted_after`: tets inverted in the result.
+    - `folded_boundary_before`, `folded_boundary_after`: boundary triangles facing the center in the start
+      map and in the result.
+    - `genus`: the boundary's genus (0).
+    - `boundary_method`: how the boundary reached the sphere (:attr:`SphereMapReport.method`, or the
+      radial map).
+    - `stages`: steps and seconds of each stage, by name.
+    - `summary_start`, `summary`: :func:`~voldist_jax.measure` summaries of the start map and of the result.
+    - `optimize`: the last stage's :class:`~voldist_jax.OptimizeResult`.
+    - `sphere_report`: the :class:`SphereMapReport` of the boundary map.
+    - `seconds`: the wall time of the whole call.
+    """
+
+    mesh: TetMesh
+    points: np.ndarray
+    start_points: np.ndarray
     center: np.ndarray
     radius: float
     injective: bool
     n_inverted_after: int
-    folded_boundary_before: int  # boundary triangles facing the center in the start map
+    folded_boundary_before: int
     folded_boundary_after: int
     genus: int
     boundary_method: str
-    stages: dict  # steps and seconds of each stage
-    summary_start: dict  # measure() summaries of the start map and of the result
+    stages: dict
+    summary_start: dict
     summary: dict
-    optimize: Any  # the OptimizeResult
-    sphere_report: Any  # the SphereMapReport of the boundary map
+    optimize: Any
+    sphere_report: Any
     seconds: float
 
     def as_dict(self) -> dict:
+        """The JSON report: the result's summary figures, the verdict, the stages, the ball (`center`,
+        `radius`), the descriptors (if injective), both summaries and the optimizer's own report."""
         s = self.summary
         out = {k: s.get(k) for k in ("n_tets", "K_mean", "K_max", "C_mean", "C_max", "K_p50", "C_p50")}
         out.update(
@@ -103,6 +127,11 @@ def shape_descriptors(summary: dict) -> dict:
     K(D, B³) = inf K(f) ≤ K(f) = max_v K(f, v), and likewise C(D, B³) ≤ max_v C(f, v); the cell
     averages K̄, C̄ (Eq. 26–27) are the paper's descriptors of the same map.
 
+    **Arguments:** `summary`, a :func:`~voldist_jax.measure` summary (at least `K_max`, `K_mean`, `C_max`,
+    `C_mean`).
+
+    **Returns:** a dict of four floats:
+
     >>> shape_descriptors({"K_max": 3.0, "K_mean": 1.5, "C_max": 2.0, "C_mean": 1.2})
     {'K_D_B3_upper': 3.0, 'C_D_B3_upper': 2.0, 'K_mean': 1.5, 'C_mean': 1.2}
     """
@@ -123,7 +152,16 @@ def _verdict(res, center) -> tuple[dict, int, bool]:
 
 
 def folded_boundary(mesh: TetMesh, y, center) -> int:
-    """Boundary triangles whose image faces the sphere's center (cone tet volume ≤ 0)."""
+    """Boundary triangles whose image faces the sphere's center (cone tet volume ≤ 0).
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: image points, shape `(n, 3)`, float.
+    - `center`: the sphere's center, shape `(3,)`, float.
+
+    **Returns:** the count, an int.
+    """
     return int(np.sum(cone_volumes(np.asarray(y) - center, mesh.boundary_faces) <= 0))
 
 

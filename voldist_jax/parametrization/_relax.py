@@ -54,7 +54,20 @@ def relax_surface_on_sphere(
     interior then fits under them. This minimizes ``energy`` (default symmetric Dirichlet, which grows
     like 1/area as a triangle shrinks) over the cone tets of :func:`cone_rest_geometry` by projected
     Newton, the vertices sliding on the unit sphere (:func:`voldist_jax.optim.newton.sphere_tangent_blocks`) with a
-    flip-free line search on the cone tets, so no triangle folds. Returns (u, Newton steps).
+    flip-free line search on the cone tets, so no triangle folds.
+
+    **Arguments:**
+
+    - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+    - `u`: the unfolded sphere image, shape `(n, 3)`, float, on the unit sphere.
+    - `max_steps`: Newton steps at most; `rtol`: the stopping test's relative energy decrease.
+    - `energy`: a name from :data:`voldist_jax.ENERGIES` (of the cone tets).
+    - `linear_solver`: one of :data:`~voldist_jax.optim.LINEAR_SOLVERS`.
+    - `log`: a callable receiving a line every 10 steps, or None.
+
+    **Returns:** `(u, steps)`: shape `(n, 3)`, float64, on the unit sphere with no triangle folded, and the
+    Newton steps taken.
     """
 
     log = log or (lambda s: None)

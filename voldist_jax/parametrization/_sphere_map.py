@@ -22,9 +22,9 @@ Pipeline (:func:`sphere_map`):
    finds the point of maximal margin (the Chebyshev center), then the vertex moves to the point of the
    segment from the ring's centroid toward it that keeps that margin positive (Gauss–Seidel passes).
    Where that stalls (many folds: long thin limbs shrink by up to 1e-30 in area under a conformal map, below
-   round-off), a global untangler passed in as ``unfold`` takes over (the optimizer layer's Garanzha et
-   al. 2021 barrier over the cone tets, whose reference shapes are the source triangles, so it also evens
-   out the area).
+   round-off), a global untangler takes over
+   (:func:`~voldist_jax.optim.untangle.unfold_surface_on_sphere`: the Garanzha et al. 2021 barrier over
+   the cone tets, whose reference shapes are the source triangles, so it also evens out the area).
 """
 
 from __future__ import annotations
@@ -43,23 +43,41 @@ from ..optim.untangle import unfold_surface_on_sphere
 
 @dataclasses.dataclass
 class SphereMapReport:
-    """What :func:`sphere_map` did."""
+    """What :func:`sphere_map` did.
+
+    **Fields:**
+
+    - `method`: ``"cmcf"`` or ``"tutte"``, with ``"+garanzha"`` where the global untangler ran.
+    - `n_faces`: the surface's triangles.
+    - `n_folded_flow`: folded after the flow and projection.
+    - `n_folded_mobius`: folded after the Möbius centering (the "before repair" count).
+    - `n_folded_after`: folded after the repair (0: bijective).
+    - `flow_steps`, `mobius_steps`: the flow's steps, and the Möbius (plus spherical Tutte) steps.
+    - `repair_passes`: the local repair's passes plus the global untangler's rounds.
+    - `n_moved`: vertex moves made by the local repair.
+    - `centroid_norm`: |area centroid| after the Möbius centering.
+    - `min_cone_volume`: min det[a, b, c] over faces at the end (positive: bijective).
+    - `seconds`: seconds per stage (``flow``, ``mobius``, ``repair_local``, ``repair_garanzha``).
+
+    ``ok``: bijective (no triangle folded after the repair).
+    """
 
     method: str
     n_faces: int
-    n_folded_flow: int  # folded after the flow and projection
-    n_folded_mobius: int  # after the Möbius centering (the "before repair" count)
-    n_folded_after: int  # after the repair
+    n_folded_flow: int
+    n_folded_mobius: int
+    n_folded_after: int
     flow_steps: int
     mobius_steps: int
     repair_passes: int
-    n_moved: int  # vertex moves made by the repair
-    centroid_norm: float  # |area centroid| after the Möbius centering
-    min_cone_volume: float  # min det[a, b, c] over faces at the end (positive: bijective)
+    n_moved: int
+    centroid_norm: float
+    min_cone_volume: float
     seconds: dict
 
     @property
     def ok(self) -> bool:
+        """No triangle folded after the repair: the map is bijective."""
         return self.n_folded_after == 0
 
     def __str__(self) -> str:
@@ -72,13 +90,28 @@ class SphereMapReport:
 
 
 def cone_dets(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``det[a, b, c]`` = 6 × volume of the cone tet (0, a, b, c) for each outward triangle."""
+    """``det[a, b, c]`` = 6 × volume of the cone tet (0, a, b, c) for each outward triangle.
+
+    **Arguments:** `u`, points on the unit sphere, shape `(n, 3)`, float; `faces`, outward triangles,
+    shape `(f, 3)`, int.
+
+    **Returns:** shape `(f,)`, float64; positive where the triangle is unfolded.
+
+    >>> float(cone_dets(np.eye(3), np.array([[0, 1, 2]]))[0])   # e1·(e2 × e3)
+    1.0
+    """
     a, b, c = u[faces[:, 0]], u[faces[:, 1]], u[faces[:, 2]]
     return np.einsum("ij,ij->i", a, np.cross(b, c))
 
 
 def n_folded(u: np.ndarray, faces: np.ndarray) -> int:
-    """Number of triangles whose cone tet is not positive (folded or degenerate on the sphere)."""
+    """Number of triangles whose cone tet is not positive (folded or degenerate on the sphere).
+
+    **Arguments:** as for :func:`cone_dets`. **Returns:** an int.
+
+    >>> n_folded(np.eye(3), np.array([[0, 1, 2], [0, 2, 1]]))
+    1
+    """
     return int(np.sum(cone_dets(u, faces) <= 0))
 
 
@@ -89,7 +122,13 @@ def _areas(x, faces):
 
 def area_share(vertices, faces, u) -> np.ndarray:
     """Per triangle: its share of the image's area over its share of the source's (1 everywhere for an
-    area-preserving map; a conformal map of a protrusion gives 10⁻⁹ and less)."""
+    area-preserving map; a conformal map of a protrusion gives 10⁻⁹ and less).
+
+    **Arguments:** `vertices`, the source surface's vertices `(n, 3)`; `faces`, its triangles `(f, 3)`,
+    int; `u`, the image points `(n, 3)`.
+
+    **Returns:** shape `(f,)`, float64.
+    """
     a, s = _areas(np.asarray(u), faces), _areas(np.asarray(vertices), faces)
     return (a / a.sum()) / (s / s.sum())
 
@@ -107,7 +146,12 @@ def _normalize(x, faces):
 
 
 def cotan_laplacian(vertices, faces) -> sp.csr_matrix:
-    """Cotangent Laplacian (negative semi-definite), clamping cotangents at ±1e3 against slivers (libigl if present)."""
+    """Cotangent Laplacian (negative semi-definite), clamping cotangents at ±1e3 against slivers (libigl if present).
+
+    **Arguments:** `vertices`, shape `(n, 3)`, float; `faces`, triangles `(f, 3)`, int.
+
+    **Returns:** the `(n, n)` sparse matrix, float64, rows summing to 0.
+    """
     try:
         import igl
 
@@ -132,6 +176,14 @@ def cmcf(vertices, faces, steps: int = 60, dt: float = 0.05, tol: float = 1e-7):
 
     ``dt`` is the implicit time step in units of the unit sphere's radius²; stops when the largest vertex
     move of a step falls below ``tol``.
+
+    **Arguments:**
+
+    - `vertices`: shape `(n, 3)`, float; `faces`: outward triangles `(f, 3)`, int.
+    - `steps`: the flow's steps at most; `dt`: the time step; `tol`: the stopping move.
+
+    **Returns:** `(x, steps)`: the flowed surface, shape `(n, 3)`, float64, area centroid at 0 and area 4π
+    (not yet projected onto the sphere), and the steps taken.
     """
     f = np.asarray(faces, np.int64)
     x = _normalize(np.asarray(vertices, np.float64), f)
@@ -149,7 +201,14 @@ def cmcf(vertices, faces, steps: int = 60, dt: float = 0.05, tol: float = 1e-7):
 
 
 def project_to_sphere(x):
-    """Central projection of the points onto the unit sphere around the origin."""
+    """Central projection of the points onto the unit sphere around the origin.
+
+    **Arguments:** `x`, shape `(n, 3)`, float, no row zero. **Returns:** shape `(n, 3)`.
+    **Raises:** :class:`~voldist_jax.MapError` if a point is at the origin.
+
+    >>> project_to_sphere(np.array([[2.0, 0.0, 0.0]])).tolist()
+    [[1.0, 0.0, 0.0]]
+    """
     r = np.linalg.norm(x, axis=1, keepdims=True)
     if np.any(r == 0):
         raise MapError(f"{int(np.sum(r == 0))} vertices sit at the sphere's center: no direction to project along")
@@ -157,7 +216,15 @@ def project_to_sphere(x):
 
 
 def ball_automorphism(x, a):
-    """The Möbius automorphism of the unit ball sending ``a`` to 0 (Ahlfors), applied to points ``x``."""
+    """The Möbius automorphism of the unit ball sending ``a`` to 0 (Ahlfors), applied to points ``x``.
+
+    **Arguments:** `x`, points, shape `(n, 3)`, float; `a`, a point of the open ball, shape `(3,)`.
+
+    **Returns:** φ_a(x), shape `(n, 3)`: the unit sphere onto itself, and `a` onto 0.
+
+    >>> ball_automorphism(np.array([[0.5, 0.0, 0.0], [1.0, 0.0, 0.0]]), [0.5, 0.0, 0.0]).tolist()
+    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
+    """
     a = np.asarray(a, np.float64)
     xa = x - a
     num = (1 - a @ a) * xa - np.sum(xa * xa, axis=1, keepdims=True) * a
@@ -166,14 +233,29 @@ def ball_automorphism(x, a):
 
 
 def area_centroid(u, faces, weights):
-    """Centroid of the measure ``weights`` (one per face) placed at the face centroids of ``u``."""
+    """Centroid of the measure ``weights`` (one per face) placed at the face centroids of ``u``.
+
+    **Arguments:** `u`, points `(n, 3)`; `faces`, triangles `(f, 3)`, int; `weights`, shape `(f,)`, positive
+    sum.
+
+    **Returns:** shape `(3,)`, float64.
+    """
     return (weights[:, None] * u[faces].mean(1)).sum(0) / weights.sum()
 
 
 def mobius_center(u, faces, weights, tol: float = 1e-6, max_steps: int = 100, max_norm: float = 0.9):
     """Iterate ball automorphisms until the ``weights``-centroid of the image is within ``tol`` of 0.
 
-    Returns ``(u, steps, |centroid|)``. ``weights`` are the source triangle areas (Baden et al. 2018).
+    ``weights`` are the source triangle areas (Baden et al. 2018).
+
+    **Arguments:**
+
+    - `u`: points on the unit sphere, shape `(n, 3)`, float; `faces`: triangles `(f, 3)`, int.
+    - `weights`: shape `(f,)`, float, positive sum.
+    - `tol`: the centroid's target norm; `max_steps`: automorphisms at most.
+    - `max_norm`: |a| of one automorphism at most (a larger step can overshoot).
+
+    **Returns:** `(u, steps, |centroid|)`: shape `(n, 3)`, float64, on the unit sphere; an int; a float.
     """
     mu = area_centroid(u, faces, weights)
     k = 0
@@ -253,9 +335,18 @@ def _kernel_point(u, v, fids, corner, faces):
 def repair_folds(u, faces, max_passes: int = 50, grow: int = 1):
     """Local untangling on the sphere: Gauss–Seidel kernel moves over the vertices of folded triangles.
 
-    Returns ``(u, passes, n_moves)``. Each pass visits the vertices of folded triangles plus ``grow``
-    rings around them, in order of decreasing number of folded incident faces; a move is kept only if it
-    does not increase the number of folded faces in the star.
+    Each pass visits the vertices of folded triangles plus ``grow`` rings around them, in order of
+    decreasing number of folded incident faces; a move is kept only if it does not increase the number of
+    folded faces in the star.
+
+    **Arguments:**
+
+    - `u`: points on the unit sphere, shape `(n, 3)`, float (not modified).
+    - `faces`: outward triangles, shape `(f, 3)`, int.
+    - `max_passes`: passes at most; `grow`: rings around the folded triangles' vertices (more as passes
+      stall).
+
+    **Returns:** `(u, passes, n_moves)`: shape `(n, 3)`, float64, and two ints.
     """
     u = np.array(u, np.float64)
     n = len(u)
@@ -291,6 +382,7 @@ def repair_folds(u, faces, max_passes: int = 50, grow: int = 1):
 
 
 # ---------------------------------------------------------------------------- driver
+#: The choices of :func:`sphere_map`'s ``repair``.
 REPAIRS = ("auto", "local", "garanzha", "none")
 
 
@@ -322,6 +414,22 @@ def sphere_map(
     ``local_limit`` triangles are folded, then the Garanzha barrier if any remain) or ``"none"``.
     Returns ``(U, SphereMapReport)``; ``U[i]`` is the image of vertex ``i`` (unreferenced vertices map to
     NaN). Bijective ⇔ ``report.n_folded_after == 0`` (every cone tet positive).
+
+    **Arguments:**
+
+    - `vertices`: the surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+    - `method`: ``"cmcf"`` or ``"tutte"``.
+    - `flow_steps`, `dt`, `flow_tol`: the flow's steps, time step and stopping move (:func:`cmcf`; a flow
+      that turns inside out is retried with twice the steps at a quarter of the time step, twice).
+    - `mobius`: run the Möbius centering.
+    - `repair`: one of :data:`REPAIRS`; `max_passes`: the local repair's passes; `local_limit`: see above.
+    - `check`: check the topology first (:func:`~voldist_jax.geometry.check_ball_topology`).
+    - `name`: the surface's name in error messages.
+
+    **Returns:** `(U, report)`: shape `(n, 3)`, float64, and the :class:`SphereMapReport`.
+    **Raises:** :class:`~voldist_jax.SurfaceError` for a surface that is not a closed genus-0 manifold, or
+    whose flow stays inside out.
     """
     t = {}
     t0 = time.perf_counter()
@@ -386,7 +494,12 @@ def spherical_tutte(u, faces, steps: int = 200, tol: float = 1e-9):
     """Projected Gauss–Jacobi relaxation ``u_i ← normalize(mean of neighbours)`` re-centered each step.
 
     The spherical analogue of Tutte's barycentric embedding (Gotsman, Gu, Sheffer 2003; Alexa 2003's
-    re-centering keeps it from collapsing to a point). Returns ``(u, steps)``.
+    re-centering keeps it from collapsing to a point).
+
+    **Arguments:** `u`, points on the unit sphere `(n, 3)`, float; `faces`, triangles `(f, 3)`, int; `steps`,
+    the relaxation's steps at most; `tol`, the largest move that stops it.
+
+    **Returns:** `(u, steps)`: shape `(n, 3)`, float64, on the unit sphere, and the steps taken.
     """
     n = len(u)
     e = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)

@@ -7,8 +7,9 @@ modes Q_k and their eigenvalues λ_k (clamped at 0; see :mod:`._newton`), W_k = 
 vertices: m × 3), and Σ_k λ_k⁺ W_k[a] W_k[b]ᵀ added straight into the system's block (a, b).
 
 XLA on the CPU ran this part slowly (batched 3×3 and 9×9 products, a 3×3 ``eigh`` per element, a
-scatter-add of m² blocks per element) and compiled it again for each element count. Here it is one pass over the elements in two threads (the loop releases the GIL),
-compiled once per install: numba caches it on disk, and later processes only load it.
+scatter-add of m² blocks per element) and compiled it again for each element count. Here it is one pass
+over the elements in two threads (the loop releases the GIL), compiled once per install: numba caches it
+on disk, and later processes only load it.
 """
 
 from __future__ import annotations

@@ -225,8 +225,8 @@ def test_cell_average_integrates_linear_field():
 def test_inverted_tets_counted_and_left_out():
     m = cube6(2)
     y = m.points.copy()
-    centre = np.flatnonzero(np.all(m.points == 0, axis=1))[0]
-    y[centre] = [1.6, 0.1, 0.2]  # push the centre vertex out through the boundary: some tets flip
+    center = np.flatnonzero(np.all(m.points == 0, axis=1))[0]
+    y[center] = [1.6, 0.1, 0.2]  # push the center vertex out through the boundary: some tets flip
     r = vj.measure(m, y)
     det_t = r.fields["det_t"]
     assert r.summary["n_inverted"] == int((det_t <= 0).sum()) > 0
@@ -355,7 +355,7 @@ def test_all_negative_is_reoriented_and_jacobians_unchanged():
 def test_boundary_faces_and_all_boundary_tets():
     m = cube6(2)
     assert len(m.boundary_faces) == 6 * 4 * 2  # 6 sides × 4 squares × 2 triangles
-    assert m.n_vertices - len(m.boundary_vertices) == 1  # only the centre is interior
+    assert m.n_vertices - len(m.boundary_vertices) == 1  # only the center is interior
     # outward: Σ area-normal · centroid > 0 (divergence theorem gives 3·volume)
     p = m.points[m.boundary_faces]
     n = 0.5 * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])

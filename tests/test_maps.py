@@ -81,7 +81,7 @@ def test_zeta_on_a_wave_domain_away_from_poles():
 def test_exact_intersector_hits_edges_and_vertices():
     s = cube_mesh(1).surface()
     tri, ray = ExactIntersector(s).intersects_id(np.zeros((3, 3)), np.array([[1.0, 1, 1], [1, 1, 0], [1, 0, 0]]))
-    assert set(ray.tolist()) == {0, 1, 2}  # a corner, an edge, a face centre
+    assert set(ray.tolist()) == {0, 1, 2}  # a corner, an edge, a face center
 
 
 # ============================================================================ ball map (Eq. 24)
@@ -126,7 +126,7 @@ def test_ball_map_reports_non_star_shaped_rays_and_inversions():
     assert "multi-hit directions (not star-shaped)" in str(rep)
 
 
-def test_ball_map_centres_and_errors():
+def test_ball_map_centers_and_errors():
     m = cube_mesh(2)
     assert np.allclose(resolve_center(m, "bbox"), 0) and np.allclose(resolve_center(m, "centroid"), 0, atol=1e-15)
     with pytest.raises(MapError, match="center must be"):
@@ -220,7 +220,7 @@ def test_ball_map_of_a_wave_domain(tmp_path, monkeypatch):
 
 
 def test_ball_map_agrees_with_qc_tool_bunny(record_property):
-    """qc_tool's bunny_to_ball.t: the radial map about the bbox centre onto a ball of radius ≈ 0.6903.
+    """qc_tool's bunny_to_ball.t: the radial map about the bbox center onto a ball of radius ≈ 0.6903.
 
     qc_tool writes 6 decimals, so agreement is ~1e-6 where both find the same ζ. A few percent of
     vertices differ more: rays of this non-star-shaped bunny where qc_tool's ζ is not the
@@ -242,7 +242,7 @@ def test_ball_map_agrees_with_qc_tool_bunny(record_property):
     )
     assert np.median(d) < 5e-6
     assert (d < 1e-4).mean() > 0.95
-    assert rep.n_multi_hit > 0 and rep.n_missed == 0  # the bunny is not star-shaped about its bbox centre
+    assert rep.n_multi_hit > 0 and rep.n_missed == 0  # the bunny is not star-shaped about its bbox center
     on_sphere = np.abs(np.linalg.norm(y[m.boundary_vertices], axis=1) - radius) < 1e-12
     on_sphere_qc = np.abs(np.linalg.norm(q[m.boundary_vertices], axis=1) - radius) < 1e-5
     assert abs(int(on_sphere.sum()) - int(on_sphere_qc.sum())) < 0.01 * len(m.boundary_vertices)

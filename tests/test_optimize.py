@@ -140,9 +140,9 @@ def test_smallest_positive_root_agrees_with_the_companion_eigenvalues():
         assert min(t, 1e6) == pytest.approx(min(want, 1e6), rel=1e-8)
 
 
-def test_sliding_search_stops_before_a_boundary_triangle_faces_the_centre():
-    """With the boundary sliding, the cone tets (centre, a, b, c) bound the step too: here the tet itself is
-    left out of the test, and vertex c crosses the plane through the centre at t = 1/2."""
+def test_sliding_search_stops_before_a_boundary_triangle_faces_the_center():
+    """With the boundary sliding, the cone tets (center, a, b, c) bound the step too: here the tet itself is
+    left out of the test, and vertex c crosses the plane through the center at t = 1/2."""
     from voldist_jax.optim import FlipAvoidingBacktracking, MapParam
 
     y0 = (
@@ -182,9 +182,9 @@ def test_perturbed_identity_returns_to_K_1(solver):
 
 def test_untangles_an_inverted_start_and_keeps_boundary():
     m, y0 = _perturbed(n=3, amp=0.0)
-    centre = np.flatnonzero(~m.is_boundary_vertex)
+    center = np.flatnonzero(~m.is_boundary_vertex)
     y0 = y0.copy()
-    y0[centre[0]] += [0.9, 0.0, 0.0]  # fold the ring of one interior vertex
+    y0[center[0]] += [0.9, 0.0, 0.0]  # fold the ring of one interior vertex
     n0 = vj.measure(m, y0).summary["n_inverted"]
     assert n0 > 0
     r = optimize_map(m, y0, max_steps=50)

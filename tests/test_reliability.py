@@ -140,7 +140,7 @@ def test_duplicate_tets_are_an_error():
     "center,msg",
     [((3.0, 0, 0), "is outside"), ((1.0, 0.3, 0.2), "is on the boundary"), ((1.0 - 1e-9, 0, 0), "is on the boundary")],
 )
-def test_radial_map_centre_must_be_inside(center, msg):
+def test_radial_map_center_must_be_inside(center, msg):
     m = vj.cube_mesh(2)
     with pytest.raises(vj.MapError, match=msg):
         vj.ball_map(m, center=np.asarray(center))

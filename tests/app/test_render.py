@@ -28,8 +28,8 @@ def bad_map():
     return m, y, inv, vj.measure(m, y)
 
 
-def _cut_centres(points, tets, axis, offset):
-    """Centre of each tet's planar section x_axis = offset (NaN where the plane misses the tet or only
+def _cut_centers(points, tets, axis, offset):
+    """Center of each tet's planar section x_axis = offset (NaN where the plane misses the tet or only
     touches it in an edge or a vertex)."""
     d = points[tets][..., axis] - offset  # (m, 4)
     out = np.full((len(tets), 3), np.nan)
@@ -62,7 +62,7 @@ def _check(res, m, y, inv, meas):
     white = (img > 250).all(-1)
     assert 0.15 < 1 - white.mean() < 0.95, "the picture is blank (or all ink)"
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
-    cen = _cut_centres(m.points, m.tets, res.axis, res.offset)
+    cen = _cut_centers(m.points, m.tets, res.axis, res.offset)
     cut = np.isfinite(cen[:, 0])
     assert cut[inv].any(), "the default plane passes through the inverted tets"
     magenta = np.array(INVERTED_RGB) * 255

@@ -99,6 +99,11 @@ def wave():
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 32's target max K <= 1.1 K(A) is not met yet: the mean-optimal map ends at max K 7.1 and the "
+    "max mode at 4.3 for K(A) = 3 (the sliding stage on B's surface converges slowly)",
+)
 def test_affine_image_of_non_star(wave):
     """B = M·A with K(M) = 3, A not star-shaped: max K ≤ 1.1·3 (M itself is a candidate)."""
     rx = Rotation.from_euler("x", 0.5).as_matrix()

@@ -256,7 +256,7 @@ def _add_map(sub) -> None:
     p.add_argument("--axis", choices=("x", "y", "z"), default="z", help="cylinder axis (default z)")
     p.add_argument("--matrix", help='affine: "a,b,c,d,e,f,g,h,i" row-major 3x3')
     p.add_argument("--offset", default="0,0,0", help='affine: "x,y,z" translation (default 0,0,0)')
-    p.add_argument("--pole", help="mobius: inversion centre X,Y,Z (default outside the bounding box along +x)")
+    p.add_argument("--pole", help="mobius: inversion center X,Y,Z (default outside the bounding box along +x)")
     p.add_argument("--inversion-radius", type=float, help="mobius: inversion sphere radius")
     p.set_defaults(func=_cmd_map)
 

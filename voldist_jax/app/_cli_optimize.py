@@ -78,7 +78,7 @@ def _cmd_optimize(args) -> int:
         start = f"start map {args.init}"
     else:
         init, rep = ball_map(mesh, return_report=True)
-        start = "start map: radial ball map (Eq. 24, a=1, centre origin, radius 1)"
+        start = "start map: radial ball map (Eq. 24, a=1, center origin, radius 1)"
         con.print(f"{start}: {rep}")
     res = optimize_map(mesh, init, opts, progress=StageProgress(con, quiet=args.quiet), fixed=fixed)
     rest = res.rest  # the optimizer's rest geometry of res.mesh serves both measures

@@ -184,7 +184,7 @@ def register(sub):
     p.add_argument(
         "--axis", choices=list(AXES), help="section plane normal (default: where the worst tets spread least)"
     )
-    p.add_argument("--offset", type=float, help="section plane position on AXIS (default: the worst tets' centre)")
+    p.add_argument("--offset", type=float, help="section plane position on AXIS (default: the worst tets' center)")
     p.add_argument(
         "--backend",
         choices=list(BACKENDS),
@@ -216,8 +216,8 @@ def stage_before_after(outs, planned: dict, mesh, start, result, log=None, what:
 
     before = measure(mesh, start)
     inv = before.fields["inverted_t"]
-    axis, centre = worst_plane(mesh, tet_values(before.fields, fields[0]), inv, fields[0])
-    kw = {"axis": axis, "offset": float(centre[axis])}
+    axis, center = worst_plane(mesh, tet_values(before.fields, fields[0]), inv, fields[0])
+    kw = {"axis": axis, "offset": float(center[axis])}
     name = mesh.name
     r0 = stage_render(outs, planned["before"], mesh, start, fields, before, log, title=f"{name}: start map", **kw)
     r1 = stage_render(outs, planned["after"], mesh, result, fields, None, log, title=f"{name}: {what} map", **kw)

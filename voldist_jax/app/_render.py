@@ -98,7 +98,7 @@ class Cut:
         p = np.asarray(points, dtype=float)
         return (1.0 - self.t)[..., None] * p[self.i] + self.t[..., None] * p[self.j]
 
-    def centres(self, points: np.ndarray) -> np.ndarray:
+    def centers(self, points: np.ndarray) -> np.ndarray:
         """(k, 3) the mean of each polygon's distinct corners."""
         c = self.corners(points)
         tri = (self.i[:, 3] == self.i[:, 2]) & (self.j[:, 3] == self.j[:, 2])
@@ -161,8 +161,8 @@ def clip_faces(points, faces, face_tets, axis: int, offset: float) -> Cut:
 
 
 def worst_plane(mesh: TetMesh, values: np.ndarray, inverted: np.ndarray, field: str) -> tuple[int, np.ndarray]:
-    """The default section: the centre of the worst tets (the inverted ones if any, else the top 0.5% by the
-    field, at most 50) and the axis along which they spread least (the plane x_axis = centre[axis])."""
+    """The default section: the center of the worst tets (the inverted ones if any, else the top 0.5% by the
+    field, at most 50) and the axis along which they spread least (the plane x_axis = center[axis])."""
     cen = mesh.points[mesh.tets].mean(1)
     if inverted.any():
         worst = np.flatnonzero(inverted)
@@ -404,7 +404,7 @@ def caption_line(summary: dict) -> str:
 
 def ring_clusters(xy: np.ndarray, box: tuple[int, int, int, int], near: float = 36.0, gap: float = 9.0):
     """Rings around groups of marked pixels (points within ``near`` px of a group's first point join it):
-    (centre, radius) pairs, each ring ``gap`` px outside its farthest member, so no ring covers a member."""
+    (center, radius) pairs, each ring ``gap`` px outside its farthest member, so no ring covers a member."""
     x0, y0, w, h = box
     xy = xy[(xy[:, 0] >= x0) & (xy[:, 0] < x0 + w) & (xy[:, 1] >= y0) & (xy[:, 1] < y0 + h)]
     out: list[tuple[tuple[float, float], float]] = []
@@ -496,7 +496,7 @@ def render_map(
     """Draw the boundary, section and overview figures of the map ``mesh.points[v] ↦ image[v]``.
 
     ``axis`` (0, 1, 2) and ``offset`` choose the section plane x_axis = offset; by default it passes through
-    the centre of the worst tets (:func:`worst_plane`). ``measurement`` (of this map) saves measuring it
+    the center of the worst tets (:func:`worst_plane`). ``measurement`` (of this map) saves measuring it
     again. With ``out_dir`` the PNGs are written atomically to :func:`render_paths`; either way the bytes
     are in the result. ``log`` receives one line naming the backend used.
     """
@@ -521,11 +521,11 @@ def render_map(
     inverted = np.asarray(f["inverted_t"], dtype=bool)
     vmin, vmax, capped = colour_norm(values, ~inverted)
     rgb = tet_colours(values, inverted, vmin, vmax)
-    a0, centre = worst_plane(mesh, values, inverted, field)
+    a0, center = worst_plane(mesh, values, inverted, field)
     axis = a0 if axis is None else int(axis)
-    offset = float(centre[axis]) if offset is None else float(offset)
+    offset = float(center[axis]) if offset is None else float(offset)
     if abs(offset) < 1e-9 * float(np.ptp(mesh.points)):
-        offset = 0.0  # the centre of a symmetric mesh, not round-off
+        offset = 0.0  # the center of a symmetric mesh, not round-off
     lo, hi = mesh.points[:, axis].min(), mesh.points[:, axis].max()
     if not lo < offset < hi:
         raise VoldistError(
@@ -547,7 +547,7 @@ def render_map(
         if inv_ids.size <= 10:  # a few: ring each, hidden inside or not
             marks = pts[mesh.tets[inv_ids]].mean(1)
         else:  # many: ring those on the boundary (the sections show the rest)
-            marks = bnd.centres(pts)[np.isin(bnd.tet, inv_ids)]
+            marks = bnd.centers(pts)[np.isin(bnd.tet, inv_ids)]
         cam = frame(polys, BOUNDARY_VIEW, (0, 0, 1), size, size)
         lit = shade(polys, cam, rgb[bnd.tet])
         if be == "egl":
@@ -556,7 +556,7 @@ def render_map(
             pix, proj = mpl_boundary_panel(cam, polys, lit)
         panels[f"{side}_boundary"] = Panel(f"{label}: boundary", pix, proj, marks)
         polys = body.corners(pts)
-        smarks = sect.centres(pts)[cut_inv]
+        smarks = sect.centers(pts)[cut_inv]
         if be == "egl":
             d, up = section_view(axis)
             cam = frame(polys, d, up, size, size, keep_side=(axis, offset) if side == "source" else None)

@@ -9,7 +9,7 @@
 3. **Composed start** f0 = g2⁻¹∘R∘g1 at A's vertices: an interior vertex by point location in g2's image
    mesh (a KD-tree on tet centroids, then the barycentric test; a point outside every tet takes the
    nearest tet's affine extension); a boundary vertex by central projection of R·g1 onto g2's boundary
-   triangles, which is a bijection of the sphere because none of them faces the centre. A's boundary thus
+   triangles, which is a bijection of the sphere because none of them faces the center. A's boundary thus
    lands exactly on B's boundary surface.
 4. **Untangle and minimize Eq. 28 with A's boundary held** (:func:`~voldist_jax.optim.untangle_map`,
    :func:`~voldist_jax.optim.optimize_map`, projected Newton), splitting the interior edges of tets left
@@ -79,13 +79,13 @@ _SCORE_CAP = float(np.log(1e3))
 class BallMap:
     """An injective map of a shape onto a ball: what :func:`map_between` needs of :func:`parametrize`.
 
-    ``mesh`` is the shape's (refined) tet mesh, ``points`` `(n, 3)` its image in the ball of ``centre``,
+    ``mesh`` is the shape's (refined) tet mesh, ``points`` `(n, 3)` its image in the ball of ``center``,
     ``radius``; ``summary`` the :func:`~voldist_jax.measure` summary of that map.
     """
 
     mesh: TetMesh
     points: np.ndarray
-    centre: np.ndarray
+    center: np.ndarray
     radius: float
     injective: bool
     summary: dict
@@ -95,7 +95,7 @@ class BallMap:
     def of(cls, result) -> BallMap:
         """The ball map of a :class:`ParametrizeResult`."""
         return cls(
-            mesh=result.mesh, points=np.asarray(result.points, np.float64), centre=np.asarray(result.centre),
+            mesh=result.mesh, points=np.asarray(result.points, np.float64), center=np.asarray(result.center),
             radius=float(result.radius), injective=bool(result.injective), summary=dict(result.summary),
             seconds=float(result.seconds),
         )  # fmt: skip
@@ -104,7 +104,7 @@ class BallMap:
         """Write it to ``path`` (an ``.npz``), atomically when ``path`` is a temporary name."""
         with open(path, "wb") as f:
             np.savez(
-                f, source=self.mesh.points, tets=self.mesh.tets, points=self.points, centre=self.centre,
+                f, source=self.mesh.points, tets=self.mesh.tets, points=self.points, center=self.center,
                 radius=self.radius, injective=self.injective, seconds=self.seconds,
                 summary=json.dumps(self.summary, default=float), name=self.mesh.name,
             )  # fmt: skip
@@ -115,7 +115,7 @@ class BallMap:
         with np.load(Path(path), allow_pickle=False) as z:
             mesh = TetMesh(z["source"], z["tets"], name=str(z["name"]))
             return cls(
-                mesh=mesh, points=z["points"], centre=z["centre"], radius=float(z["radius"]),
+                mesh=mesh, points=z["points"], center=z["center"], radius=float(z["radius"]),
                 injective=bool(z["injective"]), summary=json.loads(str(z["summary"])), seconds=float(z["seconds"]),
             )  # fmt: skip
 
@@ -226,7 +226,7 @@ class _Target:
         self.faces = ball.mesh.boundary_faces
         self.image = _TetLocator(ball.points, ball.mesh.tets)
         self.source: _TetLocator | None = None  # B's own mesh, built when the sliding stage needs it
-        self.cones = _ConeLocator(ball.points[self.faces] - ball.centre)
+        self.cones = _ConeLocator(ball.points[self.faces] - ball.center)
 
     def on_surface(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """g2⁻¹ of sphere directions u `(m, 3)`: (points on B's surface, their B boundary triangle)."""
@@ -239,11 +239,11 @@ class _Target:
         return np.einsum("mk,mkj->mj", bary, self.points[self.ball.mesh.tets[tid]])
 
     def sphere_coords(self, p: np.ndarray) -> np.ndarray:
-        """g2(p) − centre for points p on or near B (near: the nearest tet's affine extension)."""
+        """g2(p) − center for points p on or near B (near: the nearest tet's affine extension)."""
         if self.source is None:
             self.source = _TetLocator(self.points, self.ball.mesh.tets)
         tid, bary, _ = self.source.locate(p)
-        return np.einsum("mk,mkj->mj", bary, self.ball.points[self.ball.mesh.tets[tid]]) - self.ball.centre
+        return np.einsum("mk,mkj->mj", bary, self.ball.points[self.ball.mesh.tets[tid]]) - self.ball.center
 
     def normals(self, fid: np.ndarray) -> np.ndarray:
         p = self.points[self.faces[fid]]
@@ -285,13 +285,13 @@ def _principal_axes(mesh: TetMesh) -> np.ndarray:
 def _composed(ball_a: BallMap, target: _Target, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """f0 = g2⁻¹∘R∘g1 at A's vertices, and the sphere directions of A's boundary vertices."""
     mesh, g1 = ball_a.mesh, ball_a.points
-    x = (g1 - ball_a.centre) / ball_a.radius @ r.T  # R·g1 in the unit ball
+    x = (g1 - ball_a.center) / ball_a.radius @ r.T  # R·g1 in the unit ball
     bnd = mesh.boundary_vertices
     interior = np.setdiff1d(np.arange(mesh.n_vertices), bnd)
     y = np.empty_like(g1)
     y[bnd], _ = target.on_surface(x[bnd])
     b = target.ball
-    y[interior] = target.inside(b.centre + b.radius * x[interior])
+    y[interior] = target.inside(b.center + b.radius * x[interior])
     return y, x[bnd]
 
 

@@ -6,10 +6,10 @@
    (:func:`~voldist_jax.geometry._topology.check_ball_topology`); otherwise no map onto the ball is
    injective, and the error names the components, non-manifold edges and genus.
 2. **Boundary onto the sphere, bijective by construction.** Conformalized mean-curvature flow,
-   Möbius centring and fold repair (:func:`~._sphere_map.sphere_map`), with the
+   Möbius centering and fold repair (:func:`~._sphere_map.sphere_map`), with the
    Garanzha barrier over cone tets (:func:`~voldist_jax.optim.untangle.unfold_surface_on_sphere`) where local repair
    does not suffice. The sphere has the radius of the source's smallest enclosing sphere, so k = 1
-   (Eq. 21) and C compares across shapes, and its centre at the source's centroid.
+   (Eq. 21) and C compares across shapes, and its center at the source's centroid.
    Then the conformal crowding of protrusions is evened out (:func:`~._relax.relax_surface_on_sphere`:
    Newton on the cone tets' symmetric Dirichlet energy, the vertices sliding, no triangle folding).
 3. **Interior start.** Every interior edge between two boundary vertices is split first
@@ -24,7 +24,7 @@
    ``boundary='fixed'``).
 
 The map is *injective* when no tet has det ≤ 0 (the relative rule of
-:func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's centre.
+:func:`~voldist_jax.is_inverted`) and no boundary triangle faces the sphere's center.
 :func:`shape_descriptors` turns it into upper estimates of the qc and qi coefficients
 K(D, B³) and C(D, B³) (Eq. 18–19): the maximum and the cell average of K and C.
 """
@@ -55,27 +55,51 @@ logger = logging.getLogger("voldist_jax")
 
 @dataclasses.dataclass
 class ParametrizeResult:
-    """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report."""
+    """What :func:`parametrize` returns; :meth:`as_dict` is the JSON report.
 
-    mesh: TetMesh  # the source mesh the map is defined on (refined if chords or all-boundary tets were split)
-    points: np.ndarray  # the image points: an injective map onto the ball if ``injective``
-    start_points: np.ndarray  # the start map on ``mesh``
-    centre: np.ndarray
+    **Fields:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` the map is defined on (refined if chords or
+      all-boundary tets were split), `n'` vertices.
+    - `points`: the image points, shape `(n', 3)`, float64: an injective map onto the ball if `injective`.
+    - `start_points`: the start map on `mesh`, shape `(n', 3)`, float64.
+    - `center`: the ball's center (the source's centroid), shape `(3,)`, float64; `radius`: its radius (the
+      source's smallest enclosing sphere's), a float.
+    - `injective`: no tet inverted (the relative rule) and no boundary triangle folded.
+    - `n_inverted_after`: tets inverted in the result.
+    - `folded_boundary_before`, `folded_boundary_after`: boundary triangles facing the center in the start
+      map and in the result.
+    - `genus`: the boundary's genus (0).
+    - `boundary_method`: how the boundary reached the sphere (:attr:`SphereMapReport.method`, or the
+      radial map).
+    - `stages`: steps and seconds of each stage, by name.
+    - `summary_start`, `summary`: :func:`~voldist_jax.measure` summaries of the start map and of the result.
+    - `optimize`: the last stage's :class:`~voldist_jax.OptimizeResult`.
+    - `sphere_report`: the :class:`SphereMapReport` of the boundary map.
+    - `seconds`: the wall time of the whole call.
+    """
+
+    mesh: TetMesh
+    points: np.ndarray
+    start_points: np.ndarray
+    center: np.ndarray
     radius: float
     injective: bool
     n_inverted_after: int
-    folded_boundary_before: int  # boundary triangles facing the centre in the start map
+    folded_boundary_before: int
     folded_boundary_after: int
     genus: int
     boundary_method: str
-    stages: dict  # steps and seconds of each stage
-    summary_start: dict  # measure() summaries of the start map and of the result
+    stages: dict
+    summary_start: dict
     summary: dict
-    optimize: Any  # the OptimizeResult
-    sphere_report: Any  # the SphereMapReport of the boundary map
+    optimize: Any
+    sphere_report: Any
     seconds: float
 
     def as_dict(self) -> dict:
+        """The JSON report: the result's summary figures, the verdict, the stages, the ball (`center`,
+        `radius`), the descriptors (if injective), both summaries and the optimizer's own report."""
         s = self.summary
         out = {k: s.get(k) for k in ("n_tets", "K_mean", "K_max", "C_mean", "C_max", "K_p50", "C_p50")}
         out.update(
@@ -87,7 +111,7 @@ class ParametrizeResult:
             folded_boundary_before=self.folded_boundary_before,
             folded_boundary_after=self.folded_boundary_after,
             stages=self.stages,
-            centre=self.centre.tolist(),
+            center=self.center.tolist(),
             radius=self.radius,
             descriptors=shape_descriptors(s) if self.injective else None,
             start=self.summary_start,
@@ -103,6 +127,11 @@ def shape_descriptors(summary: dict) -> dict:
     K(D, B³) = inf K(f) ≤ K(f) = max_v K(f, v), and likewise C(D, B³) ≤ max_v C(f, v); the cell
     averages K̄, C̄ (Eq. 26–27) are the paper's descriptors of the same map.
 
+    **Arguments:** `summary`, a :func:`~voldist_jax.measure` summary (at least `K_max`, `K_mean`, `C_max`,
+    `C_mean`).
+
+    **Returns:** a dict of four floats:
+
     >>> shape_descriptors({"K_max": 3.0, "K_mean": 1.5, "C_max": 2.0, "C_mean": 1.2})
     {'K_D_B3_upper': 3.0, 'C_D_B3_upper': 2.0, 'K_mean': 1.5, 'C_mean': 1.2}
     """
@@ -114,17 +143,26 @@ def shape_descriptors(summary: dict) -> dict:
     }
 
 
-def _verdict(res, centre) -> tuple[dict, int, bool]:
+def _verdict(res, center) -> tuple[dict, int, bool]:
     """An optimize result's measure summary, folded boundary triangles, and whether it is injective (no
     inverted tet by its own count nor by the relative rule, no folded boundary triangle)."""
     summary = measure(res.mesh, res.points, rest=res.rest).summary  # the optimizer's rest geometry of res.mesh
-    fold = folded_boundary(res.mesh, res.points, centre)
+    fold = folded_boundary(res.mesh, res.points, center)
     return summary, fold, res.n_inverted_after == 0 and summary["n_inverted"] == 0 and fold == 0
 
 
-def folded_boundary(mesh: TetMesh, y, centre) -> int:
-    """Boundary triangles whose image faces the sphere's centre (cone tet volume ≤ 0)."""
-    return int(np.sum(cone_volumes(np.asarray(y) - centre, mesh.boundary_faces) <= 0))
+def folded_boundary(mesh: TetMesh, y, center) -> int:
+    """Boundary triangles whose image faces the sphere's center (cone tet volume ≤ 0).
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: image points, shape `(n, 3)`, float.
+    - `center`: the sphere's center, shape `(3,)`, float.
+
+    **Returns:** the count, an int.
+    """
+    return int(np.sum(cone_volumes(np.asarray(y) - center, mesh.boundary_faces) <= 0))
 
 
 class Stages:
@@ -184,11 +222,11 @@ def parametrize(
     t0, st = time.perf_counter(), Stages()
     topo = check_ball_topology(mesh.boundary_faces, mesh.name)
     radius = smallest_enclosing_sphere(mesh.points)[1]  # the ball as large as the source: k = 1 (Eq. 21)
-    centre = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
+    center = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
     mesh = _split_chords(mesh, opt, st, log)
     u, srep = _sphere_boundary(mesh, opt, st, log)
-    y0, method = _start_map(mesh, u, srep, opt, centre, radius, st)
-    start, fold0 = measure(mesh, y0).summary, folded_boundary(mesh, y0, centre)
+    y0, method = _start_map(mesh, u, srep, opt, center, radius, st)
+    start, fold0 = measure(mesh, y0).summary, folded_boundary(mesh, y0, center)
     log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
     if fold0 and oopt.boundary == "fixed":  # a held boundary keeps its folds: on the sphere the cone tets unfold it
         log(f"{fold0} folded boundary triangles: the boundary slides on the sphere instead")
@@ -197,13 +235,13 @@ def parametrize(
         # untangling against a fixed convex boundary is the robust part; then the boundary slides from there
         mesh, y_unt, init = _untangle_held(mesh, y0, oopt, opt, st, log)
         held = _held_newton(mesh, y_unt, init, oopt, st, log)
-        res, (after, fold1, injective) = _sliding_newton(held, oopt, centre, st, log)
+        res, (after, fold1, injective) = _sliding_newton(held, oopt, center, st, log)
     else:
         res = optimize_map(mesh, y0, oopt, progress=log)
-        after, fold1, injective = _verdict(res, centre)
+        after, fold1, injective = _verdict(res, center)
     st.result("optimize", res)
     return ParametrizeResult(
-        mesh=res.mesh, points=res.points, start_points=res.init, centre=np.asarray(centre), radius=float(radius),
+        mesh=res.mesh, points=res.points, start_points=res.init, center=np.asarray(center), radius=float(radius),
         injective=bool(injective), n_inverted_after=max(res.n_inverted_after, int(after["n_inverted"])),
         folded_boundary_before=fold0, folded_boundary_after=fold1, genus=int(topo.genus or 0),
         boundary_method=method, stages=st.record, summary_start=start, summary=after, optimize=res,
@@ -261,11 +299,11 @@ def _boundary_faces(mesh: TetMesh) -> tuple[np.ndarray, np.ndarray]:
     return bnd, local[mesh.boundary_faces]
 
 
-def _start_map(mesh: TetMesh, u, srep, opt: ParametrizeOptions, centre, radius, st: Stages):
+def _start_map(mesh: TetMesh, u, srep, opt: ParametrizeOptions, center, radius, st: Stages):
     """The interior start: the harmonic extension of the sphere map, or the radial map (Eq. 24)."""
     with st.time("start") as entry:
         if opt.start == "harmonic":
-            y0, method = harmonic_extension(mesh, centre + radius * u, laplacian=opt.laplacian), srep.method
+            y0, method = harmonic_extension(mesh, center + radius * u, laplacian=opt.laplacian), srep.method
         else:
             y0, method = ball_map(mesh, center="centroid", radius=radius), "radial (Eq. 24)"
         if not np.isfinite(y0).all():
@@ -313,15 +351,15 @@ def _held_newton(mesh: TetMesh, y, init, oopt: OptimizeOptions, st: Stages, log)
     return held
 
 
-def _sliding_newton(held, oopt: OptimizeOptions, centre, st: Stages, log):
+def _sliding_newton(held, oopt: OptimizeOptions, center, st: Stages, log):
     """From the held map the boundary slides on the sphere (its untangling can move boundary vertices too);
     the held map is kept if only it is injective. Returns (result, its verdict)."""
     log(f"the boundary slides on the sphere now ({held.n_inverted_after} tets inverted)")
     slide = dataclasses.replace(oopt, split_boundary_tets=False)  # the held stage split them
     res = optimize_map(held.mesh, held.points, slide, progress=log)
     res = dataclasses.replace(res, init=held.init, n_inverted_start=held.n_inverted_start)
-    verdict = _verdict(res, centre)
-    if not verdict[2] and (held_verdict := _verdict(held, centre))[2]:
+    verdict = _verdict(res, center)
+    if not verdict[2] and (held_verdict := _verdict(held, center))[2]:
         log("the sliding stage's map is not injective; the held stage's map is kept")
         st.record["sliding_rejected"] = True
         return held, held_verdict

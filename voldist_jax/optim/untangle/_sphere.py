@@ -8,7 +8,7 @@ repairs it here.
 
 Every boundary vertex is projected onto the sphere and the boundary triangulation is untangled
 there. A boundary triangle (a, b, c) with outward orientation is unfolded on the sphere exactly
-when its *cone tet* (centre, a, b, c) has positive volume, and a tet whose four vertices are
+when its *cone tet* (center, a, b, c) has positive volume, and a tet whose four vertices are
 all on the boundary is positive only if the boundary places them so. Both kinds of element go
 into the regularized barrier energy of Garanzha et al. 2021 (:func:`untangle_energy`), with the
 boundary vertices as the variables, normalized onto the sphere.
@@ -34,13 +34,26 @@ from ._untangle import untangle
 
 @dataclasses.dataclass
 class SphereRepair:
-    """What :func:`untangle_boundary_on_sphere` did."""
+    """What :func:`untangle_boundary_on_sphere` did.
 
-    points: np.ndarray  # the map with every boundary vertex on the sphere
-    n_off_sphere: int  # boundary vertices the start map left off the sphere (projected onto it)
-    n_folded_before: int  # boundary triangles flipped on the sphere, after the projection
+    **Fields:**
+
+    - `points`: the map with every boundary vertex on the sphere, shape `(n, 3)`, float64.
+    - `n_off_sphere`: boundary vertices the start map left off the sphere (projected onto it).
+    - `n_folded_before`, `n_folded_after`: boundary triangles flipped on the sphere, after the projection
+      and after the untangling.
+    - `n_boundary_tets_inverted_before`, `n_boundary_tets_inverted_after`: inverted tets with all four
+      vertices on the boundary, before and after.
+    - `iterations`: the Garanzha ε rounds run (0: nothing to repair).
+
+    ``ok``: nothing is folded or inverted after.
+    """
+
+    points: np.ndarray
+    n_off_sphere: int
+    n_folded_before: int
     n_folded_after: int
-    n_boundary_tets_inverted_before: int  # inverted tets with all four vertices on the boundary
+    n_boundary_tets_inverted_before: int
     n_boundary_tets_inverted_after: int
     iterations: int
 
@@ -50,6 +63,7 @@ class SphereRepair:
 
     @property
     def ok(self) -> bool:
+        """No boundary triangle folded and no all-boundary tet inverted after the repair."""
         return self.n_folded_after == 0 and self.n_boundary_tets_inverted_after == 0
 
     def __str__(self) -> str:
@@ -62,7 +76,11 @@ class SphereRepair:
 
 
 class UnitSphereParam(eqx.Module):
-    """Variables → points: the centre (row 0), then the boundary directions normalized onto the unit sphere."""
+    """Variables → points: the center (row 0), then the boundary directions normalized onto the unit sphere.
+
+    No fields. **Call:** `param({"boundary": v})` with `v` shape `(b, 3)`, float, nonzero rows; returns
+    shape `(b + 1, 3)`: the origin, then `v / |v|` row by row.
+    """
 
     @eqx.filter_jit  # one program when called outside jit, as MapParam
     def __call__(self, x):
@@ -71,11 +89,19 @@ class UnitSphereParam(eqx.Module):
 
 
 def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, float]:
-    """The sphere a ball map put most boundary points ``yb`` on: (centre, radius, on-sphere mask, tolerance).
+    """The sphere a ball map put most boundary points ``yb`` on: (center, radius, on-sphere mask, tolerance).
 
     A least-squares fit, refitted to the points within a shrinking relative tolerance of it (a
     radial map of a domain that is not star-shaped leaves some boundary vertices inside the
     ball). ``tolerance`` is the last one that kept at least half of the points (inf if none did).
+
+    **Arguments:**
+
+    - `yb`: the boundary image points, shape `(b, 3)`, float.
+
+    **Returns:** `(center, radius, on, tolerance)`: shape `(3,)` float64, a float, a bool mask `(b,)` of
+    the points on the sphere to `tolerance · radius`, and that tolerance (a float, `inf` if no refit kept
+    half of the points).
     """
     on = np.ones(len(yb), bool)
     c, r = least_squares_sphere(yb)
@@ -92,7 +118,14 @@ def fit_boundary_sphere(yb: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, 
 def cone_volumes(u: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """6 × signed volume of the cone tets (0, a, b, c) over outward triangles of points ``u`` around 0.
 
-    Positive where the triangle faces away from the centre (unfolded on a sphere around 0).
+    Positive where the triangle faces away from the center (unfolded on a sphere around 0).
+
+    **Arguments:**
+
+    - `u`: points around the origin, shape `(n, 3)`, float.
+    - `faces`: outward triangles, shape `(f, 3)`, int.
+
+    **Returns:** det[a, b, c] per triangle, shape `(f,)`, float64.
 
     >>> u = np.eye(3); float(cone_volumes(u, np.array([[0, 1, 2]]))[0])   # e1·(e2 × e3)
     1.0
@@ -116,13 +149,24 @@ def _cone_rest(points: np.ndarray, faces: np.ndarray, radius: float) -> tuple[np
 
 @in_float64  # the boundary must land on the sphere to round-off
 def untangle_boundary_on_sphere(
-    mesh: TetMesh, y: np.ndarray, centre, radius: float, max_outer: int = 80, inner_steps: int = 300, log=None
+    mesh: TetMesh, y: np.ndarray, center, radius: float, max_outer: int = 80, inner_steps: int = 300, log=None
 ) -> SphereRepair:
     """Project every boundary vertex of the map ``y`` onto the sphere and unfold the boundary there.
 
     Returns a :class:`SphereRepair` whose ``points`` equal ``y`` on interior vertices. If the
     boundary was already unfolded (no projection needed, no flipped triangle, no inverted
     all-boundary tet), ``points`` is ``y`` unchanged.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: image points, shape `(n, 3)`, float.
+    - `center`: the sphere's center, shape `(3,)`, float; `radius`: its radius.
+    - `max_outer`, `inner_steps`: the Garanzha ε rounds, and L-BFGS steps per round, at most.
+    - `log`: a callable receiving each progress line, or None.
+
+    **Returns:** the :class:`SphereRepair`. **Raises:** :class:`~voldist_jax.MapError` if a boundary vertex
+    maps to the center.
 
     >>> import voldist_jax as vj
     >>> m = vj.cube_mesh(2); y = vj.cube_ball_map(m.points)
@@ -131,18 +175,18 @@ def untangle_boundary_on_sphere(
     (True, 0, True)
     """
     log = log or (lambda s: None)
-    centre = np.asarray(centre, dtype=np.float64)
+    center = np.asarray(center, dtype=np.float64)
     y = np.array(y, dtype=np.float64)
     bnd = mesh.boundary_vertices
     local = np.full(mesh.n_vertices, -1)
-    local[bnd] = np.arange(bnd.size) + 1  # 0 is the centre
+    local[bnd] = np.arange(bnd.size) + 1  # 0 is the center
     faces = local[mesh.boundary_faces]
     allb = mesh.all_boundary_tets
-    d = y[bnd] - centre
+    d = y[bnd] - center
     rad = np.linalg.norm(d, axis=1)
     if np.any(rad == 0):
         raise MapError(
-            f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's centre (first: "
+            f"{int(np.sum(rad == 0))} boundary vertices map to the sphere's center (first: "
             f"{bnd[rad == 0][:5].tolist()}): they have no direction to project along"
         )
     off = int(np.sum(np.abs(rad - radius) > 1e-7 * radius))
@@ -161,19 +205,28 @@ def untangle_boundary_on_sphere(
     extra = (local[mesh.tets[allb]], s * mesh.points[mesh.tets[allb]], s**3 * mesh.volumes[allb])
     u, it = _untangle_cones(mesh.points, mesh.boundary_faces, faces, u, extra, max_outer, inner_steps, log)
     out = y.copy()
-    out[bnd] = centre + radius * u[1:]
+    out[bnd] = center + radius * u[1:]
     rep = SphereRepair(out, off, fold0, int(np.sum(cone_volumes(u, faces) <= 0)), inv0, inv_allb(u), it)
     log(str(rep))
     return rep
 
 
 def report_folded_boundary(mesh: TetMesh, y, log) -> int:
-    """Say when a start that looks like a ball map has boundary triangles facing its sphere's centre.
+    """Say when a start that looks like a ball map has boundary triangles facing its sphere's center.
 
     If every boundary vertex is on the sphere, such a triangle is folded: the boundary image then
     covers part of the sphere more than once, and no injective map has this boundary. If some
     boundary vertices are inside the ball, it only shows that the boundary image is not a star
-    about the centre (as a radial map of a domain that is not star-shaped leaves it).
+    about the center (as a radial map of a domain that is not star-shaped leaves it).
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.TetMesh` (`n` vertices).
+    - `y`: the start map's image points, shape `(n, 3)`, float.
+    - `log`: a callable receiving the line (nothing is logged when no triangle faces the center).
+
+    **Returns:** the number of boundary triangles facing the center (int; 0 where the boundary image is
+    not on one sphere to 10⁻³).
     """
     bnd = mesh.boundary_vertices
     c, r, on, tol = fit_boundary_sphere(y[bnd])
@@ -184,22 +237,22 @@ def report_folded_boundary(mesh: TetMesh, y, log) -> int:
     if n and off == 0:
         log(
             f"the start map folds its boundary on its sphere: {n} of {len(mesh.boundary_faces)} boundary triangles "
-            "face its centre, so no injective map has this boundary (boundary='sphere' unfolds it)"
+            "face its center, so no injective map has this boundary (boundary='sphere' unfolds it)"
         )
     elif n:
         log(
-            f"the start map's boundary image is not a star about its sphere's centre: {off} boundary vertices lie "
-            f"inside the ball and {n} boundary triangles face the centre (boundary='sphere' projects and unfolds "
+            f"the start map's boundary image is not a star about its sphere's center: {off} boundary vertices lie "
+            f"inside the ball and {n} boundary triangles face the center (boundary='sphere' projects and unfolds "
             "them)"
         )
     return n
 
 
 def _untangle_cones(points, faces_src, faces, u, extra, max_outer, inner_steps, log):
-    """Garanzha untangling of cone tets (centre = row 0 of ``u``, then the triangles ``faces``) and of the
+    """Garanzha untangling of cone tets (center = row 0 of ``u``, then the triangles ``faces``) and of the
     ``extra`` tets (local tets, reference corners, reference volumes), with the vertices on the unit sphere.
 
-    Returns (points on the unit sphere with the centre as row 0, outer rounds).
+    Returns (points on the unit sphere with the center as row 0, outer rounds).
     """
     xt_cone, vol_cone = _cone_rest(points, faces_src, 1.0)
     tets = np.c_[np.zeros(len(faces), int), faces]
@@ -228,7 +281,17 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
 
     The Garanzha et al. 2021 barrier over the cone tets (0, a, b, c), whose reference shapes are the
     source triangles scaled to the sphere's area with the apex at depth 1, so the energy also evens out
-    the area. The variables are the vertices, normalized onto the unit sphere. Returns (u, rounds).
+    the area. The variables are the vertices, normalized onto the unit sphere.
+
+    **Arguments:**
+
+    - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+    - `u`: the sphere image, shape `(n, 3)`, float, on the unit sphere.
+    - `max_outer`, `inner_steps`: the Garanzha ε rounds, and L-BFGS steps per round, at most.
+    - `log`: a callable receiving each progress line, or None.
+
+    **Returns:** `(u, rounds)`: shape `(n, 3)`, float64, on the unit sphere, and the ε rounds run.
     """
     log = log or (lambda s: None)
     f = np.asarray(faces, np.int64)
@@ -238,8 +301,17 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
 
 
 def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
-    """The cone tets (centre = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
-    :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1)."""
+    """The cone tets (center = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
+    :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1).
+
+    **Arguments:**
+
+    - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
+    - `faces`: its outward triangles, shape `(f, 3)`, int.
+
+    **Returns:** a :class:`~voldist_jax.core.RestGeometry` of `f` tets over `n + 1` vertices (float64; no
+    vertex weights: only the per-tet energy applies).
+    """
     xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
     tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]
     return _reference_geometry(tets, xt, vol, int(np.max(faces)) + 2)
@@ -249,8 +321,8 @@ def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:
     """A RestGeometry of ``tets`` whose reference corners are ``xt`` (t, 4, 3) with volumes ``vol``
     (tets that share no rest mesh: cone tets); no vertex weights (the per-tet energy needs none)."""
     # transfers, not jnp: called eagerly, every jnp op was a program of its own (13 compiles with the
-    # gradients, 1.3 s on a cube_mesh(6) parametrize), and jnp.asarray of a NumPy array compiles one too
-    # (a "stage" program per shape and dtype); jax.device_put compiles nothing
+    # gradients, each paid again per process), and jnp.asarray of a NumPy array compiles one too (a
+    # "stage" program per shape and dtype); jax.device_put compiles nothing
     put = jax.device_put
     return RestGeometry(
         tets=put(tets.astype(np.int32)),

@@ -7,11 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 import voldist_jax as vj
 from voldist_jax.app.cli import main
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _digest(paths) -> dict:

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_core import cube6
+from helpers import cube6
 
 import voldist_jax as vj
 from voldist_jax.geometry import boundary_chords, split_boundary_chords

@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 import voldist_jax as vj
 from voldist_jax.app.cli import main
 
-REPO = Path(__file__).resolve().parents[1]
 FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
-from test_topology_sphere import bent_tube
+from helpers import bent_tube
 
 import voldist_jax as vj
 from voldist_jax.app.cli import main

@@ -6,31 +6,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import cube6
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import voldist_jax as vj
 from voldist_jax.core import TET_FACES
-
-
-def cube6(n=2):
-    """A small conforming cube mesh ([-1,1]^3, each hex split into 6 tets around the main diagonal)."""
-    g = np.linspace(-1, 1, n + 1)
-    P = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    idx = lambda i, j, k: (i * (n + 1) + j) * (n + 1) + k
-    T = []
-    for i in range(n):
-        for j in range(n):
-            for k in range(n):
-                c = [idx(i + a, j + b, k + d) for a in (0, 1) for b in (0, 1) for d in (0, 1)]
-                # corners c[abd] with bits (x y z); 6 tets sharing the diagonal c0-c7
-                for p in ([1, 3], [3, 2], [2, 6], [6, 4], [4, 5], [5, 1]):
-                    T.append([c[0], c[p[0]], c[p[1]], c[7]])
-    T = np.array(T)
-    v = vj.signed_volumes(P, T)
-    T[v < 0] = T[v < 0][:, [0, 1, 3, 2]]
-    return vj.TetMesh(P, T, name="cube")
-
 
 # ------------------------------------------------------------------------------ dilatations
 LINEAR_CASES = [

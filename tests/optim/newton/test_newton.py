@@ -249,7 +249,7 @@ def test_asking_for_pardiso_without_it_says_how_to_install(monkeypatch):
         raise ImportError("No module named 'pypardiso'")
 
     monkeypatch.setattr(ls, "_pardiso", missing)
-    with pytest.raises(VoldistError, match=r"pip install 'voldist_jax\[pardiso\]'"):
+    with pytest.raises(VoldistError, match=r"needs pypardiso and MKL.*pip install pypardiso"):
         ls.linear_solver_name("pardiso")
     assert ls.linear_solver_name("auto") == "cholmod"
 

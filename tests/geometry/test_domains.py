@@ -3,7 +3,6 @@ pytetwild tetrahedralization and its cache, and the ``voldist mesh`` / ``voldist
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
@@ -12,6 +11,8 @@ import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+from conftest import DATA  # noqa: E402
 
 from voldist_jax._errors import MeshError, SurfaceError, VoldistError  # noqa: E402
 from voldist_jax.internal import cli_domains  # noqa: E402
@@ -34,8 +35,6 @@ from voldist_jax.geometry import (  # noqa: E402  # noqa: E402  # noqa: E402
     wave_surface,
 )
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("VOLDIST_DATA") or REPO.parent / "shared" / "data")
 CAMEL = DATA / "surfaces" / "camel-gallop"
 
 

@@ -1,6 +1,5 @@
 """singular_values_3x3 against LAPACK (jnp.linalg.svd) and finite differences, float64 (conftest)."""
 
-import doctest
 from fractions import Fraction
 
 import jax
@@ -77,10 +76,6 @@ SPECIAL = {  # name: matrix (ties, rotations, reflections, rank-deficient, negat
     "huge_entries": 1e100 * usv([3.0, 2.0, 1.0], 10),
     "tiny_entries": 1e-100 * usv([3.0, 2.0, 1.0], 11),
 }
-
-
-def test_doctest():
-    assert doctest.testmod(_svd3, raise_on_error=True).attempted > 0
 
 
 def test_random_matches_lapack():

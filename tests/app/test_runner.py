@@ -2,18 +2,18 @@
 
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO
 
+import voldist_jax as vj
 from voldist_jax import ConfigError
 from voldist_jax.app.cli import main
 from voldist_jax.internal import runner
 
 load_config, run_experiment = runner.load_config, runner.run_experiment
 
-REPO = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((REPO / "configs").glob("*.yaml"))
 
 
@@ -155,12 +155,24 @@ def test_tiny_fig6(tmp_path, data, monkeypatch):
     assert "best_descriptor" in h and (run / "plane_paper_means_ball_map.png").exists()
 
 
-def test_notebook_executes():
+def test_notebook_executes_and_its_outputs_hold():
+    """The notebook runs, and what it prints is what it claims: the loss falls, no tet flips, K̄ is scale-free."""
     import nbclient
     import nbformat
 
     nb = nbformat.read(REPO / "experiments" / "differentiable_loss.ipynb", as_version=4)
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3").execute()
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    k_start = float(re.search(r"K̄ of the start map: ([0-9.]+)", text).group(1))
+    cube = vj.cube_mesh(3)
+    assert k_start == pytest.approx(vj.measure(cube, vj.cube_ball_map(cube.points)).summary["K_mean"], rel=1e-5)
+    assert re.search(r"loss (\S+) grad finite: True", text)
+    before, after = map(float, re.search(r"loss: ([0-9.]+) -> ([0-9.]+)", text).groups())
+    assert after < before
+    k_after, inverted = re.search(r"after: K̄ = ([0-9.]+), inverted tets = (\d+)", text).groups()
+    assert int(inverted) == 0 and float(k_after) < k_start
+    kbar = [float(v) for v in re.search(r"\[([^\]]+)\]", text.split("after:")[1]).group(1).split()]
+    assert len(kbar) == 3 and max(kbar) - min(kbar) < 1e-9 * max(kbar)
 
 
 def test_two_shards_and_a_merge_equal_one_run(tmp_path):
@@ -235,10 +247,15 @@ def test_release_compiled_programs_frees_jax_caches_past_the_limit():
 
     if memory_mappings() == 0:
         pytest.skip("no /proc/self/maps on this platform")
+    from conftest import lowered_programs
+
     f = jax.jit(lambda x: x + 1)
     f(jnp.ones(3))
-    assert f._cache_size() == 1
-    assert not release_compiled_programs(10**9)
-    assert f._cache_size() == 1
-    assert release_compiled_programs(0)
-    assert f._cache_size() == 0
+    with lowered_programs() as traced:
+        assert not release_compiled_programs(10**9)  # under the limit: kept
+        f(jnp.ones(3))
+    assert traced == []
+    assert release_compiled_programs(0)  # over it: freed, so the next call traces and compiles again
+    with lowered_programs() as traced:
+        f(jnp.ones(3))
+    assert traced != []

@@ -3,7 +3,6 @@ the cube's closed forms (Eq. 22), affine and Möbius checking maps, and qc_tool'
 
 from __future__ import annotations
 
-import os
 import warnings
 from pathlib import Path
 
@@ -12,6 +11,8 @@ import numpy as np
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+from conftest import DATA  # noqa: E402
 
 from voldist_jax._errors import MapError  # noqa: E402
 from voldist_jax.core import measure, qc_dilatation, signed_volumes  # noqa: E402
@@ -35,8 +36,6 @@ from voldist_jax.geometry import (  # noqa: E402
     wave_surface,
 )
 
-REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("VOLDIST_DATA") or REPO.parent / "shared" / "data")
 QC = DATA / "tets" / "qc_tool"
 
 

@@ -1,0 +1,80 @@
+"""Energies (known values, finite gradients), flip-free steps, and the optimizer's guarantees."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from helpers import cube6
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import voldist_jax as vj
+from voldist_jax.internal import energies as E
+
+# energy, matrix, expected value (by hand)
+ENERGY_CASES = [
+    ("K", np.eye(3), 1.0),
+    ("K", np.diag([2.0, 1, 1]), 4.0),
+    ("C", 2 * np.eye(3), 2.0),
+    ("H", np.diag([3.0, 2, 1]), 3.0),
+    ("K+lambda*C", np.diag([2.0, 1, 1]), 4.0 + 2.0),
+    ("symmetric_dirichlet", np.eye(3), 6.0),
+    ("symmetric_dirichlet", np.diag([2.0, 1, 1]), 4 + 0.25 + 4),
+    ("exp_symmetric_dirichlet", np.eye(3), 1.0),
+    ("conformal_amips", 3 * np.eye(3), 1.0),
+    ("conformal_amips", np.diag([2.0, 1, 1]), 6 / (3 * 2 ** (2 / 3))),
+    ("amips", np.eye(3), 2.0),
+    ("arap", np.diag([2.0, 1, 1]), 1.0),
+    ("arap", np.eye(3), 0.0),
+]
+
+
+@pytest.mark.parametrize("name,A,want", ENERGY_CASES)
+def test_energy_values(name, A, want):
+    assert float(E.element_energies(name, jnp.asarray(A)[None])[0]) == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(E.ENERGIES))
+def test_every_energy_inf_on_inverted_with_finite_gradient(name):
+    A = jnp.diag(jnp.array([1.2, 0.9, -0.7]))
+    assert jnp.isinf(E.element_energies(name, A[None])[0])
+    g = jax.grad(lambda a: E.element_energies(name, a[None])[0])(A)
+    assert np.isfinite(np.asarray(g)).all()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.0, 1e3), st.floats(0.0, 1e3), st.floats(1e-4, 1.0))
+def test_smooth_max_bounds(a, b, delta):
+    """max(a, b) ≤ smooth_max ≤ max(a, b) + δ/2, symmetric, and equal to max + δ/2 where a = b."""
+    s = float(E.smooth_max(jnp.array(a), jnp.array(b), delta))
+    assert max(a, b) - 1e-12 <= s <= max(a, b) + delta / 2 + 1e-12
+    assert s == pytest.approx(float(E.smooth_max(jnp.array(b), jnp.array(a), delta)), rel=1e-15)
+    assert float(E.smooth_max(jnp.array(a), jnp.array(a), delta)) == pytest.approx(a + delta / 2, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["K+lambda*C_smooth", "symmetric_dirichlet", "amips", "C_smooth"])
+@pytest.mark.parametrize("level", ["vertex", "tet"])
+def test_gradient_matches_finite_differences(name, level):
+    m = cube6(2)
+    rng = np.random.default_rng(0)
+    rest = vj.rest_geometry(m)
+    y = jnp.asarray(m.points + 0.05 * rng.normal(size=m.points.shape))
+    f = (lambda y: E.vertex_energy(rest, y, name)) if level == "vertex" else (lambda y: E.tet_energy(rest, y, name))
+    g = jax.grad(f)(y)
+    d = jnp.asarray(rng.normal(size=y.shape))
+    h = 1e-6
+    fd = (f(y + h * d) - f(y - h * d)) / (2 * h)
+    assert float(jnp.sum(g * d)) == pytest.approx(float(fd), rel=1e-5, abs=1e-9)
+
+
+def test_loss_under_jit_grad_vmap():
+    m = cube6(2)
+    rest = vj.rest_geometry(m)
+    ys = jnp.stack([jnp.asarray(m.points) * s for s in (1.0, 1.5)])
+    v = jax.jit(jax.vmap(lambda y: E.vertex_energy(rest, y, "K")))(ys)
+    np.testing.assert_allclose(v, [1.0, 1.0])
+    assert E.vertex_energy(rest, jnp.asarray(m.points), "K+lambda*C", reduction="sum") == pytest.approx(
+        2.0 * m.n_vertices
+    )
+    with pytest.raises(vj.VoldistError, match="unknown energy 'nope'"):
+        E.get_energy("nope")

@@ -39,3 +39,13 @@ def bent_tube(angle: float, bend_radius: float = 1.0, tube_radius: float = 0.25,
     if m.volume < 0:
         m.invert()
     return m
+
+
+def perturbed(n=3, amp=0.15, seed=0):
+    """``cube6(n)`` and its identity map with the interior vertices moved by Gaussian noise of size ``amp``."""
+    m = cube6(n)
+    rng = np.random.default_rng(seed)
+    y = m.points.copy()
+    inner = ~m.is_boundary_vertex
+    y[inner] += amp * rng.normal(size=(inner.sum(), 3))
+    return m, y

@@ -2,22 +2,13 @@
 
 import numpy as np
 import pytest
-from helpers import cube6
+from helpers import cube6, perturbed
 
 import voldist_jax as vj
 from voldist_jax.internal import refine as _refine
 from voldist_jax.optim import optimize_map
 
 split_all_boundary_tets = _refine._split_at_centroids
-
-
-def _perturbed(n=3, amp=0.15, seed=0):
-    m = cube6(n)
-    rng = np.random.default_rng(seed)
-    y = m.points.copy()
-    inner = ~m.is_boundary_vertex
-    y[inner] += amp * rng.normal(size=(inner.sum(), 3))
-    return m, y
 
 
 def test_split_all_boundary_tets_keeps_the_map():
@@ -66,7 +57,7 @@ def test_refine_falls_back_to_centroids_for_tets_without_interior_edges():
 
 
 def test_pinned_vertex_k_cannot_change_and_is_reported():
-    m, y0 = _perturbed(n=3, amp=0.1)
+    m, y0 = perturbed(n=3, amp=0.1)
     r = optimize_map(m, y0, max_steps=30)
     pinned = vj.pinned_vertices(m, ~m.is_boundary_vertex)
     assert r.n_pinned_vertices == int(pinned.sum()) > 0

@@ -3,24 +3,15 @@
 import jax
 import numpy as np
 import pytest
-from helpers import cube6
+from helpers import cube6, perturbed
 
 import voldist_jax as vj
 from voldist_jax.optim import optimize_map
 
 
-def _perturbed(n=3, amp=0.15, seed=0):
-    m = cube6(n)
-    rng = np.random.default_rng(seed)
-    y = m.points.copy()
-    inner = ~m.is_boundary_vertex
-    y[inner] += amp * rng.normal(size=(inner.sum(), 3))
-    return m, y
-
-
 @pytest.mark.parametrize("solver", ["lbfgs", "nonlinear_cg", "jaxopt_lbfgs"])
 def test_perturbed_identity_returns_to_K_1(solver):
-    m, y0 = _perturbed(n=3, amp=0.12)
+    m, y0 = perturbed(n=3, amp=0.12)
     assert vj.measure(m, y0).summary["K_max"] > 1.5
     r = optimize_map(m, y0, solver=solver, max_steps=200)
     s = vj.measure(r.mesh, r.points).summary
@@ -42,7 +33,7 @@ def test_sphere_boundary_slides_on_the_sphere():
 
 
 def test_optimize_map_runs_in_float64_even_without_x64():
-    m, y0 = _perturbed(n=3, amp=0.1)
+    m, y0 = perturbed(n=3, amp=0.1)
     with jax.enable_x64(False):
         r = optimize_map(m, y0, max_steps=5)
     r64 = optimize_map(m, y0, max_steps=5)

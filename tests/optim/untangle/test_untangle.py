@@ -3,24 +3,15 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from helpers import cube6
+from helpers import cube6, perturbed
 
 import voldist_jax as vj
 from voldist_jax.optim import optimize_map
 from voldist_jax.optim.untangle import untangle_energy
 
 
-def _perturbed(n=3, amp=0.15, seed=0):
-    m = cube6(n)
-    rng = np.random.default_rng(seed)
-    y = m.points.copy()
-    inner = ~m.is_boundary_vertex
-    y[inner] += amp * rng.normal(size=(inner.sum(), 3))
-    return m, y
-
-
 def test_untangles_an_inverted_start_and_keeps_boundary():
-    m, y0 = _perturbed(n=3, amp=0.0)
+    m, y0 = perturbed(n=3, amp=0.0)
     center = np.flatnonzero(~m.is_boundary_vertex)
     y0 = y0.copy()
     y0[center[0]] += [0.9, 0.0, 0.0]  # fold the ring of one interior vertex
@@ -43,7 +34,7 @@ def test_cannot_untangle_is_reported_not_raised():
 
 
 def test_untangle_energy_finite_on_inverted():
-    m, y0 = _perturbed(n=2, amp=0.0)
+    m, y0 = perturbed(n=2, amp=0.0)
     rest = vj.rest_geometry(m)
     y = jnp.asarray(y0).at[0].set(jnp.array([3.0, 3.0, 3.0]))
     v = untangle_energy(rest, y, 0.1)
@@ -52,7 +43,7 @@ def test_untangle_energy_finite_on_inverted():
 
 
 def test_unfixable_inverted_tets_are_left_out_and_the_rest_optimized():
-    m, y0 = _perturbed(n=3, amp=0.1, seed=3)
+    m, y0 = perturbed(n=3, amp=0.1, seed=3)
     allb = m.all_boundary_tets
     # invert one all-boundary tet by moving one of its corner vertices through the opposite face
     t = m.tets[allb[0]]

@@ -13,6 +13,7 @@ from voldist_jax.app import (
     measure_cfg,
     need,
     one_of,
+    render_map,
     robust_stats,
     write_fields_vtu,
 )
@@ -58,6 +59,10 @@ def run_point(cfg, ctx):
             title=f"ball map a={a:g}: per-tet K on the {'xyz'[ax]}-section",
         )
         write_fields_vtu(ctx.point_dir / f"ball_a{a:g}.vtu", mesh, y, r)
+        render_map(  # the model, its ball image and the section through its inverted tets (Fig. 2)
+            mesh, y, ctx.point_dir, prefix=f"ball_a{a:g}_", measurement=r, axis=ax,
+            title=f"Fig. 2: {mesh.name} → the ball (Eq. 24), a = {a:g}", log=ctx.log,
+        )  # fmt: skip
     return out
 
 

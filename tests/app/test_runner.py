@@ -115,7 +115,7 @@ def test_tiny_fig2(tmp_path, data):
     run = run_experiment(REPO / "configs" / "fig2.yaml", ["params.a=[1.0, 2.0]"], out=tmp_path, progress=False)
     h = _metrics(run)["headline"]
     assert h["a=1"]["n_inverted"] > 0  # the bunny is not star-shaped about its bbox center
-    assert (run / "section_a2.png").exists()
+    assert (run / "section_a2.png").exists() and (run / "ball_a2_overview_K.png").exists()  # the paper-style render
 
 
 def test_tiny_fig5(tmp_path, monkeypatch):

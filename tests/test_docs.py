@@ -16,6 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = (
     "voldist_jax",
+    "voldist_jax.app",
     "voldist_jax.core",
     "voldist_jax.geometry",
     "voldist_jax.optim",

@@ -102,6 +102,13 @@ def shape_names(paths) -> list[str]:
 def pair_list(n: int, shard: tuple[int, int] | None = None) -> list[tuple[int, int]]:
     """The pairs i < j of ``n`` shapes, every N-th from the I-th for ``shard=(I, N)``.
 
+    **Arguments:**
+
+    - `n`: the number of shapes.
+    - `shard`: `(I, N)` with 1 ≤ I ≤ N, to take only this shard's share (None: every pair).
+
+    **Returns:** a list of `(i, j)` index pairs, in :func:`itertools.combinations` order.
+
     >>> pair_list(4, (2, 3))
     [(0, 2), (1, 3)]
     """
@@ -111,6 +118,15 @@ def pair_list(n: int, shard: tuple[int, int] | None = None) -> list[tuple[int, i
 
 def label_separation(labels, d: np.ndarray) -> dict:
     """Mean inter-label over mean intra-label distance, and the leave-one-out 1-NN accuracy of the label.
+
+    **Arguments:**
+
+    - `labels`: one label per shape, `k` of them.
+    - `d`: the distances between the shapes, shape `(k, k)`, float (the diagonal is ignored).
+
+    **Returns:** a dict of floats: `intra_mean` (over pairs with the same label), `inter_mean` (different
+    labels), `ratio_inter_intra`, and `nn_accuracy` (the fraction of shapes whose nearest other shape has
+    their label); nan where a mean has no pairs.
 
     >>> d = np.array([[0, 1, 5, 5], [1, 0, 5, 5], [5, 5, 0, 1], [5, 5, 1, 0.0]])
     >>> label_separation(["a", "a", "b", "b"], d)

@@ -16,7 +16,18 @@ from ._progress import StageProgress
 
 
 def history_csv(history: list) -> str:
-    """The optimizer history (rows with a ``step``) as CSV."""
+    """The optimizer history (rows with a ``step``) as CSV.
+
+    **Arguments:**
+
+    - `history`: :attr:`~voldist_jax.OptimizeResult.history`, a list of dicts.
+
+    **Returns:** the CSV text (columns: the rows' keys, in first-seen order), or ``""`` when no row has a
+    `step`.
+
+    >>> history_csv([{"step": 1, "energy": 2.5}, {"note": "done"}]).splitlines()
+    ['step,energy', '1,2.5']
+    """
     from ._report import rows_csv
 
     rows = [h for h in history if "step" in h]

@@ -23,17 +23,36 @@ from .._errors import ConfigError, VoldistError
 from ..optim import OptimizeOptions
 
 DOMAIN_KINDS = ("wave", "cube", "surface", "tets")
+#: ``domain.mesher`` → the meshers tried, in order, for a surface meshed keeping its topology.
 MESHERS = {"auto": ("pytetwild", "tetgen"), "pytetwild": ("pytetwild",), "tetgen": ("tetgen",)}  # tried in order
+#: The values of ``map.kind`` (:class:`MapConfig`).
 MAP_KINDS = ("ball", "cylinder", "cube-ball", "cube-cylinder", "identity")
 
 
 def is_number(v) -> bool:
-    """A finite int or float (not a bool)."""
+    """A finite int or float (not a bool).
+
+    **Arguments:**
+
+    - `v`: any value read from a config.
+
+    **Returns:** `True` for a finite `int` or `float` that is not a `bool`.
+
+    >>> is_number(1.5), is_number(float("inf")), is_number(True)
+    (True, False, False)
+    """
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def is_int(v) -> bool:
-    """An int (not a bool)."""
+    """An int (not a bool).
+
+    **Arguments:**
+
+    - `v`: any value read from a config.
+
+    **Returns:** `True` for an `int` that is not a `bool`.
+    """
     return isinstance(v, int) and not isinstance(v, bool)
 
 
@@ -41,20 +60,58 @@ _num = is_number
 
 
 def need(ok: bool, key: str, must: str, value) -> None:
-    """Raise ``ConfigError('key: must be ..., got value')`` unless ``ok`` (the sections' checks)."""
+    """Raise ``ConfigError('key: must be ..., got value')`` unless ``ok`` (the sections' checks).
+
+    **Arguments:**
+
+    - `ok`: the check's outcome; nothing happens when it is true.
+    - `key`: the config key checked, named first in the message.
+    - `must`: what the value must be, in words (`"finite and > 0"`).
+    - `value`: the value found, shown with `repr`.
+
+    **Returns:** None.
+
+    **Raises:** :class:`~voldist_jax.ConfigError` when `ok` is false.
+    """
     if not ok:
         raise ConfigError(f"{key}: must be {must}, got {value!r}")
 
 
 def one_of(value, key: str, choices) -> None:
+    """Raise ``ConfigError('key: must be one of [...], got value')`` unless ``value`` is one of ``choices``.
+
+    **Arguments:**
+
+    - `value`: the value found.
+    - `key`: the config key checked, named first in the message.
+    - `choices`: the allowed values (any container; listed in the message in its order).
+
+    **Returns:** None.
+
+    **Raises:** :class:`~voldist_jax.ConfigError` when `value` is not in `choices`.
+    """
     need(value in choices, key, f"one of {list(choices)}", value)
 
 
 @dataclasses.dataclass
 class DomainConfig:
-    """kind: ``wave`` (Eq. 25/29, pytetwild), ``cube`` (N³ hexes), ``surface`` (a closed surface file,
-    repaired and tetrahedralized keeping its topology) or ``tets`` (a tet mesh file). Paths may start
-    with ``data:`` (the shared data folder)."""
+    """The ``domain`` section of a config: the source mesh to build (see :func:`make_domain`).
+
+    Every field is checked on construction; a bad value raises :class:`~voldist_jax.ConfigError`.
+
+    **Fields:**
+
+    - `kind`: ``wave`` (Eq. 25/29, pytetwild), ``cube`` (N³ hexes), ``surface`` (a closed surface file,
+      repaired and tetrahedralized keeping its topology) or ``tets`` (a tet mesh file).
+    - `amplitude`, `frequency`: ``wave``: lists of numbers, one wave term per pair (as many of each).
+    - `resolution`: ``wave``: the surface's subdivision level, in [0, 8].
+    - `edge_length`: the target edge length of the tetrahedralization (``wave``, ``surface``), > 0.
+    - `n`: ``cube``: cubes per side (N ≥ 1).
+    - `split`: ``cube``: tets per cube, 5 or 6.
+    - `path`: ``surface``/``tets``: the file to read; it may start with ``data:`` (the shared data folder).
+    - `keep_topology`: ``surface``: repair the surface and keep its genus-0 topology (pytetwild, else TetGen).
+    - `mesher`: with `keep_topology`: a key of :data:`MESHERS` (``auto``, ``pytetwild`` or ``tetgen``).
+    """
 
     kind: str = "wave"
     amplitude: list = dataclasses.field(default_factory=lambda: [0.1])
@@ -90,7 +147,19 @@ class DomainConfig:
 
 @dataclasses.dataclass
 class MapConfig:
-    """kind: ``ball`` (Eq. 24), ``cylinder`` (Eq. 23), ``cube-ball``/``cube-cylinder`` (Eq. 22), ``identity``."""
+    """The ``map`` section of a config: the start map (see :func:`make_map`).
+
+    Every field is checked on construction; a bad value raises :class:`~voldist_jax.ConfigError`.
+
+    **Fields:**
+
+    - `kind`: one of :data:`MAP_KINDS`: ``ball`` (Eq. 24), ``cylinder`` (Eq. 23), ``cube-ball``/``cube-cylinder``
+      (Eq. 22), ``identity``.
+    - `a`: ``ball``/``cylinder``: the radial exponent a of ``(r / ζ)^a``, > 0.
+    - `center`: ``ball``/``cylinder``: ``origin``, ``bbox``, ``centroid`` or a point ``[x, y, z]``.
+    - `radius`: ``ball``/``cylinder``: the target radius, > 0.
+    - `axis`: ``cylinder``: ``x``, ``y`` or ``z``.
+    """
 
     kind: str = "ball"
     a: float = 1.0

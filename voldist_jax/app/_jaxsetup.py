@@ -24,8 +24,9 @@ def configure_jax(compile_cache: bool | None = None) -> Path | None:
         return None
     path = cache_dir() / "jax"
     jax.config.update("jax_compilation_cache_dir", str(path))
-    # programs that took 0.1 s or more to compile (the optimizer's small jitted pieces add up to seconds per
-    # process); not the eager op-by-op ones, which would fill the cache with one entry per op and shape
+    # the jitted programs, whose compiling dominates a short process's start (the optimizer's small pieces
+    # add up), but not the eager op-by-op ones, which compile fast and would fill the cache with one entry
+    # per op and shape (measured: docs/benchmarks.md, benchmarks/bench_slim_process.py, cold vs warm cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

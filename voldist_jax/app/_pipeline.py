@@ -17,7 +17,19 @@ from ._config import MESHERS, DomainConfig, MapConfig, MeasureConfig, resolve_pa
 
 
 def make_domain(d: DomainConfig, target_tets: int | None = None) -> TetMesh:
-    """The source tet mesh described by a ``domain`` section (a surface meshed to ``target_tets`` if given)."""
+    """The source tet mesh described by a ``domain`` section (a surface meshed to ``target_tets`` if given).
+
+    **Arguments:**
+
+    - `d`: the :class:`DomainConfig`.
+    - `target_tets`: ``surface`` with `keep_topology`: about how many tets to mesh it to (None: by
+      `d.edge_length`).
+
+    **Returns:** the source :class:`~voldist_jax.core.TetMesh` (points `(n, 3)` float64, tets `(m, 4)` int).
+
+    **Raises:** :class:`~voldist_jax.ConfigError` for a ``wave`` with unequal amplitude and frequency lists,
+    or a file kind without a `path`.
+    """
     from .. import geometry
 
     with warnings.catch_warnings():
@@ -48,6 +60,12 @@ def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
     """Translate and scale a mesh so its smallest enclosing sphere is the unit sphere at the origin.
 
     Then k(D, B³) = 1 (Eq. 21) and the qi dilatations of different shapes are comparable.
+
+    **Arguments:**
+
+    - `mesh`: the :class:`~voldist_jax.core.TetMesh`.
+
+    **Returns:** a new :class:`~voldist_jax.core.TetMesh` with the same tets and name, points `(n, 3)` float64.
     """
     from ..core import smallest_enclosing_sphere
 
@@ -56,7 +74,16 @@ def normalize_to_unit_sphere(mesh: TetMesh) -> TetMesh:
 
 
 def make_map(mesh: TetMesh, m: MapConfig):
-    """The start map of a ``map`` section: (image points, report or None)."""
+    """The start map of a ``map`` section.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `m`: the :class:`MapConfig`.
+
+    **Returns:** `(y, report)`: the image points `y`, shape `(n, 3)` float64, and for ``ball`` and
+    ``cylinder`` the :class:`~voldist_jax.geometry.RadialMapReport` (None for the other kinds).
+    """
     from .. import geometry
 
     center = m.center
@@ -74,27 +101,70 @@ def make_map(mesh: TetMesh, m: MapConfig):
 
 
 def measure_cfg(mesh, y, m: MeasureConfig):
+    """:func:`~voldist_jax.core.measure` with a config's ``measure`` section.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `y`: the image points, shape `(n, 3)`, float.
+    - `m`: the ``measure`` section (its `weights`, `sigma` and `directions`).
+
+    **Returns:** the :class:`~voldist_jax.core.Measurement` of the map.
+    """
     from ..core import measure
 
     return measure(mesh, y, weights=m.weights, sigma=m.sigma, directions=m.directions)  # type: ignore[arg-type]
 
 
 def optimize_cfg(mesh, y, o: OptimizeOptions, progress=None):
-    """Run the optimizer with a config's ``optimize`` section (an :class:`OptimizeOptions`)."""
+    """Run the optimizer with a config's ``optimize`` section (an :class:`OptimizeOptions`).
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `y`: the start map's image points, shape `(n, 3)`, float.
+    - `o`: the :class:`~voldist_jax.OptimizeOptions`.
+    - `progress`: passed to :func:`~voldist_jax.optimize_map` (a line callback such as a
+      :class:`StageProgress`, or None).
+
+    **Returns:** the :class:`~voldist_jax.OptimizeResult`.
+    """
     from ..optim import optimize_map
 
     return optimize_map(mesh, y, o, progress=progress)
 
 
 def parametrize_cfg(mesh, o: OptimizeOptions, start: str = "harmonic", progress=None):
-    """:func:`~voldist_jax.parametrization.parametrize` with a config's ``optimize`` section."""
+    """:func:`~voldist_jax.parametrization.parametrize` with a config's ``optimize`` section.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh`.
+    - `o`: the :class:`~voldist_jax.OptimizeOptions` of the optimizer stages.
+    - `start`: the :class:`~voldist_jax.parametrization.ParametrizeOptions` start (default ``harmonic``).
+    - `progress`: passed to :func:`~voldist_jax.parametrization.parametrize` (a line callback such as a
+      :class:`StageProgress`, or None).
+
+    **Returns:** the :class:`~voldist_jax.parametrization.ParametrizeResult`.
+    """
     from ..parametrization import ParametrizeOptions, parametrize
 
     return parametrize(mesh, ParametrizeOptions(start=start), o, progress=progress)
 
 
 def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):
-    """The image mesh with K, C, H, σ, det per vertex and per tet (and the source positions)."""
+    """Write the image mesh with K, C, H, σ, det per vertex and per tet (and the source positions), atomically.
+
+    **Arguments:**
+
+    - `path`: the file to write (a meshio format by extension, ``.vtu`` for ParaView).
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `y`: the image points, shape `(n, 3)`, float.
+    - `measurement`: the :class:`~voldist_jax.core.Measurement` of the map.
+    - `extra_point`: more point fields, name → array with `n` rows (None: none).
+
+    **Returns:** the written path (a `pathlib.Path`).
+    """
     pdata, cdata = fields_for_vtu(measurement.fields)
     pdata["source_position"] = mesh.points
     pdata.update(extra_point or {})
@@ -102,7 +172,17 @@ def write_fields_vtu(path, mesh: TetMesh, y, measurement, extra_point=None):
 
 
 def robust_stats(measurement) -> dict:
-    """Statistics insensitive to a few huge values: medians, trimmed (p99) cell means, log-means."""
+    """Statistics insensitive to a few huge values: medians, trimmed (p99) cell means, log-means.
+
+    Taken over the vertices that are not inverted and have a finite K.
+
+    **Arguments:**
+
+    - `measurement`: a :class:`~voldist_jax.core.Measurement`.
+
+    **Returns:** a dict of floats: `K_median`, `K_trimmed_mean` (the mean of the values up to the 99th
+    percentile), `K_log_mean` (the geometric mean), and the same three for `C`.
+    """
     f = measurement.fields
     ok = ~f["inverted_v"] & np.isfinite(f["K_v"])
     out = {}

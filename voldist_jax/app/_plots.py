@@ -38,7 +38,17 @@ ENERGY_TITLES = {
 
 
 def energy_title(name: str) -> str:
-    """An energy's name in words, for plot titles (``K+lambda*C_smooth`` → ``ΣK + λC (Eq. 28, smooth maxima)``)."""
+    """An energy's name in words, for plot titles (``K+lambda*C_smooth`` → ``ΣK + λC (Eq. 28, smooth maxima)``).
+
+    **Arguments:**
+
+    - `name`: an energy's name, as in :class:`~voldist_jax.OptimizeOptions`.
+
+    **Returns:** the words (``the energy NAME`` for a name it does not know).
+
+    >>> energy_title("arap"), energy_title("mine")
+    ('the ARAP energy', 'the energy mine')
+    """
     return ENERGY_TITLES.get(name, f"the energy {name}")
 
 
@@ -56,6 +66,17 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
     """One histogram panel per quantity; ``series`` maps a label to {quantity: values}.
 
     Non-finite values (inverted elements) are left out; the figure's legend says how many.
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `series`: label → {quantity: values}, each a 1-D float array (one value per vertex or tet); every
+      label has the quantities of the first, one panel each.
+    - `title`: the figure's title.
+    - `log_keys`: the quantities drawn on a log axis when their values span more than a factor 20.
+    - `unit`: what a value counts, for the axis label and the legend (``vertices``, ``tets``).
+
+    **Returns:** `path`.
     """
     plt = headless_pyplot()
     qs = list(next(iter(series.values())).keys())
@@ -97,7 +118,18 @@ def distribution_plots(path, series: dict, title: str = "", log_keys=("K", "C", 
 
 
 def curves(path, x, ys: dict, xlabel: str, ylabel: str, title: str = "", fits: dict | None = None):
-    """Lines of ``ys`` (label → values) against ``x``; ``fits`` adds dashed fitted curves (label → (xf, yf))."""
+    """Lines of ``ys`` (label → values) against ``x``; ``fits`` adds dashed fitted curves (label → (xf, yf)).
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `x`: the abscissae, a 1-D sequence of `k` numbers.
+    - `ys`: label → `k` values, one line with markers each.
+    - `xlabel`, `ylabel`, `title`: the axis labels and the title.
+    - `fits`: label → `(xf, yf)`, two 1-D sequences of equal length, one dashed line each (None: none).
+
+    **Returns:** `path`.
+    """
     plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.4))
     for label, y in ys.items():
@@ -133,7 +165,17 @@ def _plane(ax, points: dict, xlabel, ylabel, title, groups: dict | None, log: bo
 
 
 def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", groups: dict | None = None):
-    """Named points in a plane (paper Fig. 6), coloured by group."""
+    """Named points in a plane (paper Fig. 6), coloured by group.
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `points`: name → `(x, y)`, each point drawn and labelled with its name.
+    - `xlabel`, `ylabel`, `title`: the axis labels (default K̄ and C̄) and the title.
+    - `groups`: name → group, one colour and legend entry per group (None: one colour, no legend).
+
+    **Returns:** `path`.
+    """
     plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 4.0))
     _plane(ax, points, xlabel, ylabel, title, groups)
@@ -141,7 +183,17 @@ def scatter_plane(path, points: dict, xlabel="K̄", ylabel="C̄", title="", grou
 
 
 def scatter_planes(path, panels: list, groups: dict | None = None, log: bool = True):
-    """Planes side by side, one per ``(title, points, xlabel, ylabel)`` in ``panels`` (log axes by default)."""
+    """Planes side by side, one per ``(title, points, xlabel, ylabel)`` in ``panels`` (log axes by default).
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `panels`: a list of `(title, points, xlabel, ylabel)`, with `points` as in :func:`scatter_plane`.
+    - `groups`: name → group, as in :func:`scatter_plane`, shared by every panel.
+    - `log`: log scales on both axes of every panel.
+
+    **Returns:** `path`.
+    """
     plt = headless_pyplot()
     fig, axs = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 4.2), squeeze=False)
     for ax, (title, points, xlabel, ylabel) in zip(axs[0], panels):
@@ -150,6 +202,18 @@ def scatter_planes(path, panels: list, groups: dict | None = None, log: bool = T
 
 
 def matrix_plot(path, names, mat, title="", label="distance"):
+    """A square matrix between shapes (a distance matrix) as a colour image, the shapes' names on both axes.
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `names`: the `k` shapes' names, in the matrix's row (and column) order.
+    - `mat`: the matrix, shape `(k, k)`, float.
+    - `title`: the figure's title.
+    - `label`: the colour bar's label.
+
+    **Returns:** `path`.
+    """
     plt = headless_pyplot()
     fig, ax = plt.subplots(figsize=(0.5 * len(names) + 2, 0.5 * len(names) + 1.5))
     im = ax.imshow(mat, cmap="viridis")
@@ -165,7 +229,21 @@ def matrix_plot(path, names, mat, title="", label="distance"):
 def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None = None, title="", label="K", log=True):
     """Tets cut by the plane x_axis = offset, drawn in the other two coordinates of the source and the image.
 
-    Each cut tet is drawn at its centroid's projection, coloured by ``tet_values`` (paper Fig. 2 c–f).
+    Each cut tet is drawn at its centroid's projection, coloured by ``tet_values`` (paper Fig. 2 c–f);
+    tets with a non-finite value (inverted) are drawn as crosses.
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices, `m` tets).
+    - `y`: the image points, shape `(n, 3)`, float.
+    - `tet_values`: one value per tet, shape `(m,)`, float (K per tet, say).
+    - `axis`: the plane's normal axis, 0, 1 or 2 (x, y, z).
+    - `offset`: where the plane cuts that axis (None: the median vertex coordinate).
+    - `title`, `label`: the figure's title and the colour bar's label.
+    - `log`: a log colour scale (from max(1, min) to the 99th percentile).
+
+    **Returns:** `path`.
     """
     plt = headless_pyplot()
     from matplotlib.colors import LogNorm
@@ -199,7 +277,17 @@ def cross_section(path, mesh, y, tet_values, axis: int = 0, offset: float | None
 
 
 def energy_curve(path, history: list, title=""):
-    """The optimizer's history against step: energy, mean K and max K, each on its own labelled axis."""
+    """The optimizer's history against step: energy, mean K and max K, each on its own labelled axis.
+
+    **Arguments:**
+
+    - `path`: the PNG to write.
+    - `history`: :attr:`~voldist_jax.OptimizeResult.history`; the rows with a `step` are drawn (their
+      `energy`, `K_mean` and `K_max`).
+    - `title`: the figure's title.
+
+    **Returns:** `path`.
+    """
     plt = headless_pyplot()
     rows = [h for h in history if "step" in h]
     s = [h["step"] for h in rows]

@@ -281,6 +281,21 @@ class RenderResult:
 
     ``layout[figure][panel]`` is the panel's top-left pixel in that PNG; :meth:`pixel` projects world
     points of a panel (source points for ``source_*``, image points for ``image_*``) to PNG pixels.
+
+    **Fields:**
+
+    - `backend`: the backend that drew it, ``egl`` (polyscope) or ``matplotlib``.
+    - `field`: the field coloured, a key of :data:`FIELDS`.
+    - `axis`, `offset`: the section plane x_axis = offset (`axis` 0, 1 or 2).
+    - `vmin`, `vmax`: the log colour range of the field (see :func:`colour_norm`).
+    - `capped`: `vmax` is the 99th percentile, not the maximum (a long tail).
+    - `caption`: the caption under the figures (the measures, the plane, the backend).
+    - `png`: figure (``boundary``, ``section``, ``overview``) → its PNG bytes.
+    - `size`: figure → `(width, height)` in pixels.
+    - `layout`: figure → panel → the panel's top-left pixel `(x, y)` in that figure.
+    - `panels`: panel (``source_boundary``, ``image_boundary``, ``source_section``, ``image_section``) → its
+      ``Panel`` (pixels `(h, w, 3)` uint8, projection, marked points).
+    - `paths`: ``'{figure}_{field}'`` → the file written (empty without `out_dir`).
     """
 
     backend: str
@@ -298,6 +313,7 @@ class RenderResult:
     paths: dict[str, Path] = dataclasses.field(default_factory=dict)
 
     def pixel(self, figure: str, panel: str, points) -> np.ndarray:
+        """Project world ``points``, shape `(k, 3)`, of ``panel`` to pixels `(k, 2)` float of ``figure``'s PNG."""
         x0, y0 = self.layout[figure][panel]
         return self.panels[panel].project(np.asarray(points, dtype=float)) + np.array([x0, y0])
 
@@ -499,6 +515,27 @@ def render_map(
     the center of the worst tets (:func:`worst_plane`). ``measurement`` (of this map) saves measuring it
     again. With ``out_dir`` the PNGs are written atomically to :func:`render_paths`; either way the bytes
     are in the result. ``log`` receives one line naming the backend used.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `image`: the image points, shape `(n, 3)`, float.
+    - `out_dir`: the folder to write the PNGs to (None: write nothing).
+    - `prefix`: prepended to each file name (see :func:`render_paths`).
+    - `field`: the field to colour by, a key of :data:`FIELDS` (default ``K``).
+    - `axis`: the section plane's normal axis, 0, 1 or 2 (None: from :func:`worst_plane`).
+    - `offset`: where the plane cuts that axis, strictly inside the mesh (None: from :func:`worst_plane`).
+    - `backend`: ``egl``, ``matplotlib`` or ``auto`` (None: see :func:`choose_backend`).
+    - `measurement`: the :class:`~voldist_jax.core.Measurement` of this map (None: measure it).
+    - `title`: the figures' heading (None: the mesh's name and the field).
+    - `labels`: the names of the two sides, `(source, image)`.
+    - `size`: each panel's width and height in pixels, at least 64.
+    - `log`: a line callback (None: silent).
+
+    **Returns:** the :class:`RenderResult`.
+
+    **Raises:** :class:`~voldist_jax.VoldistError` for an unknown field, a bad axis, offset or size, or a
+    plane that misses the mesh.
     """
     from ._render_mpl import mpl_boundary_panel, mpl_section_panel
 
@@ -603,7 +640,21 @@ def _import_polyscope():
 def view_map(mesh: TetMesh, image, measurement=None, field: str = "K", screenshot=None) -> None:
     """Open polyscope on the map: the source and the image (beside it) as volume meshes with every field as
     a scalar quantity per tet (and its log10) and per vertex, a slice plane, and the inverted tets as a
-    structure of their own. ``screenshot=PATH`` draws headless (EGL) into a PNG instead of opening a window."""
+    structure of their own. ``screenshot=PATH`` draws headless (EGL) into a PNG instead of opening a window.
+
+    **Arguments:**
+
+    - `mesh`: the source :class:`~voldist_jax.core.TetMesh` (`n` vertices).
+    - `image`: the image points, shape `(n, 3)`, float.
+    - `measurement`: the :class:`~voldist_jax.core.Measurement` of this map (None: measure it).
+    - `field`: the field shown first, a key of :data:`FIELDS` (default ``K``).
+    - `screenshot`: a PNG path to draw into headless (None: open a window and wait until it is closed).
+
+    **Returns:** None.
+
+    **Raises:** :class:`~voldist_jax.VoldistError` without polyscope (the ``[view]`` extra), without a
+    window or (for `screenshot`) an EGL driver, or for an unknown field.
+    """
     ps = _import_polyscope()
     y = mesh.image(image)
     if field not in FIELDS:

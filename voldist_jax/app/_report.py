@@ -41,6 +41,16 @@ def summary_table(summary: dict, title: str = "distortion") -> Table:
 
 
 def summary_lines(summary: dict) -> list[str]:
+    """The lines printed under :func:`summary_table`: counts, inverted and flat elements, the bounding spheres.
+
+    **Arguments:**
+
+    - `summary`: a :attr:`~voldist_jax.core.Measurement.summary` (at least `n_vertices`, `n_tets`,
+      `n_inverted` and `n_inverted_vertices`; the degenerate counts and `k`, `r_source`, `r_target`,
+      `Cb_mean` are shown when present).
+
+    **Returns:** the lines, a list of str (two to four).
+    """
     s = summary
     lines = [
         f"vertices {s['n_vertices']}, tets {s['n_tets']}",

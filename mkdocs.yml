@@ -94,6 +94,7 @@ nav:
       - Projected Newton: api/newton.md
       - Untangling: api/untangle.md
       - Parametrization: api/parametrize.md
+      - Application: api/app.md
       - Errors: api/errors.md
   - Equations → functions: equations.md
   - Design: design.md

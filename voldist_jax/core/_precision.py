@@ -12,6 +12,13 @@ def in_float64(fn):
 
     The optimizer needs this for its flip test, its +inf guard and a bitwise boundary; the sphere
     stage for landing the boundary on the sphere to round-off.
+
+    **Arguments:**
+
+    - `fn`: the function to wrap, any signature.
+
+    **Returns:** a function of `fn`'s signature (``functools.wraps``) that returns what `fn` returns; the
+    JAX arrays `fn` creates are float64 (int64 for integers) unless it asks for another dtype.
     """
 
     @functools.wraps(fn)

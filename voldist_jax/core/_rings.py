@@ -33,7 +33,15 @@ from jaxtyping import Array, Float
 
 class VertexRings(eqx.Module):
     """Per ring-size group: ``verts`` (n_b, m_b) ring vertices (padding: n) and ``coef`` (n_b, m_b, 3)
-    the g_vu; ``order`` (n,) the row of each vertex in the concatenated groups."""
+    the g_vu; ``order`` (n,) the row of each vertex in the concatenated groups. A JAX pytree.
+
+    **Fields:**
+
+    - `verts`: one array per group b, shape `(n_b, m_b)`, int32 or int64: the ring vertices u of each of
+      the group's n_b vertices, padded with n to m_b (a multiple of 4).
+    - `coef`: one array per group b, shape `(n_b, m_b, 3)`, float: the coefficients g_vu (0 on padding).
+    - `order`: the row of each vertex v in the groups concatenated, shape `(n,)`, of the dtype of `verts`.
+    """
 
     verts: tuple
     coef: tuple
@@ -43,7 +51,20 @@ class VertexRings(eqx.Module):
 def build_rings(
     tets: np.ndarray, grads: np.ndarray, weights: np.ndarray, n: int, pad: int = 4
 ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
-    """(verts, coef, order) in NumPy from the tets, their Eq. 14 gradients and Eq. 15 weights (m, 4)."""
+    """(verts, coef, order) in NumPy from the tets, their Eq. 14 gradients and Eq. 15 weights (m, 4).
+
+    **Arguments:**
+
+    - `tets`: vertex ids, shape `(m, 4)`, int.
+    - `grads`: barycentric gradients ∇λ of each tet (Eq. 14), shape `(m, 4, 3)`, float.
+    - `weights`: the weight w(τ, v) of each tet in the ring of each corner (Eq. 15), shape `(m, 4)`, float.
+    - `n`: the number of vertices.
+    - `pad`: ring sizes are padded to a multiple of this, an int ≥ 1.
+
+    **Returns:** `(verts, coef, order)`: per ring-size group b, `verts[b]` of shape `(n_b, m_b)`, int64
+    (padding: n), and `coef[b]` of shape `(n_b, m_b, 3)`, float64 (padding: 0); `order` of shape `(n,)`,
+    int64 — the fields of :class:`VertexRings`, in NumPy.
+    """
     m = tets.shape[0]
     rows = np.repeat(tets, 4, axis=1).reshape(-1)  # (τ, corner c, corner a): center v = tets[τ, c]
     cols = np.tile(tets, (1, 4)).reshape(-1)  # the ring vertex u = tets[τ, a]
@@ -78,7 +99,16 @@ def build_rings(
 
 
 def make_rings(verts, coef, order, dtype, index_dtype) -> VertexRings:
-    """The JAX pytree of :func:`build_rings`' arrays."""
+    """The JAX pytree of :func:`build_rings`' arrays.
+
+    **Arguments:**
+
+    - `verts`, `coef`, `order`: what :func:`build_rings` returns.
+    - `dtype`: the float dtype of `coef` on the device.
+    - `index_dtype`: the int dtype of `verts` and `order` on the device.
+
+    **Returns:** a :class:`VertexRings` of those arrays, cast on the host and placed on the default device.
+    """
     return VertexRings(
         tuple(jax.device_put(np.asarray(v, np.dtype(index_dtype))) for v in verts),  # cast on the host: no program
         tuple(jax.device_put(np.asarray(c, np.dtype(dtype))) for c in coef),
@@ -87,7 +117,15 @@ def make_rings(verts, coef, order, dtype, index_dtype) -> VertexRings:
 
 
 def ring_jacobians(rings: VertexRings, y: Float[Array, "vertices 3"]) -> Float[Array, "vertices 3 3"]:
-    """Eq. 15 vertex Jacobians df_v = Σ_{u∈Ring(v)} y_u ⊗ g_vu (volume weights), by gathers only."""
+    """Eq. 15 vertex Jacobians df_v = Σ_{u∈Ring(v)} y_u ⊗ g_vu (volume weights), by gathers only.
+
+    **Arguments:**
+
+    - `rings`: the rings of the rest mesh (:attr:`RestGeometry.rings <voldist_jax.core.RestGeometry>`).
+    - `y`: mapped points, shape `(n, 3)`, float.
+
+    **Returns:** the vertex Jacobians df_v, shape `(n, 3, 3)`, in the dtype of `y`.
+    """
     yp = jnp.concatenate([y, jnp.zeros((1, 3), y.dtype)])
     parts = [jnp.einsum("vai,vaj->vij", yp[v], c.astype(y.dtype)) for v, c in zip(rings.verts, rings.coef)]
     return jnp.concatenate(parts)[rings.order]

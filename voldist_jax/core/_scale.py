@@ -26,12 +26,32 @@ from ._stats import distortion_fields
 
 
 def batched_fields(rest: RestGeometry, ys, **options) -> dict:
-    """:func:`distortion_fields` of each map in ``ys`` (``(b, n, 3)``): every field gains a leading axis b."""
+    """:func:`distortion_fields` of each map in ``ys`` (``(b, n, 3)``): every field gains a leading axis b.
+
+    **Arguments:**
+
+    - `rest`: the rest geometry of the mesh (:func:`~voldist_jax.core.rest_geometry`).
+    - `ys`: mapped points of b maps, shape `(b, n, 3)`, float.
+    - `**options`: keyword arguments of :func:`~voldist_jax.core.distortion_fields`.
+
+    **Returns:** the dict of :func:`~voldist_jax.core.distortion_fields`, each array with a leading axis of
+    size b (shape `(b, ...)`), in its dtype there.
+    """
     return jax.jit(jax.vmap(lambda y: distortion_fields(rest, y, **options)))(ys)
 
 
 def batched_energy(rest: RestGeometry, ys, energy: str = "K+lambda*C_smooth", params=EnergyParams()):
-    """:func:`vertex_energy` of each map in ``ys`` (``(b, n, 3)``), shape ``(b,)``."""
+    """:func:`vertex_energy` of each map in ``ys`` (``(b, n, 3)``), shape ``(b,)``.
+
+    **Arguments:**
+
+    - `rest`: the rest geometry of the mesh (:func:`~voldist_jax.core.rest_geometry`).
+    - `ys`: mapped points of b maps, shape `(b, n, 3)`, float.
+    - `energy`: a name of :data:`~voldist_jax.core.ENERGY_NAMES`.
+    - `params`: the energy's parameters (:class:`~voldist_jax.core.EnergyParams`).
+
+    **Returns:** the energy of each map, shape `(b,)`, in the dtype of `ys`.
+    """
     return jax.vmap(lambda y: vertex_energy(rest, y, energy, params))(ys)
 
 
@@ -40,6 +60,17 @@ def shard_rest_geometry(rest: RestGeometry, devices=None) -> RestGeometry:
 
     Functions of (rest, y) then run on every device's share of the tets under ``jax.jit``; their
     results equal the single-device ones to round-off.
+
+    **Arguments:**
+
+    - `rest`: the rest geometry to place (:func:`~voldist_jax.core.rest_geometry`).
+    - `devices`: the devices to split the tets across, a sequence of ``jax.Device``; `None` for all of
+      ``jax.devices()``.
+
+    **Returns:** a :class:`~voldist_jax.core.RestGeometry` of the same dtypes whose per-tet fields (`tets`,
+    `grads`, `volumes`, `w_volume`, `w_uniform`) have ``t + pad`` rows (a multiple of the device count,
+    the padding of zero weight) sharded along axis ``"tets"``, and whose per-vertex fields are replicated;
+    its `rings` is `None`.
     """
     devices = list(jax.devices() if devices is None else devices)
     n = len(devices)

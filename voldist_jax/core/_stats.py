@@ -34,6 +34,7 @@ from ._svd3 import same_width_int
 Sigma = Literal["exact", "sampled"]
 DetFrom = Literal["jacobian", "volume"]
 
+#: The keys every :func:`measure` summary starts with, in this order (vertex-based, the paper's definitions).
 SUMMARY_KEYS = (
     "n_vertices",
     "n_tets",
@@ -85,6 +86,23 @@ def distortion_fields(
     ``sigma_method`` kernel (``"jacobi"`` or ``"lapack"``, see :func:`singular_values`).
     ``inverted_*`` marks det ≤ 0 (to working precision, see :func:`is_inverted`).
     Keys: ``sigma_v (n,3) det_v K_v C_v H_v inverted_v`` and ``sigma_t (m,3) det_t K_t C_t H_t inverted_t``.
+
+    **Arguments:**
+
+    - `rest`: the rest geometry (:func:`~voldist_jax.core.rest_geometry`).
+    - `y`: mapped points, shape `(n, 3)`, float.
+    - `weights`: the ring weights of Eq. 15, ``"volume"`` or ``"uniform"``.
+    - `sigma`: ``"exact"`` or ``"sampled"`` (Eq. 16) vertex σ.
+    - `directions`: the number of sampled directions (≥ 3) for ``sigma="sampled"``; unused otherwise.
+    - `det_from`: ``"jacobian"`` or ``"volume"`` (Eq. 17), the vertex det of ``sigma="sampled"``.
+    - `sigma_method`: the σ kernel, one of :data:`~voldist_jax.core.SIGMA_METHODS`.
+
+    **Returns:** a dict of arrays in the dtype of `y` (``inverted_*``: bool): ``sigma_v`` of shape `(n, 3)`,
+    ``det_v``, ``K_v``, ``C_v``, ``H_v``, ``inverted_v`` of shape `(n,)`; ``sigma_t`` of shape `(m, 3)`,
+    ``det_t``, ``K_t``, ``C_t``, ``H_t``, ``inverted_t`` of shape `(m,)`.
+
+    **Raises:** :class:`VoldistError` for an unknown option or ``sigma="sampled"`` with fewer than 3
+    directions.
     """
     _check_options(weights, sigma, det_from, directions, sigma_method)
     jt = mapped_jacobians(rest, y)
@@ -111,12 +129,25 @@ def is_inverted(sigma: Float[Array, "... 3"], det: Float[Array, ...]) -> Array:
 
     The relative test is scale-free; it counts images flattened to round-off (ABCD's 12K bar:
     its 2977 zero-volume tets have |det|/σ1³ ≤ 2.5e-16, its healthy ones ≥ 7e-6) as inverted.
+
+    **Arguments:**
+
+    - `sigma`: singular values σ1 ≥ σ2 ≥ σ3, shape `(..., 3)`, float.
+    - `det`: determinants, shape `(...)`, in the dtype of `sigma`.
+
+    **Returns:** whether each Jacobian is inverted or flat, shape `(...)`, bool.
     """
     return det <= flat_tolerance(det.dtype) * sigma[..., 0] ** 3
 
 
 def flat_tolerance(dtype) -> float:
     """eps^0.75 of ``dtype``: the relative det below which :func:`is_inverted` counts a Jacobian as flat.
+
+    **Arguments:**
+
+    - `dtype`: a float dtype.
+
+    **Returns:** the tolerance, a Python float.
 
     >>> f"{flat_tolerance(jnp.float64):.2g}"
     '1.8e-12'
@@ -130,6 +161,12 @@ def count_true(mask: Array) -> Array:
     Exact: the partial sums are integers below 2^53 (float64) or 2^24 (float32; larger masks are
     summed as integers). XLA's CPU backend compiles an integer or boolean reduction several times slower
     than a float one, and :func:`summarize` has ten of them (measured: see docs/benchmarks.md, bench_measure).
+
+    **Arguments:**
+
+    - `mask`: an array of any shape, bool.
+
+    **Returns:** the count, shape `()`, int32 (int64 when x64 is enabled).
 
     >>> int(count_true(jnp.array([True, False, True])))
     2
@@ -146,6 +183,14 @@ def cell_average(values: Array, cell_volumes: Array, valid: Array | None = None)
 
     Normalized by the total cell volume (the cells Cent(v) cover only half the domain: each tet
     gives vol/8 to each of its four vertices), so a constant field averages to itself.
+
+    **Arguments:**
+
+    - `values`: F(v) per vertex, shape `(n,)`, float.
+    - `cell_volumes`: vol(Cent(v)), shape `(n,)`, float (cast to the dtype of `values`).
+    - `valid`: the vertices to average over, shape `(n,)`, bool; `None` for all.
+
+    **Returns:** the average, shape `()`, in the dtype of `values` (nan if no vertex is valid).
     """
     w = cell_volumes.astype(values.dtype)
     if valid is not None:
@@ -183,6 +228,14 @@ def percentiles(values: Array, valid: Array, qs) -> Array:
     Sorts the values' bit patterns as integers (order-preserving, :func:`_order_key`): XLA's CPU sort
     orders integers several times faster than floats (measured: see docs/benchmarks.md, bench_measure).
 
+    **Arguments:**
+
+    - `values`: the values, shape `(m,)`, float.
+    - `valid`: which values count, shape `(m,)`, bool.
+    - `qs`: the percentiles, in [0, 100], a sequence of q floats.
+
+    **Returns:** the percentiles, shape `(q,)`, in the dtype of `values`.
+
     >>> import jax.numpy as jnp
     >>> valid = jnp.array([True, True, True, False])
     >>> [float(p) for p in percentiles(jnp.array([3., 1., -2., 10.]), valid, (0, 50, 100))]
@@ -207,6 +260,14 @@ def summarize(rest: RestGeometry, fields: dict[str, Array]) -> dict[str, Array]:
     Vertex statistics (``K_mean``, ``K_max``, ...) leave out vertices whose averaged Jacobian
     has det ≤ 0 (and count separately, as ``n_degenerate_*``, those with det > 0 whose
     dilatation overflows to inf); tet statistics (``K_tet_mean``, ...; volume-weighted) leave out inverted tets.
+
+    **Arguments:**
+
+    - `rest`: the rest geometry (:func:`~voldist_jax.core.rest_geometry`).
+    - `fields`: what :func:`distortion_fields` returns for it.
+
+    **Returns:** a dict of scalar arrays (shape `()`): counts (``n_*``) int, statistics in the dtype of the
+    fields; a maximum is -inf and a mean or percentile nan where nothing is valid.
     """
     out = {
         "n_vertices": jnp.asarray(rest.n_vertices),
@@ -274,7 +335,17 @@ def least_squares_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 @dataclasses.dataclass
 class Measurement:
-    """Result of :func:`measure`: ``summary`` (plain floats/ints) and ``fields`` (NumPy arrays)."""
+    """Result of :func:`measure`: ``summary`` (plain floats/ints) and ``fields`` (NumPy arrays).
+
+    **Fields:**
+
+    - `summary`: the statistics by name, :data:`SUMMARY_KEYS` first: Python ints, floats, or `None`
+      (a non-finite value, or ``k`` of a map onto a point).
+    - `fields`: the arrays of :func:`distortion_fields` as NumPy arrays, shapes `(n, ...)` (``*_v``) and
+      `(m, ...)` (``*_t``), in the dtype the measurement ran in (``inverted_*``: bool).
+    - `options`: the options :func:`measure` was called with (`weights`, `sigma`, `directions` (`None`
+      unless sampled), `det_from`, `sigma_method`).
+    """
 
     summary: dict
     fields: dict
@@ -303,7 +374,15 @@ def compiled_fields(
     sigma_method: str = "jacobi",
 ) -> dict[str, Array]:
     """:func:`distortion_fields`, compiled once per mesh size and options: the program :func:`measure` runs
-    (the optimizer's monitor and checks share it)."""
+    (the optimizer's monitor and checks share it).
+
+    **Arguments:**
+
+    - `rest`, `y`, `weights`, `sigma`, `directions`, `det_from`, `sigma_method`: as :func:`distortion_fields`
+      (`directions` of 0 or `None` both mean none).
+
+    **Returns:** the dict of :func:`distortion_fields`.
+    """
     return _fields_jit(
         rest,
         y,
@@ -331,6 +410,18 @@ def measure(
     tet-based statistics (``*_tet_*``), σ means, and the bounding-sphere radii ``r_source``,
     ``r_target`` behind ``k`` (Eq. 21) and ``Cb_mean`` = C̄ / k (Eq. 20). Computed in the dtype of
     ``image`` (float64 when x64 is enabled).
+
+    **Arguments:**
+
+    - `source`: the source mesh.
+    - `image`: the image of each vertex, shape `(n, 3)`, float (checked by ``TetMesh.image``).
+    - `weights`, `sigma`, `directions`, `det_from`, `sigma_method`: as :func:`distortion_fields`.
+    - `rest`: the source's rest geometry, in the dtype of `image`; `None` to build it.
+
+    **Returns:** a :class:`Measurement`.
+
+    **Raises:** :class:`VoldistError` for an unknown option; :class:`MapError` for an image of the wrong
+    shape or with non-finite points.
 
     >>> import numpy as np
     >>> from voldist_jax import one_tet

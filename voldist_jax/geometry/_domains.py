@@ -18,6 +18,7 @@ from .._errors import MeshError, VoldistError
 from ..core import TetMesh
 from ._surfaces import orient_positive, tetrahedralize
 
+#: The default half-angle (radians) of the polar caps where :func:`wave_radius` tapers the wave term.
 DEFAULT_POLE_CAP = np.pi / 10  # 18°: the polar caps where Eq. 25's φ-term is tapered (see wave_radius)
 
 
@@ -67,6 +68,15 @@ def cube_mesh(n: int, split: int = 6) -> TetMesh:
     ``i + (n+1) j + (n+1)² k`` sits at ``(-1 + 2i/n, -1 + 2j/n, -1 + 2k/n)``. Both splits are
     conforming: every interior face belongs to exactly two tets (the 5-split alternates its
     parity from hex to hex for that).
+
+    **Arguments:**
+
+    - `n`: hexahedra per edge, a positive int.
+    - `split`: tets per hexahedron, 5 or 6.
+
+    **Returns:** a :class:`TetMesh` of ``(n+1)³`` vertices (float64) and ``split · n³`` tets (int64).
+
+    **Raises:** :class:`MeshError` for a bad `n` or `split`.
 
     >>> m = cube_mesh(2); (m.n_vertices, m.n_tets, round(float(m.volumes.sum()), 12))
     (27, 48, 8.0)
@@ -140,6 +150,18 @@ def wave_radius(phi, theta, waves, r0: float = 1.0, pole_cap: float = DEFAULT_PO
     r follows Eq. 25 exactly for θ in [pole_cap, π − pole_cap]. ``pole_cap=0`` disables the taper
     (and gives back the multivalued pole).
 
+    **Arguments:**
+
+    - `phi`: azimuths φ, a float or an array, float.
+    - `theta`: polar angles θ in [0, π], broadcastable with `phi`, float.
+    - `waves`: ``(A, ω)`` pairs, floats with integer ω.
+    - `r0`: the sphere's radius.
+    - `pole_cap`: the taper's half-angle in radians; 0 for none.
+
+    **Returns:** r, of the broadcast shape of `phi` and `theta`, float64.
+
+    **Raises:** :class:`VoldistError` for malformed `waves`, non-finite ones or a non-integer ω.
+
     >>> float(wave_radius(0.3, 0.0, [(0.5, 10)])) == float(wave_radius(2.1, 0.0, [(0.5, 10)])) == 1.0
     True
     """
@@ -154,7 +176,14 @@ def wave_radius(phi, theta, waves, r0: float = 1.0, pole_cap: float = DEFAULT_PO
 
 
 def spherical_angles(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(φ, θ) of directions: azimuth ``atan2(y, x)`` and polar angle from +z."""
+    """(φ, θ) of directions: azimuth ``atan2(y, x)`` and polar angle from +z.
+
+    **Arguments:**
+
+    - `directions`: directions, shape `(n, 3)`, float (need not be unit).
+
+    **Returns:** `(phi, theta)`: φ in [-π, π] and θ in [0, π], each shape `(n,)`, float64.
+    """
     d = np.asarray(directions, dtype=np.float64)
     phi = np.arctan2(d[:, 1], d[:, 0])
     theta = np.arctan2(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
@@ -181,6 +210,15 @@ def wave_surface(waves, resolution: int = 5, r0: float = 1.0, pole_cap: float = 
     An icosphere of ``resolution`` subdivisions (20·4^resolution triangles; 5 gives 20480) with
     vertices on both poles, each vertex pushed to radius :func:`wave_radius` along its direction.
     Raises :class:`VoldistError` if the radius is not positive everywhere (r0 ≤ Σ|A_i|).
+
+    **Arguments:**
+
+    - `waves`: ``(A, ω)`` pairs (as :func:`wave_radius`).
+    - `resolution`: icosphere subdivisions, an int in [0, 8].
+    - `r0`, `pole_cap`: as :func:`wave_radius`.
+
+    **Returns:** a :class:`trimesh.Trimesh` of ``10·4^resolution + 2`` vertices (float64) and
+    ``20·4^resolution`` faces (int64), enclosing positive volume.
     """
     import trimesh
 
@@ -215,6 +253,18 @@ def wave_mesh(
     ω=10, resolution 4, edge length 0.08, r0=1, the default pole cap, no other pytetwild options)
     the mesh shipped with the package (``voldist_jax/data/default_wave.npz``) is returned instead,
     so that job is reproducible. ``builtin=False`` always runs pytetwild.
+
+    **Arguments:**
+
+    - `waves`: ``(A, ω)`` pairs (as :func:`wave_radius`).
+    - `edge_length`: pytetwild's target edge length, a fraction of the bounding-box diagonal.
+    - `resolution`, `r0`, `pole_cap`: as :func:`wave_surface`.
+    - `**tetwild_kwargs`: `builtin` (see above) and keyword arguments of :func:`tetrahedralize` (`cache`,
+      pytetwild's options).
+
+    **Returns:** a :class:`TetMesh` (points float64, tets int64).
+
+    **Raises:** :class:`VoldistError` as :func:`wave_surface`, and what :func:`tetrahedralize` raises.
     """
     pairs = _normalize_waves(waves)
     if tetwild_kwargs.pop("builtin", True) and not (set(tetwild_kwargs) - {"cache"}):
@@ -236,7 +286,16 @@ BUILTIN_WAVE: dict = {
 
 
 def builtin_wave(pairs, edge_length, resolution, r0, pole_cap) -> TetMesh | None:
-    """The shipped tet mesh of the main job's wave domain if the parameters are exactly its own, else None."""
+    """The shipped tet mesh of the main job's wave domain if the parameters are exactly its own, else None.
+
+    **Arguments:**
+
+    - `pairs`: ``(A, ω)`` pairs.
+    - `edge_length`, `resolution`, `r0`, `pole_cap`: as :func:`wave_mesh`.
+
+    **Returns:** a :class:`TetMesh` (points float64, tets int64) if these equal :data:`BUILTIN_WAVE`
+    (floats to 1e-12 relative), else `None`.
+    """
     b = BUILTIN_WAVE
     given = (float(edge_length), float(r0), float(pole_cap))
     want = (b["edge_length"], b["r0"], b["pole_cap"])

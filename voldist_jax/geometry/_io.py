@@ -20,14 +20,26 @@ import numpy as np
 from .._errors import MapError, MeshFormatError, first_indices
 from ..core import TetMesh
 
+#: The extensions :func:`read_mesh` reads tets from through meshio (``.t`` and ``.mat`` have readers here).
 MESHIO_TET_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".node", ".ele", ".ply")
+#: The extensions :func:`write_mesh` writes tets to.
 WRITE_EXTS = (".vtu", ".vtk", ".msh", ".mesh", ".xdmf", ".med", ".inp", ".t")  # formats write_mesh writes tets to
+#: The extensions of triangle surface files (tetrahedralized by :mod:`voldist_jax.geometry._surfaces`).
 SURFACE_EXTS = (".obj", ".off", ".stl", ".ply")
 
 
 @dataclasses.dataclass
 class RawMesh:
-    """A mesh file as read, before validation: points `(n, 3)`, tets `(t, 4)` or None, and point data."""
+    """A mesh file as read, before validation: points `(n, 3)`, tets `(t, 4)` or None, and point data.
+
+    **Fields:**
+
+    - `points`: vertex positions, shape `(n, 3)`, float64.
+    - `tets`: 0-based vertex ids, shape `(t, 4)`, int64; `None` when the file holds only image points
+      (ABCD ``_t.mat``).
+    - `point_data`: arrays by name with one row per vertex (shape `(n, ...)`), as the file stores them.
+    - `path`: the file read, as a string.
+    """
 
     points: np.ndarray
     tets: np.ndarray | None  # None: the file holds only image points (ABCD _t.mat)
@@ -137,7 +149,16 @@ def _read_meshio(path: Path) -> RawMesh:
 
 
 def read_raw(path) -> RawMesh:
-    """Read a mesh file into raw arrays (no validation). Formats by extension."""
+    """Read a mesh file into raw arrays (no validation). Formats by extension.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike``: qc_tool ``.t``, ABCD ``.mat``, or a meshio format.
+
+    **Returns:** a :class:`RawMesh` (points `(n, 3)`, tets `(t, 4)` or `None`, checked for shape only).
+
+    **Raises:** ``FileNotFoundError`` if `path` does not exist; :class:`MeshFormatError` if it cannot be read.
+    """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"mesh file not found: {p}")
@@ -170,6 +191,16 @@ def read_mesh(path, name: str | None = None, **kwargs) -> TetMesh:
     """Read and validate a tet mesh (see :class:`TetMesh` for the checks and the re-orientation).
 
     An ABCD ``_t.mat`` file has no tets: read it with :func:`read_pair`.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike`` (formats as :func:`read_raw`).
+    - `name`: what messages call the mesh; `None` for the file name.
+    - `**kwargs`: keyword arguments of :class:`TetMesh` (`allow_unreferenced`, `volume_tol`).
+
+    **Returns:** a :class:`TetMesh`: points `(n, 3)` float64, tets `(t, 4)` int64.
+
+    **Raises:** :class:`MeshFormatError` (unreadable, or image points only), :class:`MeshError` (invalid mesh).
     """
     raw = read_raw(path)
     if raw.tets is None:
@@ -183,6 +214,16 @@ def read_pair(source, target) -> tuple[TetMesh, np.ndarray]:
     ``target`` must have the same tets as ``source`` (as written in the files, before any
     re-orientation), or none (ABCD ``_t.mat``). Returns the validated source mesh and the
     ``(n, 3)`` image points; an image may contain inverted or flat tets (they are measured).
+
+    **Arguments:**
+
+    - `source`: the source mesh file, a ``str`` or ``os.PathLike``.
+    - `target`: the file of its image, with the same tets or none.
+
+    **Returns:** `(mesh, image)`: the source :class:`TetMesh` and the image points, shape `(n, 3)`, float64.
+
+    **Raises:** :class:`MeshFormatError` (unreadable files, or a `source` without tets), :class:`MapError`
+    (tets or point counts that differ, non-finite image points), :class:`MeshError` (an invalid source).
     """
     rs = read_raw(source)
     if rs.tets is None:
@@ -210,7 +251,14 @@ def _umask() -> int:
 
 
 def temp_beside(path) -> str:
-    """A new empty temporary file in ``path``'s folder with its suffix, mode ``0o666 & ~umask`` (not mkstemp's 0600)."""
+    """A new empty temporary file in ``path``'s folder with its suffix, mode ``0o666 & ~umask`` (not mkstemp's 0600).
+
+    **Arguments:**
+
+    - `path`: the file the temporary one stands in for, a ``str`` or ``os.PathLike``; its folder must exist.
+
+    **Returns:** the temporary file's path, a ``str`` (the caller removes or renames it).
+    """
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
     os.close(fd)
@@ -221,7 +269,16 @@ def temp_beside(path) -> str:
 def atomic_path(path, write_fn):
     """Call ``write_fn(tmp_path)`` then move the result onto ``path`` (same folder, same suffix).
 
-    The file's mode follows the umask, as ``open`` would give it."""
+    The file's mode follows the umask, as ``open`` would give it.
+
+    **Arguments:**
+
+    - `path`: the file to write, a ``str`` or ``os.PathLike``; missing folders are made.
+    - `write_fn`: a function of the temporary path (a ``str``) that writes the file there.
+
+    **Returns:** `path`, as a ``pathlib.Path``. If `write_fn` raises, the temporary file is removed and
+    `path` is left as it was.
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_beside(p)
@@ -236,7 +293,15 @@ def atomic_path(path, write_fn):
 
 
 def write_text(path, text: str):
-    """Write a text file atomically."""
+    """Write a text file atomically.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike``.
+    - `text`: its contents.
+
+    **Returns:** `path`, as a ``pathlib.Path``.
+    """
 
     def w(tmp):
         with open(tmp, "w") as fh:
@@ -260,6 +325,18 @@ def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: di
 
     ``point_data`` / ``cell_data`` map names to arrays with one row per vertex / tet; they become
     ParaView fields in ``.vtu``. Non-finite values are written as NaN.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike``, its extension one of :data:`WRITE_EXTS`.
+    - `points`: vertex positions, shape `(n, 3)`, float (written as float64).
+    - `tets`: vertex ids, shape `(t, 4)`, int.
+    - `point_data`: arrays by name, shape `(n, ...)`, float; `None` for none.
+    - `cell_data`: arrays by name, shape `(t, ...)`, float; `None` for none.
+
+    **Returns:** `path`, as a ``pathlib.Path``.
+
+    **Raises:** :class:`MapError` (a field of the wrong length), :class:`MeshFormatError` (an unknown extension).
     """
     points = np.asarray(points, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64)
@@ -296,7 +373,16 @@ def write_mesh(path, points, tets, point_data: dict | None = None, cell_data: di
 
 
 def fields_for_vtu(fields: dict) -> tuple[dict, dict]:
-    """Split a ``distortion_fields`` result into vertex and tet fields named for ParaView."""
+    """Split a ``distortion_fields`` result into vertex and tet fields named for ParaView.
+
+    **Arguments:**
+
+    - `fields`: the dict of :func:`~voldist_jax.core.distortion_fields` (arrays, keys ending ``_v`` or ``_t``).
+
+    **Returns:** `(point_data, cell_data)`: dicts of NumPy arrays for :func:`write_mesh`, keys without the
+    suffix (``K``, ``det``, ...; ``sigma`` split into ``sigma1``–``sigma3``), shapes `(n,)` and `(t,)`,
+    float64 (``sigma*`` in the fields' dtype).
+    """
     pdata: dict[str, np.ndarray] = {}
     cdata: dict[str, np.ndarray] = {}
     for k, v in fields.items():
@@ -316,6 +402,17 @@ def read_vertex_ids(path, base: int | None = None, n_vertices: int | None = None
 
     ``base``: the number of the first vertex, 0 or 1 (default: 1 for ``.mat``, as in ABCD; 0
     otherwise). Returns sorted unique 0-based ids; out of range ids are an error naming them.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike``.
+    - `base`: 0 or 1, as above; `None` for the default of the extension.
+    - `n_vertices`: the mesh's vertex count, for the range check; `None` checks only ids ≥ 0.
+
+    **Returns:** the ids, shape `(k,)`, int64, sorted and unique.
+
+    **Raises:** ``FileNotFoundError`` if `path` is no file; :class:`MeshFormatError` for an unreadable file,
+    non-integer or out-of-range ids, or a bad `base`.
     """
     p = Path(path)
     if not p.is_file():

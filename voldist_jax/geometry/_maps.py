@@ -36,6 +36,18 @@ class RadialMapReport:
     intersector (the vertex is then sent to the sphere/cylinder along its ray). ``n_recast``:
     rays embree missed that the exact float64 intersector re-cast. ``n_inverted``: tets whose
     image has signed volume ≤ 0. ``n_center``: vertices at the center (or on the axis), sent to it.
+
+    **Fields:**
+
+    - `kind`: ``"ball"`` or ``"cylinder"``.
+    - `n_rays`: rays cast, one per vertex.
+    - `n_multi_hit`, `n_missed`, `n_recast`, `n_inverted`, `n_center`: counts, as above.
+    - `n_tets`: tets of the mesh.
+    - `center`: the center used (after :func:`resolve_center`), 3 floats.
+    - `radius`, `a`: the map's radius and exponent a (Eq. 23–24).
+    - `engine`: the ray engine that ran, in words.
+    - `first_multi_hit`, `first_missed`: the first (up to 5) vertex ids of those rays.
+    - `first_inverted`: the first (up to 5) inverted tet ids.
     """
 
     kind: str
@@ -55,9 +67,11 @@ class RadialMapReport:
     first_inverted: list = dataclasses.field(default_factory=list)
 
     def as_dict(self) -> dict:
+        """The fields as a plain dict (``dataclasses.asdict``)."""
         return dataclasses.asdict(self)
 
     def lines(self) -> list[str]:
+        """The report as lines of text for a terminal (``str(report)`` joins them)."""
         c = ", ".join(f"{v:.6g}" for v in self.center)
         return [
             f"{self.kind} map: a={self.a:g}, radius={self.radius:g}, center ({c}), ray engine {self.engine}",
@@ -87,7 +101,17 @@ def _points_of(x) -> np.ndarray:
 
 def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
     """The center of a radial map: ``'origin'``, ``'bbox'`` (bounding-box center), ``'centroid'``
-    (the solid's centroid: volume-weighted tet centroids), or 3 numbers."""
+    (the solid's centroid: volume-weighted tet centroids), or 3 numbers.
+
+    **Arguments:**
+
+    - `mesh`: the mesh to be mapped.
+    - `center`: ``"origin"``, ``"bbox"``, ``"centroid"``, or 3 finite numbers.
+
+    **Returns:** the center, shape `(3,)`, float64.
+
+    **Raises:** :class:`MapError` for another string or not 3 finite numbers.
+    """
     if isinstance(center, str):
         if center == "origin":
             return np.zeros(3)
@@ -100,6 +124,7 @@ def resolve_center(mesh: TetMesh, center="origin") -> np.ndarray:
     return vector3(center, "center")
 
 
+#: A center closer than this times the bounding-box diagonal to the boundary counts as on it.
 CENTER_TOL = 1e-6  # a center this close to the boundary (relative to the bounding-box diagonal) is on it
 
 
@@ -108,6 +133,16 @@ def check_center_inside(mesh: TetMesh, c, kind: str = "radial") -> None:
 
     Inside: in some tet (barycentric coordinates). On the boundary: within ``CENTER_TOL`` times
     the bounding-box diagonal of a boundary triangle (exact point-triangle distances).
+
+    **Arguments:**
+
+    - `mesh`: the mesh to be mapped.
+    - `c`: the center, 3 numbers.
+    - `kind`: the map's name, for the message.
+
+    **Returns:** `None`.
+
+    **Raises:** :class:`MapError` if `c` is on the boundary or outside.
     """
     import trimesh
 
@@ -185,6 +220,19 @@ def ball_map(
     domain every boundary vertex lands on the sphere ‖y‖ = radius to rounding (≈1e-15).
 
     Returns the image points, or ``(points, RadialMapReport)`` with ``return_report=True``.
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `a`: the exponent a of Eq. 24, > 0 (1: the plain radial stretching).
+    - `center`: the center, as :func:`resolve_center` takes it; it must lie inside the domain.
+    - `radius`: the image ball's radius, > 0.
+    - `return_report`: also return a :class:`RadialMapReport`.
+    - `engine`: the ray engine, ``"auto"``, ``"embree"`` or ``"triangle"`` (:func:`boundary_radius`).
+
+    **Returns:** the image points, shape `(n, 3)`, float64 (and the report, with `return_report`).
+
+    **Raises:** :class:`MapError` for a bad `a`, `radius`, `center` or `engine`.
     """
     _check_a_radius(a, radius)
     c = resolve_center(mesh, center)
@@ -226,6 +274,20 @@ def cylinder_map(
     the mesh's boundary surface. The image axis passes through the origin; z (measured from the
     center) is kept. Rays lying in a planar end cap (the cube's top and bottom faces) are cast
     again from a height nudged 1e-9·size toward the middle, giving R as the limit from inside.
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `a`: the exponent a of Eq. 23, > 0.
+    - `axis`: the cylinder's axis direction, ``"x"``, ``"y"`` or ``"z"``.
+    - `center`: a point of the axis, as :func:`resolve_center` takes it; it must lie inside the domain.
+    - `radius`: the image cylinder's radius, > 0.
+    - `return_report`: also return a :class:`RadialMapReport`.
+    - `engine`: the ray engine, ``"auto"``, ``"embree"`` or ``"triangle"`` (:func:`boundary_radius`).
+
+    **Returns:** the image points, shape `(n, 3)`, float64 (and the report, with `return_report`).
+
+    **Raises:** :class:`MapError` for a bad `a`, `radius`, `axis`, `center` or `engine`.
     """
     _check_a_radius(a, radius)
     if axis not in _AXES:
@@ -261,6 +323,14 @@ def cube_ball_map(points) -> np.ndarray:
 
     This is Eq. 24 with a = 1 for the cube, whose boundary radius along x is ζ = ‖x‖₂/‖x‖∞.
     The origin maps to itself.
+
+    **Arguments:**
+
+    - `points`: positions in [-1, 1]³, shape `(n, 3)`, float, or a :class:`TetMesh`.
+
+    **Returns:** the image points, shape `(n, 3)`, float64.
+
+    **Raises:** :class:`MapError` for another shape or non-finite points.
     """
     p = _points_of(points)
     n2 = np.linalg.norm(p, axis=1)
@@ -274,6 +344,14 @@ def cube_cylinder_map(points) -> np.ndarray:
 
     In each plane z = const the square of edge 2 goes onto the unit disc: with R(φ) the
     square's radius, ``r ↦ r / R(φ) = max(|x|, |y|)``, i.e. ``(x, y) ↦ (x, y) max(|x|,|y|)/‖(x, y)‖``; z is kept.
+
+    **Arguments:**
+
+    - `points`: positions in [-1, 1]³, shape `(n, 3)`, float, or a :class:`TetMesh`.
+
+    **Returns:** the image points, shape `(n, 3)`, float64.
+
+    **Raises:** :class:`MapError` for another shape or non-finite points.
     """
     p = _points_of(points)
     xy = p[:, :2]
@@ -289,6 +367,14 @@ def affine_map(points, matrix, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
 
     Raises :class:`MapError` unless M is a finite 3×3 matrix with det M > 0 (an orientation-
     reversing M would invert every tet).
+
+    **Arguments:**
+
+    - `points`: positions, shape `(n, 3)`, float, or a :class:`TetMesh`.
+    - `matrix`: M, shape `(3, 3)` or 9 numbers (row-major), float.
+    - `offset`: b, 3 numbers.
+
+    **Returns:** the image points, shape `(n, 3)`, float64.
     """
     p = _points_of(points)
     m = np.asarray(matrix, dtype=np.float64)
@@ -314,6 +400,17 @@ def mobius_map(points, pole=None, radius=None, normal=(0.0, 0.0, 1.0)) -> np.nda
     Defaults: ``pole`` = bounding-box center + 2.5 × (half diagonal) along +x (outside the
     points' bounding box, so the map is smooth on the domain), ``radius`` = the distance from the
     pole to that center. Raises :class:`MapError` if the pole lies inside the bounding box.
+
+    **Arguments:**
+
+    - `points`: positions, shape `(n, 3)`, float, or a :class:`TetMesh`.
+    - `pole`: p, 3 numbers outside the points' bounding box; `None` for the default.
+    - `radius`: ρ > 0; `None` for the default.
+    - `normal`: n, 3 numbers, non-zero (normalized here).
+
+    **Returns:** the image points, shape `(n, 3)`, float64.
+
+    **Raises:** :class:`MapError` as above, and for a bad `radius` or `normal`.
     """
     p = _points_of(points)
     lo, hi = p.min(axis=0), p.max(axis=0)

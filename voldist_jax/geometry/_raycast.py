@@ -26,6 +26,12 @@ class ExactIntersector:
     is tested against every triangle in chunks, so use it for a few rays (embree's misses) or
     small surfaces. Barycentric coordinates down to ``-1e-9`` count as inside, so a ray through
     an edge or a vertex hits all the triangles there (the caller de-duplicates).
+
+    **Arguments:**
+
+    - `surface`: the triangle surface, a :class:`trimesh.Trimesh` (its `triangles`, shape `(f, 3, 3)`,
+      are kept as float64).
+    - `chunk`: about how many ray–triangle pairs to test at once (memory: some tens of bytes each).
     """
 
     def __init__(self, surface, chunk: int = 4_000_000):
@@ -33,6 +39,17 @@ class ExactIntersector:
         self.chunk = chunk
 
     def intersects_id(self, ray_origins, ray_directions, multiple_hits=True, return_locations=False):
+        """Every triangle each ray crosses ahead of its origin (t > 0).
+
+        **Arguments:**
+
+        - `ray_origins`: ray origins, shape `(r, 3)`, float.
+        - `ray_directions`: ray directions, shape `(r, 3)`, float (need not be unit).
+        - `multiple_hits`, `return_locations`: accepted for trimesh's signature; every hit is returned,
+          without locations.
+
+        **Returns:** `(triangle_ids, ray_ids)`: one entry per hit, each shape `(h,)`, int64.
+        """
         o = np.asarray(ray_origins, dtype=np.float64)
         d = np.asarray(ray_directions, dtype=np.float64)
         v0, e1, e2 = self.tris[:, 0], self.tris[:, 1] - self.tris[:, 0], self.tris[:, 2] - self.tris[:, 0]
@@ -149,6 +166,19 @@ def boundary_radius(surface, directions, center=(0.0, 0.0, 0.0), *, engine: str 
     Returns ``(zeta, crossings)``; ``zeta`` is NaN where the ray misses the surface. Hits are
     refined in float64 (see the module docstring), so a ray through a surface vertex gets that
     vertex's distance to rounding.
+
+    **Arguments:**
+
+    - `surface`: a closed triangle surface, a :class:`trimesh.Trimesh`.
+    - `directions`: ray directions, shape `(r, 3)`, float (normalized here).
+    - `center`: the rays' common origin, 3 numbers.
+    - `engine`: ``"auto"`` (embree if installed), ``"embree"`` or ``"triangle"`` (:class:`ExactIntersector`).
+
+    **Returns:** `(zeta, crossings)`: ζ per ray, shape `(r,)`, float64 (NaN on a miss), and the number of
+    distinct crossings per ray, shape `(r,)`, int64.
+
+    **Raises:** :class:`MapError` for `directions` of another shape, a bad `center` or `engine`, or
+    ``engine="embree"`` without embreex.
     """
     d = np.asarray(directions, dtype=np.float64)
     if d.ndim != 2 or d.shape[1] != 3:

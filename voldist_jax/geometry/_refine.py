@@ -58,6 +58,14 @@ def refine_all_boundary_tets(mesh: TetMesh, init: np.ndarray):
     edge midpoint's ring is the star of its edge, which usually contains other free vertices;
     :func:`pinned_vertices` tells which vertices stay pinned.
     Returns (mesh, init, number of new vertices).
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `init`: the map's image points, shape `(n, 3)`, float.
+
+    **Returns:** `(mesh, init, k)`: the refined :class:`TetMesh` (n + k vertices, the first n as before),
+    its image points, shape `(n + k, 3)`, float64 (`init` itself when nothing is split), and k, an int.
     """
     ids = mesh.all_boundary_tets
     if ids.size == 0:
@@ -71,6 +79,15 @@ def split_edges(mesh: TetMesh, init: np.ndarray, edges) -> tuple[TetMesh, np.nda
     """Split each edge (a, b) of ``edges`` (of the original vertices) at its midpoint, one after another:
     every tet around it becomes two, orientation kept. The midpoint sits at the edge midpoints in the
     source and in the map, so the map is unchanged.
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `init`: the map's image points, shape `(n, 3)`, float.
+    - `edges`: the edges to split, k pairs of vertex ids below n (each an edge of the mesh).
+
+    **Returns:** `(mesh, init)`: the refined :class:`TetMesh` (vertex n + i is the midpoint of edge i) and
+    its image points, shape `(n + k, 3)`, float64.
 
     >>> import numpy as np
     >>> from voldist_jax import one_tet, signed_volumes
@@ -99,6 +116,15 @@ def refine_around(mesh: TetMesh, init: np.ndarray, tet_ids) -> tuple[TetMesh, np
     Where an untangling stalls on a few tets, their vertices have no position that makes every tet of
     their rings positive; the midpoints are new interior vertices there. The map is unchanged (the
     split tets stay inverted until the next untangling). Returns (mesh, init, new vertices).
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `init`: the map's image points, shape `(n, 3)`, float.
+    - `tet_ids`: the tets to refine around, shape `(m,)`, int.
+
+    **Returns:** `(mesh, init, k)`: as :func:`split_edges`, and k, the number of edges split, an int
+    (`mesh` and `init` unchanged when `tet_ids` is empty).
     """
     ids = np.asarray(tet_ids, np.int64)
     if ids.size == 0:
@@ -115,6 +141,12 @@ def boundary_chords(mesh: TetMesh) -> np.ndarray:
 
     Such an edge runs through the interior; with the boundary held on a convex surface it is a fixed
     chord, and the tets around it have fewer ways to untangle.
+
+    **Arguments:**
+
+    - `mesh`: the mesh.
+
+    **Returns:** the chords, shape `(k, 2)`, int64, each row sorted, rows in lexicographic order.
 
     An octahedron cut into four tets around its axis 4–5 (both poles on the surface):
 
@@ -141,6 +173,15 @@ def split_boundary_chords(mesh: TetMesh, init: np.ndarray, max_rounds: int = 20)
     two, orientation kept); the new vertex is interior, so the new edges are not chords. Midpoints sit
     at the edge midpoints in the source and in the map, so the map is unchanged. Tets whose six edges
     are all on the surface are split at their centroids. Returns (mesh, init, number of new vertices).
+
+    **Arguments:**
+
+    - `mesh`: the source mesh.
+    - `init`: the map's image points, shape `(n, 3)`, float.
+    - `max_rounds`: the most rounds of splitting, an int.
+
+    **Returns:** `(mesh, init, k)`: the refined :class:`TetMesh` (n + k vertices, the first n as before), its
+    image points, shape `(n + k, 3)`, float64, and k, an int.
 
     The octahedron of :func:`boundary_chords`: its axis gets a midpoint, each tet becomes two.
 
@@ -204,6 +245,13 @@ def pinned_vertices(mesh: TetMesh, movable: np.ndarray) -> np.ndarray:
     so it depends only on the vertices of its star other than v itself, and also on v when v is
     on the boundary. With the boundary fixed, a vertex whose ring has only boundary vertices is
     pinned: its K and C are whatever the start map gave it.
+
+    **Arguments:**
+
+    - `mesh`: the mesh.
+    - `movable`: which vertices may move, shape `(n,)`, bool.
+
+    **Returns:** the pinned vertices, shape `(n,)`, bool.
     """
     t = mesh.tets
     mv = movable[t]

@@ -29,7 +29,20 @@ from ._topology import SurfaceTopology, check_ball_topology, surface_topology
 
 @dataclasses.dataclass
 class RepairReport:
-    """What :func:`repair_surface` changed."""
+    """What :func:`repair_surface` changed.
+
+    **Fields:**
+
+    - `n_vertices_before`, `n_faces_before`: the input's counts.
+    - `n_vertices_merged`: vertices removed by merging by position.
+    - `n_faces_dropped`: degenerate and duplicate faces removed before MeshFix.
+    - `n_vertices_after`, `n_faces_after`: the output's counts.
+    - `topology_before`, `topology_after`: :meth:`SurfaceTopology.describe` of the input and the output.
+    - `hausdorff`: the symmetric Hausdorff distance between input and output (:func:`hausdorff`), absolute.
+    - `hausdorff_rel`: the same divided by the input's bounding-box diagonal.
+    - `hausdorff_method`: how the distance was estimated, in words.
+    - `seconds`: the wall time of the repair.
+    """
 
     n_vertices_before: int
     n_faces_before: int
@@ -57,6 +70,15 @@ def merge_by_position(vertices, faces, tol: float = 1e-9):
     """Merge vertices closer than ``tol`` × bbox diagonal (grid snapping), drop degenerate and duplicate faces.
 
     Returns ``(vertices, faces, n_merged, n_dropped)``. Unreferenced vertices are removed.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int.
+    - `tol`: the snapping grid's step, a fraction of the bounding-box diagonal.
+
+    **Returns:** `(vertices, faces, n_merged, n_dropped)`: vertices of shape `(n', 3)`, float64, faces of
+    shape `(f', 3)`, int64 (in input order), and the numbers of merged vertices and dropped faces, ints.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -84,7 +106,17 @@ def _sample_surface(v, f, n, seed=0):
 
 def hausdorff(v1, f1, v2, f2, n_samples: int = 20000) -> tuple[float, str]:
     """Symmetric Hausdorff distance estimate: max over sampled points (area samples + vertices) of each
-    surface of the exact point-to-triangle distance to the other (libigl ``point_mesh_squared_distance``, AABB)."""
+    surface of the exact point-to-triangle distance to the other (libigl ``point_mesh_squared_distance``, AABB).
+
+    **Arguments:**
+
+    - `v1`, `f1`: the first surface: vertices of shape `(n1, 3)`, float, triangles of shape `(f1, 3)`, int.
+    - `v2`, `f2`: the second surface, likewise.
+    - `n_samples`: area samples per surface (seeded: the estimate is repeatable).
+
+    **Returns:** `(distance, method)`: the estimate, a Python float (in the surfaces' units), and how it
+    was made, in words.
+    """
     import igl
 
     def one_way(va, fa, vb, fb):
@@ -101,6 +133,17 @@ def repair_surface(vertices, faces, *, tol: float = 1e-9, n_samples: int = 20000
 
     Returns ``(vertices, faces, RepairReport)``; faces are outward oriented (positive volume).
     Raises :class:`SurfaceError` if MeshFix leaves no surface.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int.
+    - `tol`: as :func:`merge_by_position`.
+    - `n_samples`: as :func:`hausdorff`.
+    - `name`: what the message calls the surface.
+
+    **Returns:** `(vertices, faces, report)`: vertices of shape `(n', 3)`, float64, faces of shape `(f', 3)`,
+    int64, and a :class:`RepairReport`.
     """
     import pymeshfix
 
@@ -143,6 +186,17 @@ def simplify_surface(vertices, faces, n_faces: int, *, n_samples: int = 20000, n
     the face counts and the symmetric Hausdorff distance to the input, relative to its bbox diagonal.
     Raises :class:`SurfaceError` if the result is not one closed genus-0 manifold.
 
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int.
+    - `n_faces`: about how many triangles to keep; at least `f` returns the input unchanged (`note` "").
+    - `n_samples`: as :func:`hausdorff`.
+    - `name`: what messages call the surface.
+
+    **Returns:** `(vertices, faces, note)`: vertices of shape `(n', 3)`, float64, faces of shape `(f', 3)`,
+    int64, and the note, a ``str``.
+
     >>> import trimesh
     >>> s = trimesh.creation.icosphere(4)
     >>> v, f, note = simplify_surface(s.vertices, s.faces, 1000)
@@ -168,7 +222,19 @@ def simplify_surface(vertices, faces, n_faces: int, *, n_samples: int = 20000, n
 # ============================================================================ tetrahedralization
 @dataclasses.dataclass
 class TetReport:
-    """What :func:`tetrahedralize_keeping_topology` did."""
+    """What :func:`tetrahedralize_keeping_topology` did.
+
+    **Fields:**
+
+    - `mesher`: the mesher whose result was taken, ``"pytetwild"`` or ``"tetgen"``.
+    - `reason`: why that result was taken, in words.
+    - `surface_topology`: :meth:`SurfaceTopology.describe` of the input surface.
+    - `boundary_topology`: the same of the returned tet mesh's boundary.
+    - `attempts`: ``(mesher, outcome)`` pairs of strings, one per try, in order.
+    - `n_tets`: tets of the returned mesh.
+    - `seconds`: the wall time of the meshing.
+    - `simplified`: what :func:`simplify_surface` did before meshing (``""`` if nothing).
+    """
 
     mesher: str  # "pytetwild" or "tetgen"
     reason: str  # why that mesher's result was taken
@@ -185,7 +251,18 @@ class TetReport:
 
 
 def run_pytetwild(vertices, faces, edge_length: float, epsilon: float = 1e-3):
-    """pytetwild (fTetWild, through the project's cached :func:`~._surfaces.tetrahedralize`); positive tets."""
+    """pytetwild (fTetWild, through the project's cached :func:`~._surfaces.tetrahedralize`); positive tets.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int (not checked here).
+    - `edge_length`: the target edge length, a fraction of the bounding-box diagonal.
+    - `epsilon`: pytetwild's envelope size, a fraction of the diagonal.
+
+    **Returns:** `(points, tets)`: points of shape `(m, 3)`, float64, tets of shape `(t, 4)`, int64,
+    positively oriented.
+    """
     m = tetrahedralize((vertices, faces), edge_length=edge_length, epsilon=epsilon, check=False)
     return m.points, m.tets
 
@@ -217,6 +294,17 @@ def tetrahedralize_keeping_topology(
     and returns ``(TetMesh, TetReport)`` from the first whose boundary topology matches. Raises
     :class:`SurfaceError` if the input surface is not genus 0, and :class:`MeshError` naming every
     attempt's outcome if none matches.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int; one closed genus-0 manifold.
+    - `edge_length`: as above.
+    - `epsilon`: pytetwild's envelope size, a fraction of the diagonal.
+    - `meshers`: the meshers to try, in order, from ``"pytetwild"`` and ``"tetgen"``.
+    - `name`: the mesh's name (and the messages').
+
+    **Returns:** `(mesh, report)`: a :class:`TetMesh` (points float64, tets int64) and a :class:`TetReport`.
     """
     t0 = time.perf_counter()
     v = np.asarray(vertices, dtype=np.float64)
@@ -323,6 +411,22 @@ def mesh_surface_keeping_topology(
     distance; then at most ``max_tries + 4`` TetGen runs, fast). If no try is within the tolerance,
     the report's ``reason`` says which count was reached. A simplified surface is repaired again
     even with ``repair=False``. Returns ``(TetMesh, RepairReport | None, TetReport)``.
+
+    **Arguments:**
+
+    - `path`: the surface file, a ``str`` or ``os.PathLike`` (read by :func:`read_surface`).
+    - `edge_length`: the (first) target edge length, a fraction of the bounding-box diagonal.
+    - `repair`: run :func:`repair_surface` first.
+    - `target_tets`: the tet count to aim at, an int ≥ 1; `None` to mesh once.
+    - `tolerance`: the accepted relative deviation from `target_tets`.
+    - `max_tries`: the most meshings while aiming at `target_tets`.
+    - `meshers`: as :func:`tetrahedralize_keeping_topology`.
+
+    **Returns:** `(mesh, repair_report, report)`: a :class:`TetMesh` (points float64, tets int64), the
+    :class:`RepairReport` (`None` with ``repair=False``) and the :class:`TetReport`.
+
+    **Raises:** :class:`MeshError` for a bad `target_tets` or when no mesher keeps the topology;
+    :class:`SurfaceError` for an unreadable surface or one that is not genus 0.
     """
     if target_tets is not None and not (isinstance(target_tets, (int, np.integer)) and target_tets >= 1):
         raise MeshError(f"target_tets must be an integer >= 1 or None, got {target_tets!r}")

@@ -24,6 +24,7 @@ from ._topology import edge_table, face_orientation
 
 logger = logging.getLogger("voldist_jax")
 
+#: The version tag of the tet-mesh cache, hashed into every :func:`cache_key` (a new tag: a fresh cache).
 CACHE_FORMAT = "voldist-tetwild-cache-v1"
 
 
@@ -72,6 +73,17 @@ def check_surface(vertices, faces, name: str = "surface") -> None:
     The message names every defect with its count and first examples (vertex pairs of edges), e.g.
     ``camel-gallop-02.off: not a closed 2-manifold: 1 non-manifold edges (in > 2 faces), first [[..]]``.
     An inward (consistently negative) orientation is accepted: pytetwild does not need it outward.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int, f ≥ 1.
+    - `name`: what the message calls the surface.
+
+    **Returns:** `None`.
+
+    **Raises:** :class:`SurfaceError` for bad shapes, non-finite vertices, out-of-range ids, any defect of
+    :func:`surface_defects`, or zero enclosed volume.
     """
     v = np.asarray(vertices)
     f = np.asarray(faces)
@@ -106,6 +118,15 @@ def read_surface(path):
 
     Returns a :class:`trimesh.Trimesh`. Faces are kept exactly as in the file (no repair), so
     :func:`check_surface` sees the file's real defects.
+
+    **Arguments:**
+
+    - `path`: the file, a ``str`` or ``os.PathLike``, in a format trimesh reads.
+
+    **Returns:** a :class:`trimesh.Trimesh` (vertices float64, unique; faces int64), unprocessed.
+
+    **Raises:** ``FileNotFoundError`` if `path` does not exist; :class:`SurfaceError` if trimesh cannot read
+    it or it holds no triangles.
     """
     import trimesh
 
@@ -125,7 +146,10 @@ def read_surface(path):
 
 # ---------------------------------------------------------------------------- cache
 def cache_dir() -> Path:
-    """The tet-mesh cache folder: ``$VOLDIST_CACHE`` or ``~/.cache/voldist_jax``."""
+    """The tet-mesh cache folder: ``$VOLDIST_CACHE`` or ``~/.cache/voldist_jax``.
+
+    **Returns:** the folder, a ``pathlib.Path`` (not created here).
+    """
     return Path(os.environ.get("VOLDIST_CACHE") or Path.home() / ".cache" / "voldist_jax")
 
 
@@ -139,7 +163,16 @@ def _pytetwild_version() -> str:
 
 
 def cache_key(vertices, faces, params: dict) -> str:
-    """SHA-256 of the surface (float64 vertices, int64 faces), the parameters and the pytetwild version."""
+    """SHA-256 of the surface (float64 vertices, int64 faces), the parameters and the pytetwild version.
+
+    **Arguments:**
+
+    - `vertices`: vertex positions, shape `(n, 3)`, float (hashed as float64).
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int (hashed as int64).
+    - `params`: the meshing parameters, JSON-serializable (hashed with sorted keys).
+
+    **Returns:** the hex digest, a 64-character ``str``.
+    """
     h = hashlib.sha256()
     h.update(CACHE_FORMAT.encode())
     h.update(_pytetwild_version().encode())
@@ -214,6 +247,18 @@ def run_tetgen(vertices, faces, edge_length_abs: float | None, minratio: float =
     ignores ``maxvolume`` without ``fixedvolume``): ``q1.5`` without ``Y`` refines the fine surface to 260k
     tets with 113 zero-volume slivers; ``pY q2.0`` gives 32.7k tets, 1871 interior vertices, none
     degenerate; plain ``p`` gives 22.7k tets but no interior vertex at all.
+
+    **Arguments:**
+
+    - `vertices`: surface vertex positions, shape `(n, 3)`, float.
+    - `faces`: vertex ids of the triangles, shape `(f, 3)`, int; a closed surface free of self-intersections.
+    - `edge_length_abs`: the edge of the regular tet whose volume bounds every tet, > 0; `None` for no bound.
+    - `minratio`: TetGen's radius-edge ratio bound ``q``.
+
+    **Returns:** `(points, tets)`: points of shape `(m, 3)`, float64, all referenced, and tets of shape
+    `(t, 4)`, int64, positively oriented.
+
+    **Raises:** :class:`MeshError` if TetGen fails or makes no tets.
     """
     import tetgen
 
@@ -284,6 +329,23 @@ def tetrahedralize(
     :func:`cache_key` (surface bytes, parameters, pytetwild version), written atomically; a
     second call with the same inputs returns the identical mesh. ``cache=False`` neither reads
     nor writes the cache.
+
+    **Arguments:**
+
+    - `surface`: a :class:`trimesh.Trimesh` or a ``(vertices (n, 3) float, faces (f, 3) int)`` pair.
+    - `edge_length`: the target edge length as a fraction of the bounding-box diagonal, > 0.
+    - `edge_length_abs`: an absolute target edge length, > 0, overriding `edge_length`; `None` for none.
+    - `epsilon`, `optimize`, `stop_energy`: pytetwild's envelope size (a fraction of the diagonal), whether
+      it optimizes quality, and the energy at which it stops.
+    - `name`: the mesh's name (and the messages').
+    - `cache`: read and write the cache.
+    - `check`: run :func:`check_surface` first.
+
+    **Returns:** a :class:`TetMesh` (points float64, tets int64). Without pytetwild
+    (:func:`pytetwild_available`) it is TetGen's mesh (:func:`run_tetgen`), uncached, with a logged warning.
+
+    **Raises:** :class:`SurfaceError` from the check, :class:`VoldistError` for a bad edge length,
+    :class:`MeshError` if the mesher makes no tets.
     """
     if isinstance(surface, tuple) and len(surface) == 2:
         vertices, faces = surface
@@ -325,7 +387,18 @@ def tetrahedralize(
 
 
 def mesh_from_surface_file(path, edge_length: float = 0.05, **kwargs) -> TetMesh:
-    """Read a closed surface file, check it and tetrahedralize it (:func:`tetrahedralize`, cached)."""
+    """Read a closed surface file, check it and tetrahedralize it (:func:`tetrahedralize`, cached).
+
+    **Arguments:**
+
+    - `path`: the surface file, a ``str`` or ``os.PathLike`` (:func:`read_surface`).
+    - `edge_length`: as :func:`tetrahedralize`.
+    - `**kwargs`: keyword arguments of :func:`tetrahedralize`; `name` defaults to the file name.
+
+    **Returns:** a :class:`TetMesh` (points float64, tets int64).
+
+    **Raises:** what :func:`read_surface` and :func:`tetrahedralize` raise.
+    """
     surf = read_surface(path)
     kwargs.setdefault("name", Path(path).name)
     return tetrahedralize(surf, edge_length=edge_length, **kwargs)

@@ -70,4 +70,5 @@ def garanzha_density(j, eps, theta: float = 1.0 / 128):
     >>> round(float(garanzha_density(jnp.eye(3), 1e-9)), 6)
     1.0
     """
-    return garanzha_terms(jnp.sum(j**2, axis=(-2, -1)), determinant(j), eps, theta)
+    d = determinant(j)  # before the Frobenius norm: the gradient then sums its terms in the order it always did
+    return garanzha_terms(jnp.sum(j**2, axis=(-2, -1)), d, eps, theta)

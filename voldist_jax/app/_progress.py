@@ -17,12 +17,17 @@ class StageProgress:
     - `console`: a `rich.console.Console`.
     - `quiet`: print nothing at all.
     - `bars`: draw bars and spinners (default: when the console is a terminal and not `quiet`).
+    - `parent`: a running `rich.progress.Progress` (with a ``measures`` field column) to add the stage bars to,
+      below its own (the corpus's bar over the shapes); None: each stage draws its own.
     """
 
-    def __init__(self, console, quiet: bool = False, bars: bool | None = None) -> None:
+    def __init__(self, console, quiet: bool = False, bars: bool | None = None, parent: Any = None) -> None:
         self.console = console
         self.quiet = quiet
+        self.parent: Any = parent
         self.bars = (not quiet and console.is_terminal) if bars is None else bars
+        if parent is not None:
+            self.bars = bool(console.is_terminal) if bars is None else bars
         self._live: Any = None
         self._task: Any = None
 
@@ -34,6 +39,10 @@ class StageProgress:
     def begin(self, name: str, total: int) -> None:
         """Start a bar for a solver stage of at most ``total`` steps."""
         if not self.bars:
+            return
+        if self.parent is not None:
+            self._live = self.parent
+            self._task = self.parent.add_task(name, total=total, measures="")
             return
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -64,8 +73,12 @@ class StageProgress:
 
     def end(self) -> None:
         """Stop the bar (it disappears; the lines stay)."""
-        if self._live is not None:
-            self._live.stop()
+        live = self._live
+        if live is not None:
+            if live is self.parent:
+                live.remove_task(self._task)
+            else:
+                live.stop()
             self._live = self._task = None
 
     @contextlib.contextmanager
@@ -74,6 +87,14 @@ class StageProgress:
         if not self.bars:
             self(text)
             yield
+            return
+        parent = self.parent
+        if parent is not None:
+            task = parent.add_task(text, total=None, measures="")
+            try:
+                yield
+            finally:
+                parent.remove_task(task)
             return
         from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 

@@ -1,6 +1,6 @@
 """Layer 2, geometry: mesh files (io), domains (cube, wave Eq. 25/29, tetrahedralization of surfaces),
 maps (radial ball/cylinder Eq. 22–24, cube, affine, Möbius), ray casting, surface topology and repair, and
-mesh surgery (refinement).
+mesh surgery (refinement), random genus-0 test shapes.
 
 Imports only from :mod:`voldist_jax.core`.
 """
@@ -40,6 +40,9 @@ if TYPE_CHECKING:
     from ._maps import cylinder_map as cylinder_map
     from ._maps import mobius_map as mobius_map
     from ._maps import resolve_center as resolve_center
+    from ._random_shapes import SHAPE_FAMILIES as SHAPE_FAMILIES
+    from ._random_shapes import RandomShape as RandomShape
+    from ._random_shapes import random_limb_shape as random_limb_shape
     from ._raycast import ExactIntersector as ExactIntersector
     from ._raycast import boundary_radius as boundary_radius
     from ._refine import boundary_chords as boundary_chords

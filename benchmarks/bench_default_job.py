@@ -1,4 +1,4 @@
-"""ΣK + λC (Eq. 28) on the README's main job: L-BFGS (the default) against projected Newton, side by side.
+"""ΣK + λC (Eq. 28) on the README's main job: projected Newton (the default) against L-BFGS, side by side.
 
 The job of ``configs/default.yaml``: the shipped wave mesh (A = 0.1, ω = 10, edge 0.08), its radial
 ball map (Eq. 24), ``K+lambda*C_smooth`` at level ``both``, boundary fixed, all-boundary tets split.
@@ -7,6 +7,7 @@ the steps and seconds at which K̄ (the vertex mean of K, Eq. 26) first falls be
 
     .venv/bin/python benchmarks/bench_default_job.py                    # 300 L-BFGS steps, 60 Newton steps
     .venv/bin/python benchmarks/bench_default_job.py --lbfgs-steps 100 --newton-steps 30
+    .venv/bin/python benchmarks/bench_default_job.py --wave 0.1 5 --thresholds 1.40 1.36 1.35 1.34  # held out
 """
 
 from __future__ import annotations
@@ -33,16 +34,22 @@ def main(argv=None):
     ap.add_argument("--lbfgs-steps", type=int, default=300)
     ap.add_argument("--newton-steps", type=int, default=60)
     ap.add_argument("--thresholds", type=float, nargs="+", default=[1.60, 1.55, 1.52, 1.50, 1.497, 1.495])
+    ap.add_argument(
+        "--wave", type=float, nargs=2, metavar=("A", "OMEGA"), default=None,
+        help="another wave domain D_{A,ω} (a held-out job; results go to default_job_wave_A_OMEGA.md)",
+    )  # fmt: skip
     add_write_results_flag(ap)
     a = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
-    mesh = vj.wave_mesh([(0.1, 10)], edge_length=0.08, resolution=4)
+    amp, omega = a.wave or (0.1, 10)
+    mesh = vj.wave_mesh([(amp, omega)], edge_length=0.08, resolution=4)
+    print(f"wave A={amp:g}, ω={omega:g}: {mesh.n_tets} tets")
     y0 = vj.ball_map(mesh)
     res = {s: run(mesh, y0, s, n) for s, n in (("lbfgs", a.lbfgs_steps), ("newton", a.newton_steps))}
     for s, r in res.items():
         h = r.history
         print(
-            f"{s}: {r.steps} steps, {r.seconds:.1f} s, {r.message}; K̄ {h[0]['K_mean']:.4f} → {h[-1]['K_mean']:.4f}, "
+            f"{s}: {r.steps} steps, {r.seconds:.1f} s, {r.message}; E {r.energy_before:.6g} → {r.energy_after:.6g}; K̄ {h[0]['K_mean']:.4f} → {h[-1]['K_mean']:.4f}, "
             f"max K {h[-1]['K_max']:.4g}, inverted {r.n_inverted_after}"
         )
     print("\n| K̄ reached | L-BFGS: step, seconds | Newton: step, seconds |")
@@ -57,12 +64,14 @@ def main(argv=None):
         table.append((k, *cells))
     if a.write_results:
         notes = [
-            f"{s}: {r.steps} steps, {r.seconds:.1f} s, final K̄ {r.history[-1]['K_mean']:.4f}, "
+            f"{s}: {r.steps} steps, {r.seconds:.1f} s, final energy {r.energy_after:.6g}, K̄ {r.history[-1]['K_mean']:.4f}, "
             f"max K {r.history[-1]['K_max']:.4g}, inverted {r.n_inverted_after}"
             for s, r in res.items()
         ]
+        notes.insert(0, f"wave A={amp:g}, ω={omega:g}, edge 0.08: {mesh.n_tets} tets before the boundary-tet split")
         notes.append("each solver's second run in one process (the first compiles); K̄: the history's vertex mean of K")
-        write_results("default_job", ("K̄ reached", "L-BFGS: step, seconds", "Newton: step, seconds"), table, notes)
+        name = "default_job" if a.wave is None else f"default_job_wave_{amp:g}_{omega:g}"
+        write_results(name, ("K̄ reached", "L-BFGS: step, seconds", "Newton: step, seconds"), table, notes)
 
 
 if __name__ == "__main__":

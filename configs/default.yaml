@@ -17,7 +17,7 @@ map:
 optimize:
   energy: K+lambda*C_smooth
   lam: 1.0
-  solver: lbfgs
+  solver: newton        # projected Newton (lbfgs: optimistix's L-BFGS)
   max_steps: 300
   level: both          # Eq. 28 on Eq. 15 vertex Jacobians + the same energy per tet (a barrier against flat tets)
   split_boundary_tets: true    # interior-edge midpoints in the all-boundary tets: else they, and the vertices they pin, cannot change

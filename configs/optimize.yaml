@@ -13,7 +13,7 @@ map:
   kind: ball
 optimize:
   energy: K+lambda*C_smooth
-  solver: lbfgs
+  solver: newton
   max_steps: 300
   boundary: fixed
   split_boundary_tets: true

@@ -22,7 +22,7 @@ from .._errors import VoldistError
 from ..optim import OptimizeOptions
 from ..parametrization import PARAMETRIZE_OPTIMIZE, BetweenOptions, ParametrizeOptions
 from ._cli_options import add_option_arguments, options_from_args
-from ._cli_parametrize import load_volume
+from ._volumes import load_volume
 
 #: The matrices of the many-shapes mode: (JSON key, what of a pair's report).
 MATRICES = ("K_max", "K_mean", "C_max", "C_mean")

@@ -81,11 +81,11 @@ def run_corpus(args, popt, oopt) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ._cli_parametrize import parametrize_one
     from ._paths import OutputSet, check_folder
     from ._progress import StageProgress
     from ._report import write_json
     from ._runner import parse_shard
+    from ._volumes import parametrize_one
 
     if args.out is not None or args.json or args.png:
         raise VoldistError(

@@ -109,9 +109,10 @@ class OptimizeOptions:
         1e-2, "smoothing δ of the smooth max (within δ/2 of max)", check=_finite_pos, must="finite and > 0"
     )
     solver: str = option(
-        "lbfgs",
-        "optimistix minimiser, jaxopt's L-BFGS, or newton: projected Newton with per-element PSD Hessians "
-        "and a sparse Cholesky solve (boundary fixed or free)",
+        "newton",
+        "newton: projected Newton with per-element PSD Hessians and a sparse Cholesky solve (boundary fixed, "
+        "sphere or free); an optimistix minimiser (lbfgs: no linear solves, can end lower on mild maps given "
+        "many steps); or jaxopt's L-BFGS",
         SOLVERS,
     )
     linear_solver: str = option(

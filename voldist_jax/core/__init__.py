@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING
 from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
+    from ._buckets import bucket_size as bucket_size
+    from ._buckets import pad_rest_geometry as pad_rest_geometry
     from ._dilatation import condition_number as condition_number
     from ._dilatation import condition_terms as condition_terms
     from ._dilatation import k_bounded_qi_dilatation as k_bounded_qi_dilatation

@@ -145,7 +145,7 @@ class RestGeometry(eqx.Module):
         return self.tets.shape[0]
 
 
-def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry:
+def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True, bucket: bool = False) -> RestGeometry:
     """Precompute the rest geometry of ``mesh`` (NumPy float64, then cast to ``dtype``).
 
     ``dtype`` defaults to JAX's default float (float32 unless x64 is enabled). ``rings`` also
@@ -156,13 +156,24 @@ def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry
     - `mesh`: the rest :class:`~voldist_jax.core.TetMesh`.
     - `dtype`: the float dtype of the result (`None`: JAX's default float).
     - `rings`: build the gather form of Eq. 15.
+    - `bucket`: compute the Eq. 14 gradients on the tets padded up the size ladder
+      (:func:`~voldist_jax.core.bucket_size`): one compiled program per size bucket, not per mesh; the
+      values equal the unpadded ones to round-off (the last bit of some).
 
     **Returns:** a :class:`RestGeometry`.
 
     """
+    from ._buckets import DUMMY_TET, bucket_size
+
     t = mesh.tets
-    with jax.enable_x64(True):  # Eq. 14 coefficients once, in float64, by the same function as under jit
-        grads = np.asarray(barycentric_gradients(jnp.asarray(mesh.points[t], dtype=jnp.float64)))
+    # Eq. 14 coefficients once, in float64, by the same function as under jit; with `bucket`, on the tets
+    # padded up the size ladder with copies of the unit corner tet, so that meshes of one bucket share the
+    # program (XLA's loop over a longer array can round some tets' last bit differently)
+    xt = mesh.points[t].astype(np.float64)
+    if bucket:
+        xt = np.concatenate([xt, np.broadcast_to(DUMMY_TET, (bucket_size(t.shape[0]) - t.shape[0], 4, 3))])
+    with jax.enable_x64(True):
+        grads = np.asarray(barycentric_gradients(jax.device_put(xt)))[: t.shape[0]]
     vol = mesh.volumes
     n = mesh.n_vertices
     flat = t.ravel()
@@ -174,18 +185,18 @@ def rest_geometry(mesh: TetMesh, dtype=None, rings: bool = True) -> RestGeometry
     if dtype is None:
         dtype = jnp.zeros(()).dtype
 
-    def cast(a):
-        return jnp.asarray(a, dtype=dtype)
+    def cast(a):  # on the host: a cast on the device is one more program per shape
+        return jax.device_put(np.asarray(a, np.dtype(dtype)))
 
     index = jnp.int32 if n < 2**31 else jnp.int64
     return RestGeometry(
-        tets=jnp.asarray(t, dtype=index),
+        tets=jax.device_put(np.asarray(t, np.dtype(index))),
         grads=cast(grads),
         volumes=cast(vol),
         w_volume=cast(w_vol),
         w_uniform=cast(w_uni),
         cell_volumes=cast(cell),
-        is_boundary=jnp.asarray(mesh.is_boundary_vertex),
+        is_boundary=jax.device_put(np.asarray(mesh.is_boundary_vertex)),
         n_vertices=n,
         rings=_rings(t, grads, w_vol, n, dtype, index) if rings else None,
     )

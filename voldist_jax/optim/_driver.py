@@ -26,7 +26,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core import RestGeometry, TetMesh, compiled_fields, count_true, in_float64, rest_geometry, signed_volumes
+from ..core import (
+    RestGeometry,
+    TetMesh,
+    compiled_fields,
+    count_true,
+    in_float64,
+    pad_rest_geometry,
+    rest_geometry,
+    signed_volumes,
+)
 from ..geometry import pinned_vertices, refine_all_boundary_tets
 from ._linesearch import FlipAvoidingBacktracking
 from ._objective import (
@@ -41,6 +50,7 @@ from ._objective import (
     value_and_grad_x,
 )
 from ._options import OptimizeOptions, OptimizeResult
+from ._padding import Layout, layout, newton_parts_padded, pad_free, pad_mask, pad_movable, pad_points
 from ._solvers import JaxoptLBFGS, OptimistixSolver, Problem, Solver, minimise, progress_bar, recorder
 from .newton import (
     ProjectedNewton,
@@ -86,10 +96,32 @@ class _Run:
     untangle_iterations: int = 0
     keep_t: Any = None
     t_start: float = 0.0
+    lay: Layout | None = None  # the size bucket (pad_buckets): rest, param, x and args are padded to it
+    rest0: RestGeometry | None = None  # the real mesh's rest geometry (rest itself without padding)
 
     @property
     def free(self) -> np.ndarray:
         return np.flatnonzero(~self.held)
+
+    @property
+    def y0_padded(self) -> np.ndarray:
+        return np.asarray(self.param.y0) if self.lay is not None else self.y0
+
+    def real_view(self) -> tuple[RestGeometry, MapParam, dict]:
+        """The rest geometry, the map parametrization and the variables without the bucket's padding."""
+        if self.lay is None:
+            return self.rest, self.param, self.x
+        n, m, p = self.lay.n, self.lay.m, self.param
+        param = MapParam(jax.device_put(np.asarray(p.y0)[:n]), jax.device_put(self.free),
+                         jax.device_put(self.mesh.boundary_vertices), p.center, p.radius, p.slide)  # fmt: skip
+        assert self.rest0 is not None
+        return self.rest0, param, {"movable": jax.device_put(np.asarray(self.x["movable"])[:m])}
+
+    def from_real(self, x: dict) -> dict:
+        """Variables of :meth:`real_view` padded again (the spare rows as they were)."""
+        if self.lay is None:
+            return x
+        return pad_movable(x["movable"], self.lay, np.asarray(self.x["movable"])[self.lay.m :])
 
 
 @in_float64  # the flip test, the +inf guard and the bitwise boundary need it
@@ -182,7 +214,8 @@ def _prepare(source: TetMesh, init, opt: OptimizeOptions, fixed, log) -> _Run:
     t_start = time.perf_counter()
     y0 = source.image(init, name="init").astype(np.float64)
     mesh, y0, n_split, n_allb = _refine(source, y0, opt, log)
-    rest = rest_geometry(mesh, dtype=jnp.float64)
+    padded = opt.pad_buckets and opt.boundary != "sphere"  # the size buckets (not with a sliding boundary yet)
+    rest0 = rest_geometry(mesh, dtype=jnp.float64, bucket=padded)
     held = _held_vertices(mesh, opt, fixed, source.n_vertices)
     free, bnd = np.flatnonzero(~held), mesh.boundary_vertices
     c, r, ybase, sphere_repair = np.zeros(3), 1.0, y0, None
@@ -194,16 +227,27 @@ def _prepare(source: TetMesh, init, opt: OptimizeOptions, fixed, log) -> _Run:
         c, r, sphere_repair = _unfold_on_sphere(mesh, y0, log)
         ybase = sphere_repair.points
     slide = opt.boundary == "sphere"
-    param = MapParam(jnp.asarray(ybase), jnp.asarray(free), jnp.asarray(bnd), jnp.asarray(c), jnp.asarray(r), slide)
+    # the size bucket: every compiled program sees the padded sizes
+    lay = layout(mesh.n_vertices, mesh.n_tets, free.size) if padded else None
+    rest = rest0 if lay is None else pad_rest_geometry(rest0, lay.n_pad, lay.t_pad)
+    scale = mean_scale(rest, jax.device_put(pad_points(y0, lay)))  # the padding tets weigh nothing
+    s = float(scale)
+    if lay is not None:  # padded: the boundary rows are no variables (they would be with a sliding boundary)
+        bnd = np.zeros(0, np.int64)
+    put = jax.device_put
+    param = MapParam(put(pad_points(ybase, lay, s)), put(pad_free(free, lay)), put(bnd), put(c), put(np.float64(r)),
+                     slide)  # fmt: skip
     movable = ~held
-    movable[bnd] |= slide
+    movable[mesh.boundary_vertices] |= slide
     pinned = pinned_vertices(mesh, movable)
-    k_pinned = _pinned_report(rest, ybase, pinned, log) if opt.level != "tet" else float("nan")
-    scale = mean_scale(rest, jnp.asarray(y0))
+    k_pinned = float("nan")
+    if opt.level != "tet":
+        k_pinned = _pinned_report(rest, pad_points(ybase, lay, s), pad_mask(pinned, lay), log)
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
     return _Run(opt, log, mesh, y0, rest, held, param, param.variables(), fn, args, scale, pinned, k_pinned,
-                n_split, n_allb, _n_inverted(rest, y0), sphere_repair, t_start=t_start)  # fmt: skip
+                n_split, n_allb, _n_inverted(rest, pad_points(y0, lay, s)), sphere_repair, t_start=t_start,
+                lay=lay, rest0=rest0)  # fmt: skip
 
 
 def _untangle(run: _Run) -> None:
@@ -213,10 +257,12 @@ def _untangle(run: _Run) -> None:
         return
     opt = run.opt
     run.log(f"start map inverts {n_inv} tets: untangling (Garanzha et al. 2021, then local LP repair)")
-    run.x, run.untangled, run.untangle_iterations = untangle_start(
-        run.mesh, run.rest, run.param, run.x, run.scale, opt.boundary, opt.untangle_steps, opt.untangle_eps0,
+    rest, param, x = run.real_view()  # the untangling works on the mesh itself, without the bucket's padding
+    x, run.untangled, run.untangle_iterations = untangle_start(
+        run.mesh, rest, param, x, run.scale, opt.boundary, opt.untangle_steps, opt.untangle_eps0,
         run.log, opt.untangle_patch_rings,
     )  # fmt: skip
+    run.x = run.from_real(x)
 
 
 def _leave_out_inverted(run: _Run) -> None:
@@ -239,7 +285,8 @@ def _leave_out_inverted(run: _Run) -> None:
             f"{int(frozen_v.sum())} vertices have an inverted ring-averaged Jacobian (Eq. 15) though no tet "
             "is inverted: untangling them with the tets (Garanzha rounds)"
         )
-        run.x = untangle_rings(run.rest, run.param, run.x, run.scale, ~pinned_vertices(run.mesh, ~run.held), run.log)
+        counted = pad_mask(~pinned_vertices(run.mesh, ~run.held), run.lay)
+        run.x = untangle_rings(run.rest, run.param, run.x, run.scale, counted, run.log)
         frozen_v = _frozen_vertices(compiled_fields(run.rest, run.param(run.x)))
         if bool(frozen_v.any()):
             run.log(
@@ -280,10 +327,10 @@ def _solve(run: _Run, record) -> tuple[int, int, bool]:
 def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list) -> OptimizeResult:
     """The optimized points, the energies and the counts."""
     opt, mesh = run.opt, run.mesh
-    y = np.array(run.param(run.x), dtype=np.float64)
+    y = np.array(run.param(run.x), dtype=np.float64)[: mesh.n_vertices]  # without the bucket's padding
     if opt.boundary != "sphere":
         y[run.held] = run.y0[run.held]  # already equal bitwise; this makes it explicit
-    e_before = float(start_energy(run.fn, jnp.asarray(run.y0), run.args))
+    e_before = float(start_energy(run.fn, jax.device_put(run.y0_padded), run.args))
     # inverted by sign, or flat to working precision (the measure's definition): count both
     n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), _monitor_fn(run)(run.x)["n_inverted"])
     msg = "converged" if converged else "step budget reached"
@@ -298,7 +345,7 @@ def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list
         n_inverted_after=n_after, n_inverted_start=run.n_inv_start, untangled=run.untangled,
         untangle_iterations=run.untangle_iterations, n_split=run.n_split, all_boundary_tets=run.n_allb,
         sphere_repair=run.sphere_repair, n_pinned_vertices=int(run.pinned.sum()), K_max_pinned=run.k_pinned,
-        history=history, message=msg, rest=run.rest,
+        history=history, message=msg, rest=run.rest if run.rest0 is None else run.rest0,
     )  # fmt: skip
 
 
@@ -324,15 +371,23 @@ def _newton_solver(run: _Run) -> ProjectedNewton:
     opt, param, args = run.opt, run.param, run.args
     slide = "boundary" in run.x
     unknowns = np.concatenate([run.free, np.asarray(param.bnd)]) if slide else run.free
-    system, t_pattern = newton_parts(run.rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
+    spare = None
+    if run.lay is None:
+        system, t_pattern = newton_parts(run.rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
+    else:  # the spare variables of the bucket are unknowns too: an identity block, a zero gradient, no move
+        assert run.rest0 is not None
+        parts = newton_parts_padded(run.rest0, run.lay, opt.level, args, unknowns, opt.newton_hessian)
+        system, t_pattern, spare = parts
     run.log(
-        f"newton: {3 * system.n_free} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
+        f"newton: {3 * unknowns.size} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
         f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
         f"linear solver {linear_solver_name(opt.linear_solver)}"
     )
 
     def hess(xx):
         h = np.asarray(hessian_blocks(opt.energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
+        if spare is not None:
+            h[spare] = np.eye(3)
         return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
 
     return ProjectedNewton(system, hess, opt.rtol, opt.atol, opt.linear_solver)

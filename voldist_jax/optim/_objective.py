@@ -94,6 +94,7 @@ def mean_scale(rest: RestGeometry, y) -> jax.Array:
     """
     yt = y[rest.tets]
     v = determinant(yt[:, 1:] - yt[:, :1]) / 6.0
+    v = jnp.where(rest.volumes > 0, v, 0.0)  # the padding tets of a size bucket weigh nothing (every real one > 0)
     return (jnp.abs(jnp.sum(v)) / jnp.sum(rest.volumes)) ** (1.0 / 3.0)
 
 

@@ -228,11 +228,11 @@ class NewtonSystem:
             blk = np.full(r.shape, self.n_blocks, np.int64)
             blk[ok] = np.searchsorted(key, r[ok] * self.n_free + c[ok])
             self.groups.append(
-                ElementGroup(
-                    jnp.asarray(verts),
-                    jnp.asarray(grads),
-                    jnp.asarray(coef),
-                    jnp.asarray(blk.reshape(verts.shape[0], m, m).astype(np.int32)),
+                ElementGroup(  # placed from NumPy: jnp.asarray would compile a program per shape
+                    jax.device_put(np.asarray(verts)),
+                    jax.device_put(np.asarray(grads)),
+                    jax.device_put(np.asarray(coef)),
+                    jax.device_put(blk.reshape(verts.shape[0], m, m).astype(np.int32)),
                 )
             )
 

@@ -7,9 +7,15 @@ import pytest
 from conftest import lowered_programs
 
 import voldist_jax as vj
-from voldist_jax.core import bucket_size, compiled_fields, pad_rest_geometry
-from voldist_jax.core._buckets import RATIO, dummy_points, ladder, width_class
-from voldist_jax.optim._padding import layout
+from voldist_jax.core import (
+    BUCKET_RATIO,
+    bucket_size,
+    compiled_fields,
+    dummy_points,
+    ladder,
+    pad_rest_geometry,
+    width_class,
+)
 
 
 def split_tet(mesh: vj.TetMesh, k: int) -> vj.TetMesh:
@@ -24,10 +30,10 @@ def split_tet(mesh: vj.TetMesh, k: int) -> vj.TetMesh:
 def test_the_ladder_is_monotone_and_its_ratio_bounded():
     rungs = ladder(10**6)
     assert rungs[0] == bucket_size(0) and all(b > a for a, b in zip(rungs, rungs[1:]))
-    assert all(b / a <= RATIO for a, b in zip(rungs, rungs[1:]))
+    assert all(b / a <= BUCKET_RATIO for a, b in zip(rungs, rungs[1:]))
     for n in [0, 1, 63, 64, 65, 99, 100, 101, 5000, 123457]:
         b = bucket_size(n)
-        assert b >= n and b in rungs and (b == rungs[0] or b / RATIO < n + 1)
+        assert b >= n and b in rungs and (b == rungs[0] or b / BUCKET_RATIO < n + 1)
     assert all(bucket_size(r) == r for r in rungs)
     assert [width_class(s) for s in (4, 8, 12, 20, 32, 40, 60)] == [8, 8, 16, 24, 32, 48, 64]
 
@@ -36,10 +42,10 @@ def test_padded_rest_geometry_gives_the_same_fields():
     m = vj.cube_mesh(3)
     rest = vj.rest_geometry(m, dtype=jnp.float64)
     y = vj.cube_ball_map(m.points)
-    lay = layout(m.n_vertices, m.n_tets, 8)
-    rp = pad_rest_geometry(rest, lay.n_pad, lay.t_pad)
-    assert rp.n_vertices == lay.n_pad and rp.n_tets == lay.t_pad
-    yp = np.concatenate([y, dummy_points(1.0), np.zeros((lay.n_pad - m.n_vertices - 4, 3))])
+    n_pad, t_pad = bucket_size(m.n_vertices + 4), bucket_size(m.n_tets)
+    rp = pad_rest_geometry(rest, n_pad, t_pad)
+    assert rp.n_vertices == n_pad and rp.n_tets == t_pad
+    yp = np.concatenate([y, dummy_points(1.0), np.zeros((n_pad - m.n_vertices - 4, 3))])
     f, fp = compiled_fields(rest, jnp.asarray(y)), compiled_fields(rp, jnp.asarray(yp))
     n, t = m.n_vertices, m.n_tets
     for k in ("K_v", "C_v"):

@@ -10,8 +10,15 @@ from typing import TYPE_CHECKING
 from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
+    from ._buckets import BUCKET_FLOOR as BUCKET_FLOOR
+    from ._buckets import BUCKET_RATIO as BUCKET_RATIO
+    from ._buckets import BUCKET_ROWS_FLOOR as BUCKET_ROWS_FLOOR
     from ._buckets import bucket_size as bucket_size
+    from ._buckets import dummy_points as dummy_points
+    from ._buckets import ladder as ladder
     from ._buckets import pad_rest_geometry as pad_rest_geometry
+    from ._buckets import width_class as width_class
+    from ._buckets import width_classes as width_classes
     from ._dilatation import condition_number as condition_number
     from ._dilatation import condition_terms as condition_terms
     from ._dilatation import k_bounded_qi_dilatation as k_bounded_qi_dilatation

@@ -2,7 +2,7 @@
 
 Every new mesh has new array sizes, so every jitted program would compile again (and JAX's persistent
 compilation cache would never hit across meshes). :func:`bucket_size` rounds a size up to the next rung of
-a fixed ladder (ratio ≤ :data:`RATIO`), and :func:`pad_rest_geometry` pads a :class:`RestGeometry` to such
+a fixed ladder (ratio ≤ :data:`BUCKET_RATIO`), and :func:`pad_rest_geometry` pads a :class:`RestGeometry` to such
 sizes, so that meshes whose sizes fall on the same rungs share every compiled program.
 
 The padded geometry (``n`` real vertices, ``t`` real tets, padded to ``n_pad``, ``t_pad``):
@@ -24,18 +24,18 @@ from __future__ import annotations
 import numpy as np
 
 #: The ladder's ratio: consecutive rungs differ by at most this factor (so padding adds at most 25%).
-RATIO = 1.25
+BUCKET_RATIO = 1.25
 #: The smallest rung of vertex, tet and variable counts.
-FLOOR = 64
+BUCKET_FLOOR = 64
 #: The smallest rung of the rows of one ring-width class.
-ROWS_FLOOR = 64
+BUCKET_ROWS_FLOOR = 64
 #: The rest positions of the dummy tet's corners (the unit corner tet, positively oriented).
 DUMMY_TET = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 #: Its barycentric gradients ∇λ_j (Eq. 14): Σ_j DUMMY_TET[j] ⊗ DUMMY_GRADS[j] = I.
 DUMMY_GRADS = np.array([[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def bucket_size(n: int, ratio: float = RATIO, floor: int = FLOOR) -> int:
+def bucket_size(n: int, ratio: float = BUCKET_RATIO, floor: int = BUCKET_FLOOR) -> int:
     """The smallest rung ≥ ``n`` of the ladder ``floor, r1, r2, …`` with ``r_{k+1} = max(r_k + 1, ⌊ratio·r_k⌋)``.
 
     The rungs do not depend on ``n``, so sizes between two rungs share one padded size.
@@ -59,7 +59,7 @@ def bucket_size(n: int, ratio: float = RATIO, floor: int = FLOOR) -> int:
     return r
 
 
-def ladder(limit: int, ratio: float = RATIO, floor: int = FLOOR) -> list[int]:
+def ladder(limit: int, ratio: float = BUCKET_RATIO, floor: int = BUCKET_FLOOR) -> list[int]:
     """The rungs of :func:`bucket_size`'s ladder up to the first one ≥ ``limit``.
 
     **Arguments:** `limit`, an int; `ratio`, `floor`: as :func:`bucket_size`.
@@ -105,7 +105,7 @@ def dummy_points(scale: float = 1.0) -> np.ndarray:
     return float(scale) * DUMMY_TET
 
 
-def pad_rings(verts, coef, order, n: int, n_pad: int, ratio: float = RATIO, rows_floor: int = ROWS_FLOOR):
+def pad_rings(verts, coef, order, n: int, n_pad: int, ratio: float = BUCKET_RATIO, rows_floor: int = BUCKET_ROWS_FLOOR):
     """The Eq. 15 ring groups of ``n`` vertices (:func:`~voldist_jax.core.build_rings`' arrays, NumPy),
     regrouped into the ring-width classes and padded to ``n_pad`` vertices.
 
@@ -160,7 +160,7 @@ def pad_rings(verts, coef, order, n: int, n_pad: int, ratio: float = RATIO, rows
     return out_v, out_c, order_pad
 
 
-def pad_rest_geometry(rest, n_pad: int, t_pad: int, ratio: float = RATIO, rows_floor: int = ROWS_FLOOR):
+def pad_rest_geometry(rest, n_pad: int, t_pad: int, ratio: float = BUCKET_RATIO, rows_floor: int = BUCKET_ROWS_FLOOR):
     """``rest`` padded to ``n_pad`` vertices and ``t_pad`` tets of zero weight (the module docstring).
 
     Functions of (rest, y) give the same sums as on ``rest`` to round-off when the first ``n`` rows of the
@@ -177,7 +177,6 @@ def pad_rest_geometry(rest, n_pad: int, t_pad: int, ratio: float = RATIO, rows_f
     """
     import jax
 
-    from ._jacobian import RestGeometry
     from ._rings import VertexRings
 
     n, t = rest.n_vertices, rest.n_tets
@@ -199,7 +198,7 @@ def pad_rest_geometry(rest, n_pad: int, t_pad: int, ratio: float = RATIO, rows_f
             tuple(jax.device_put(x.astype(rdt)) for x in c),
             jax.device_put(o.astype(ridt)),
         )
-    return RestGeometry(
+    return type(rest)(  # a RestGeometry (its class from the argument: _jacobian imports this module)
         tets=cat(rest.tets, np.broadcast_to(np.arange(n, n + 4), (k, 4)), idt),
         grads=cat(rest.grads, np.broadcast_to(DUMMY_GRADS, (k, 4, 3)), fdt),
         volumes=cat(rest.volumes, zeros_t, fdt),

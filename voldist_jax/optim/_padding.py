@@ -18,9 +18,8 @@ import time
 import jax
 import numpy as np
 
-from ..core import RestGeometry, bucket_size
-from ..core._buckets import ROWS_FLOOR, dummy_points, width_class, width_classes
-from .newton._newton import ElementGroup, Elements, NewtonSystem, tet_group, vertex_groups
+from ..core import BUCKET_ROWS_FLOOR, RestGeometry, bucket_size, dummy_points, width_class, width_classes
+from .newton import ElementGroup, Elements, NewtonSystem, tet_group, vertex_groups
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,7 +155,7 @@ def newton_parts_padded(rest: RestGeometry, lay: Layout, level: str, args, free:
     seconds = time.perf_counter() - t0
     padded = []
     for i, g in enumerate(system.groups[:-1]):
-        rows = lay.t_pad if (tets and i == 0) else bucket_size(g.verts.shape[0], floor=ROWS_FLOOR)
+        rows = lay.t_pad if (tets and i == 0) else bucket_size(g.verts.shape[0], floor=BUCKET_ROWS_FLOOR)
         padded.append(_pad_group(g, rows, lay.n_pad, system.n_blocks))
     system.groups = padded
     spare_diag = np.flatnonzero((system.block_rows == system.block_cols) & (system.block_rows >= free.size))

@@ -16,9 +16,11 @@ J divided by the start's mean scale). The two meshes are written once (untimed) 
   final energy.
 
 Ours passes when its final energy is within 1e-5 of SLIM's final energy (or below it) and its whole
-process took no longer than SLIM's (n = 12), or at most half of it (n = 24).
+process took no longer than SLIM's (n = 12), at most half of it (n = 24), or 0.3 of it (n = 36, 280k tets).
+Both processes' peak resident memory is reported.
 
     .venv/bin/python benchmarks/bench_slim_process.py              # n = 12 and 24
+    .venv/bin/python benchmarks/bench_slim_process.py --n 24 36    # at scale
     .venv/bin/python benchmarks/bench_slim_process.py --n 12 --lbfgs   # also the L-BFGS default, for reference
 """
 
@@ -75,30 +77,53 @@ print(json.dumps({"t_start": t_start, "rows": rows}))
 """
 
 
+def run_peak(cmd, env):
+    """Run ``cmd``; return (returncode, stdout, stderr, peak resident memory in MiB).
+
+    The peak is the child's VmHWM from /proc, read every 50 ms until it exits (the last read is within
+    50 ms of its end; the peak only grows)."""
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peak = 0.0
+    status = Path(f"/proc/{p.pid}/status")
+    out: list[str] = []
+    import threading
+
+    reader = threading.Thread(target=lambda: out.extend(p.communicate()))
+    reader.start()
+    while reader.is_alive():
+        try:
+            for ln in status.read_text().splitlines():
+                if ln.startswith("VmHWM:"):
+                    peak = max(peak, int(ln.split()[1]) / 1024)
+        except (OSError, ValueError):
+            pass
+        reader.join(0.05)
+    return p.returncode, out[0], out[1], peak
+
+
 def run_ours(src, init, out_dir, solver, env, tag):
     out, js = out_dir / f"ours_{tag}.vtu", out_dir / f"ours_{tag}.json"
     cmd = [sys.executable, "-m", "voldist_jax.app.cli", "optimize", str(src), str(init), "--out", str(out)]
     cmd += ["--json", str(js), "--energy", "symmetric_dirichlet", "--level", "tet", "--solver", solver, "--quiet"]
     t0 = time.time()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    rc, _, err, peak = run_peak(cmd, env)
     wall = time.time() - t0
-    if p.returncode != 0:
-        sys.exit(f"voldist optimize failed (rc {p.returncode}):\n{p.stderr[-3000:]}")
+    if rc != 0:
+        sys.exit(f"voldist optimize failed (rc {rc}):\n{err[-3000:]}")
     rep = json.loads(js.read_text())
+    rep["peak_mib"] = peak
     return wall, rep, out
 
 
 def run_slim(src, init, iters, env):
     t_spawn = time.time()
-    p = subprocess.run(
-        [sys.executable, "-c", SLIM_CHILD, str(src), str(init), str(iters)], env=env, capture_output=True, text=True
-    )
-    if p.returncode != 0:
-        sys.exit(f"SLIM process failed (rc {p.returncode}):\n{p.stderr[-3000:]}")
-    res = json.loads(p.stdout.strip().splitlines()[-1])
+    rc, stdout, err, peak = run_peak([sys.executable, "-c", SLIM_CHILD, str(src), str(init), str(iters)], env)
+    if rc != 0:
+        sys.exit(f"SLIM process failed (rc {rc}):\n{err[-3000:]}")
+    res = json.loads(stdout.strip().splitlines()[-1])
     for r in res["rows"]:
         r["seconds"] = r["t"] - t_spawn
-    return res["rows"], res["t_start"] - t_spawn
+    return res["rows"], res["t_start"] - t_spawn, peak
 
 
 def main(argv=None):
@@ -133,16 +158,17 @@ def main(argv=None):
         scale = (abs(vj.signed_volumes(y0, mesh.tets).sum()) / mesh.volumes.sum()) ** (1 / 3)
         score = SDEnergy(mesh, scale)
         print(f"\ncube_mesh({n}): {mesh.n_tets} tets, {mesh.n_vertices} vertices; E(start) = {score(y0):.10g}")
-        rows, t_imp = run_slim(src, init, a.iters, env)
+        rows, t_imp, slim_peak = run_slim(src, init, a.iters, env)
         e_s = rows[-1]["energy"]
         t_s = next(r["seconds"] for r in rows if r["energy"] <= e_s * (1 + 1e-5))
         i_s = next(r["iter"] for r in rows if r["energy"] <= e_s * (1 + 1e-5))
         print(
             f"SLIM: {len(rows)} iterations, final E {e_s:.10g} (boundary put back; it moved by at most "
             f"{rows[-1]['bnd_disp']:.1e}); within 1e-5 at iteration {i_s}: {t_s:.2f} s from spawn "
-            f"(interpreter start {t_imp:.2f} s), last iteration at {rows[-1]['seconds']:.2f} s"
+            f"(interpreter start {t_imp:.2f} s), last iteration at {rows[-1]['seconds']:.2f} s; peak {slim_peak:.0f} MiB"
         )
         res = {"n": n, "tets": mesh.n_tets, "slim_energy": e_s, "slim_seconds": t_s, "slim_iters": i_s}
+        res["slim_peak"] = slim_peak
         runs = [("newton", "cold"), ("newton", "warm")] + ([("lbfgs", "warm")] if a.lbfgs else [])
         for solver, tag in runs:
             if solver == "lbfgs":
@@ -153,12 +179,16 @@ def main(argv=None):
             print(
                 f"ours ({solver}, {tag} compile cache): {wall:.2f} s whole process ({rep['seconds']:.2f} s in optimize_map), "
                 f"{rep['steps']} steps, final E {e_o:.10g} ({'reaches' if ok else 'does NOT reach'} SLIM's within 1e-5); "
-                f"ratio to SLIM {wall / t_s:.2f}"
+                f"ratio to SLIM {wall / t_s:.2f}; peak {rep['peak_mib']:.0f} MiB"
             )
-            res[f"{solver}_{tag}"] = {"seconds": wall, "energy": e_o, "steps": rep["steps"], "reaches": bool(ok)}
+            res[f"{solver}_{tag}"] = {
+                "seconds": wall, "energy": e_o, "steps": rep["steps"], "reaches": bool(ok), "peak": rep["peak_mib"]
+            }  # fmt: skip
         summary.append(res)
-    print("\n| n | tets | SLIM: E, iterations, whole process | newton: E, steps, cold / warm cache | warm / SLIM |")
-    print("|---|---|---|---|---|")
+    print(
+        "\n| n | tets | SLIM: E, iterations, whole process | newton: E, steps, cold / warm cache | warm / SLIM | peak MiB: SLIM / ours |"
+    )
+    print("|---|---|---|---|---|---|")
     table = []
     for r in summary:
         c, w = r["newton_cold"], r["newton_warm"]
@@ -169,12 +199,13 @@ def main(argv=None):
                 f"{r['slim_energy']:.7g}, {r['slim_iters']}, {r['slim_seconds']:.2f} s",
                 f"{w['energy']:.7g}, {w['steps']}, {c['seconds']:.2f} s / {w['seconds']:.2f} s",
                 f"{w['seconds'] / r['slim_seconds']:.2f}",
+                f"{r['slim_peak']:.0f} / {w['peak']:.0f}",
             )
         )
         print(
             f"| {r['n']} | {r['tets']:,} | {r['slim_energy']:.7g}, {r['slim_iters']}, {r['slim_seconds']:.2f} s | "
             f"{w['energy']:.7g}, {w['steps']}, {c['seconds']:.2f} s / {w['seconds']:.2f} s | "
-            f"{w['seconds'] / r['slim_seconds']:.2f} |"
+            f"{w['seconds'] / r['slim_seconds']:.2f} | {r['slim_peak']:.0f} / {w['peak']:.0f} |"
         )
     if a.write_results:
         headers = (
@@ -183,10 +214,12 @@ def main(argv=None):
             "SLIM: E, iterations, whole process",
             "Newton: E, steps, cold / warm cache",
             "warm / SLIM",
+            "peak MiB: SLIM / ours (warm)",
         )
         notes = (
             f"Newton's linear solver: {linear_solver_name()}; whole processes from spawn to exit; targets: "
-            "warm / SLIM ≤ 1 at n = 12, ≤ 0.5 at n = 24",
+            "warm / SLIM ≤ 1 at n = 12, ≤ 0.5 at n = 24, ≤ 0.3 at n = 36",
+            "peak MiB: the child process's peak resident memory (VmHWM)",
         )
         write_results("slim_process", headers, table, notes)
 

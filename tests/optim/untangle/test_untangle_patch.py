@@ -95,6 +95,28 @@ def test_psd_hessians_are_psd_and_match_the_gradient():
     np.testing.assert_allclose(h[0][:, k], (gp - gm) / 2e-6, rtol=1e-5, atol=1e-6)
 
 
+def test_tet_blocks_assemble_the_12x12_hessians_into_the_newton_system():
+    """The patch's per-tet 12×12 blocks, summed into a :class:`NewtonSystem`'s 3×3 blocks, give the matrix of
+    the dense assembly over the patch's vertices (the held corners' rows and columns dropped)."""
+    from voldist_jax.optim.newton import Elements, NewtonSystem
+
+    m = cube6(3)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    t, g = np.asarray(rest.tets), np.asarray(rest.grads)
+    patch = np.flatnonzero(~m.is_boundary_vertex)
+    touch = np.flatnonzero(np.isin(t, patch).any(axis=1))
+    h = np.random.default_rng(3).normal(size=(touch.size, 12, 12))
+    h = h @ np.swapaxes(h, 1, 2)
+    system = NewtonSystem(m.n_vertices, patch, [Elements(t[touch], g[touch], np.ones(touch.size), touch)])
+    got = system.matrix(_patch._tet_blocks(h, system.block_ids(t[touch]), system.n_blocks)).toarray()
+    want = np.zeros((3 * m.n_vertices,) * 2)
+    idx = (3 * t[touch][:, :, None] + np.arange(3)).reshape(-1, 12)
+    for e in range(touch.size):
+        want[np.ix_(idx[e], idx[e])] += h[e]
+    keep = (3 * patch[:, None] + np.arange(3)).reshape(-1)
+    np.testing.assert_allclose(got, want[np.ix_(keep, keep)], rtol=1e-13, atol=1e-12)
+
+
 def test_patch_untangle_fixes_a_fold_with_the_rest_held():
     m = cube6(4)
     y = m.points.copy()
@@ -185,7 +207,7 @@ def test_local_untangle_with_grads_lifts_a_tet_flat_to_round_off():
     np.testing.assert_array_equal(y2[~movable], y[~movable])
 
 
-@pytest.mark.parametrize("seed", [9, 19, 36])  # cases where the plain round stalls far from 0 (9-12 tets left)
+@pytest.mark.parametrize("seed", [6, 9, 56])  # cases where the plain round stalls far from 0 (8-14 tets left)
 def test_patch_untangle_restarts_small_patches_at_a_large_eps_where_the_rule_stalls(seed):
     """Garanzha's rule starts at a tiny ε when the start is nearly untangled; its steep barrier can
     stall (ABCD's wrench kept one tet so). The small rings restarted at ε = 1 then untangle it."""

@@ -1,6 +1,8 @@
 """Projected Newton: per-element Hessians projected to PSD from the singular-value eigensystem, assembled
 into 3×3 blocks (:func:`hessian_blocks`), a sliding boundary through tangent frames on the sphere, and
-sparse SPD solves (PARDISO or CHOLMOD). :func:`run_newton` is the one Newton loop of the package.
+sparse SPD solves (PARDISO or CHOLMOD). :class:`ProjectedNewton`, driven by :func:`~voldist_jax.optim.minimise`,
+is the one Newton loop of the package: :func:`run_newton` runs it for ``optimize_map`` and the relaxations,
+and the patch untangling (:func:`~voldist_jax.optim.untangle.untangle_patch`) runs it on its own blocks.
 """
 
 from typing import TYPE_CHECKING

@@ -210,6 +210,7 @@ class NewtonSystem:
             rows.append(r[ok])
             cols.append(c[ok])
         key = np.unique(np.concatenate(rows) * self.n_free + np.concatenate(cols))
+        self._dof, self._key = dof, key
         self.block_rows, self.block_cols = key // self.n_free, key % self.n_free
         self.n_blocks = key.size
         self.indptr = np.searchsorted(self.block_rows, np.arange(self.n_free + 1)).astype(np.int32)
@@ -221,18 +222,11 @@ class NewtonSystem:
             # to nearby blocks, which stay in cache (a mesher's tet order scatters them)
             d = dof[verts]
             order = np.argsort(np.min(np.where(d >= 0, d, free.size), axis=1), kind="stable")
-            verts, grads, coef, d = verts[order], np.asarray(grads)[order], np.asarray(coef)[order], d[order]
-            m = d.shape[1]
-            r, c = np.repeat(d, m, axis=1).reshape(-1), np.tile(d, (1, m)).reshape(-1)
-            ok = (r >= 0) & (c >= 0)
-            blk = np.full(r.shape, self.n_blocks, np.int64)
-            blk[ok] = np.searchsorted(key, r[ok] * self.n_free + c[ok])
+            verts, grads, coef = verts[order], np.asarray(grads)[order], np.asarray(coef)[order]
+            blk = self.block_ids(verts)
             self.groups.append(
                 ElementGroup(
-                    jnp.asarray(verts),
-                    jnp.asarray(grads),
-                    jnp.asarray(coef),
-                    jnp.asarray(blk.reshape(verts.shape[0], m, m).astype(np.int32)),
+                    jnp.asarray(verts), jnp.asarray(grads), jnp.asarray(coef), jnp.asarray(blk.astype(np.int32))
                 )
             )
 
@@ -244,6 +238,23 @@ class NewtonSystem:
         up_rows = np.repeat(np.arange(up.shape[0]), np.diff(up.indptr))
         self._up_diag = np.flatnonzero(up_rows == up.indices)
         self._patterns: dict[int, tuple] = {}
+
+    def block_ids(self, verts) -> np.ndarray:
+        """The block of each vertex pair of elements: ``out[e, a, b]`` is the index of the
+        (verts[e, a], verts[e, b]) 3×3 block, or the dump index ``n_blocks`` where either vertex is held.
+
+        **Arguments:** `verts`, shape `(E, m)`, int: elements of the groups the system was built from (any
+        order; padding points at the dummy vertex `n`).
+
+        **Returns:** shape `(E, m, m)`, int64.
+        """
+        d = self._dof[np.asarray(verts)]
+        e, m = d.shape
+        r, c = np.repeat(d, m, axis=1).reshape(-1), np.tile(d, (1, m)).reshape(-1)
+        ok = (r >= 0) & (c >= 0)
+        blk = np.full(r.shape, self.n_blocks, np.int64)
+        blk[ok] = np.searchsorted(self._key, r[ok] * self.n_free + c[ok])
+        return blk.reshape(e, m, m)
 
     def _bsr(self, blocks):
         return sp.bsr_matrix((blocks, self.indices, self.indptr), shape=(3 * self.n_free,) * 2)
@@ -364,8 +375,11 @@ class ProjectedNewton:
 
     - `system`: the :class:`NewtonSystem` (the unknowns and the sparse pattern of their 3×3 blocks).
     - `hess`: `x -> (n_blocks, 3, 3)` PSD blocks at `x`.
-    - `rtol`, `atol`: stop when the decrease is at most `rtol·|E|` or half the Newton decrement at most `atol`.
+    - `rtol`, `atol`: stop when the decrease is at most `rtol·max(|E|, floor)` or half the Newton decrement
+      at most `atol` (0: that test off).
     - `backend`: the sparse solver (see :func:`solve_spd`).
+    - `floor`: the least energy scale of the `rtol` test (0: purely relative; the patch untangling's
+      Garanzha rounds use 1, the energy at the identity).
 
     The variables are `{"movable": (n_free, 3)}`, and `{"boundary": (n_bnd, 3)}` when the boundary slides:
     the system's unknowns in that order.
@@ -376,6 +390,7 @@ class ProjectedNewton:
     rtol: float = 1e-7
     atol: float = 1e-9
     backend: str = "auto"
+    floor: float = 0.0
 
     def init(self, problem, x):
         """(energy, gradient, accepted steps, whether the last step was taken, converged)."""
@@ -401,7 +416,7 @@ class ProjectedNewton:
             en, gn = problem.value_and_grad(xn)
             en = float(en)
             if np.isfinite(en) and en <= e + 1e-4 * t * slope:
-                converged = e - en <= self.rtol * abs(en) or -0.5 * slope <= self.atol
+                converged = e - en <= self.rtol * max(abs(en), self.floor) or -0.5 * slope <= self.atol
                 return xn, (en, gn, accepted + 1, True, converged)
             t *= 0.5
         return x, (e, g, accepted, False, False)

@@ -7,18 +7,27 @@ movable vertices within k rings of those tets, everything else held) the same en
 minimize to convergence, so the ε schedule can restart, and the patch grows until the tets untangle
 (or the largest patch fails).
 
-Each ε is solved by projected Newton (per-tet Hessians by ``jax.hessian``, clamped to PSD, assembled
-into a SciPy sparse matrix and solved by SuperLU; Armijo backtracking), with the energy and gradient
-in NumPy: a patch has a different size every time, and a compiled solve would be traced again for each.
+Each ε is solved by the package's one projected Newton loop (:class:`~..newton.ProjectedNewton` driven by
+:func:`~.._solvers.minimise`): per-tet 12×12 Hessians by ``jax.hessian``, clamped to PSD, summed into the
+3×3 blocks of a :class:`~..newton.NewtonSystem` over the patch's vertices and solved by
+:func:`~..newton.solve_spd`; Armijo backtracking, with no step bound in the ε rounds (the energy is finite on
+inverted tets) and the first flip as the bound when polishing. The energy and gradient are in NumPy: a patch
+has a different size every time, and a compiled energy would be traced again for each.
 """
 
 from __future__ import annotations
 
 import functools
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ...core import TetMesh, flat_tolerance
+from .._linesearch import max_feasible_step
+from .._solvers import Problem, minimise
+from ..newton._linsolve import openblas_one_thread
+from ..newton._newton import Elements, NewtonSystem, ProjectedNewton
 from ._garanzha import chi, garanzha_density, garanzha_terms
 
 #: Garanzha et al. 2021's weight θ of the volume term (their 1/128).
@@ -127,8 +136,6 @@ _HESS: dict = {}
 def _psd_hessians(q, g, eps, theta=THETA):
     """Per-tet 12×12 Hessians of the Garanzha energy, projected onto the PSD cone (eigenvalues clamped
     at 0), by ``jax.hessian`` under ``vmap``. Tets are padded to a power of two so that few sizes compile."""
-    import jax
-    import jax.numpy as jnp
 
     if "fn" not in _HESS:
 
@@ -151,42 +158,15 @@ def _psd_hessians(q, g, eps, theta=THETA):
     return h[:m]
 
 
-def _newton(fun, hess_blocks, dof, x, max_iter=30, tol=1e-9):
-    """Projected Newton with Armijo backtracking: ``fun(x) -> (E, grad)``, ``hess_blocks(x) -> (m, 12, 12)``
-    PSD blocks whose 12 DOFs are ``dof`` (m, 12) (−1: held). Returns (x, iterations)."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    n = x.size
-    keep = dof >= 0
-    rows = np.broadcast_to(dof[:, :, None], (dof.shape[0], 12, 12))
-    cols = np.broadcast_to(dof[:, None, :], (dof.shape[0], 12, 12))
-    mask = keep[:, :, None] & keep[:, None, :]
-    r, c = rows[mask], cols[mask]
-    e, gr = fun(x)
-    it = 0
-    for it in range(1, max_iter + 1):
-        hb = hess_blocks(x)
-        h = sp.coo_matrix((hb[mask], (r, c)), shape=(n, n)).tocsc()
-        reg = 1e-10 * max(float(np.abs(h.diagonal()).mean()), 1e-30)
-        p = spsolve(h + reg * sp.identity(n, format="csc"), -gr)
-        slope = float(gr @ p)
-        if not np.isfinite(slope) or slope >= 0:
-            p, slope = -gr, -float(gr @ gr)
-        a = 1.0
-        for _ in range(40):
-            e1, g1 = fun(x + a * p)
-            if np.isfinite(e1) and e1 <= e + 1e-4 * a * slope:
-                break
-            a *= 0.5
-        else:
-            break
-        x = x + a * p
-        done = e - e1 < tol * max(abs(e), 1.0)
-        e, gr = e1, g1
-        if done:
-            break
-    return x, it
+def _tet_blocks(h, blk, n_blocks):
+    """The (n_blocks, 3, 3) blocks of a :class:`~voldist_jax.optim.newton.NewtonSystem` from per-tet 12×12
+    Hessians ``h`` (m, 12, 12): sub-block (a, b) of tet e is added to block ``blk[e, a, b]`` (the dump index
+    ``n_blocks`` where a corner is held; dropped)."""
+    m = h.shape[0]
+    sub = h.reshape(m, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 9)
+    idx = blk.reshape(-1)
+    out = np.stack([np.bincount(idx, weights=sub[:, k], minlength=n_blocks + 1) for k in range(9)], axis=1)
+    return out[:n_blocks].reshape(n_blocks, 3, 3)
 
 
 def untangle_patch(
@@ -209,7 +189,7 @@ def untangle_patch(
     ``eps0`` itself.
 
     ``polish``: the patch is untangled already; one Newton solve at ε = 10⁻¹² (a barrier) whose
-    line search rejects any step that makes a det ≤ 0, to lift nearly flat tets.
+    steps start at most 0.8 of the way to the first flip (no det reaches 0), to lift nearly flat tets.
 
     **Arguments:**
 
@@ -234,43 +214,53 @@ def untangle_patch(
     local[patch] = np.arange(patch.size)
     lt = local[t]  # (m, 4): -1 where the corner is held
     mov = lt >= 0
+    wn = w / w.sum()
+    system = NewtonSystem(y.shape[0], np.asarray(patch), [Elements(t, g, wn, touch)])
+    blk = system.block_ids(t)  # the system's block of each tet's corner pair (a held corner: the dump)
 
-    q0 = y[t] / scale  # the held corners; the movable ones are set from x
+    q0 = y[t] / scale  # the held corners; the movable ones are set from the variables
 
-    def corners(x):
-        q = q0.copy()
-        q[mov] = x.reshape(-1, 3)[lt[mov]]
+    def corners(xm, base):
+        q = base.copy()
+        q[mov] = np.asarray(xm, np.float64)[lt[mov]]
         return q
 
-    def jacs(x):
-        return np.swapaxes(corners(x), 1, 2) @ g
-
-    def dets(x):
-        return np.linalg.det(jacs(x))
-
-    def state(x):
+    def state(xm):
         """(dets, inverted-or-flat count) from one evaluation of the patch's Jacobians."""
-        j = jacs(x)
+        j = np.swapaxes(corners(xm, q0), 1, 2) @ g
         return np.linalg.det(j), int(bad_jacobians(j).sum())
 
-    def fun(x, eps):
-        if polish and dets(x).min() <= 0:
-            return np.inf, np.zeros_like(x)
-        e, gq = garanzha_energy_grad(corners(x), g, w, eps)
+    def energy(xm, eps):
+        return garanzha_energy_grad(corners(xm, q0), g, w, eps)[0]
+
+    def value_and_grad(x, eps):
+        e, gq = garanzha_energy_grad(corners(x["movable"], q0), g, w, eps)
         gm = gq[mov]
         gx = np.stack([np.bincount(lt[mov], weights=gm[:, c], minlength=patch.size) for c in range(3)], axis=1)
-        return e, gx.ravel()
-
-    dof = np.where(mov[:, :, None], 3 * lt[:, :, None] + np.arange(3), -1).reshape(-1, 12)
-    wn = w / w.sum()
+        return e, {"movable": gx}
 
     def hess(x, eps):
-        return _psd_hessians(corners(x), g, eps) * wn[:, None, None]
+        return _tet_blocks(_psd_hessians(corners(x["movable"], q0), g, eps) * wn[:, None, None], blk, system.n_blocks)
 
-    x = (y[patch] / scale).ravel()
+    def unbounded(x, dx):  # the Garanzha energy is finite on inverted tets: no step bound
+        return np.inf
+
+    def first_flip(x, dx):  # polish: the first step at which one of the patch's tets flips
+        q, dq = corners(x["movable"], q0), corners(dx["movable"], np.zeros_like(q0))
+        return max_feasible_step(np.arange(4 * t.shape[0]).reshape(-1, 4), q.reshape(-1, 3), dq.reshape(-1, 3))
+
+    def newton(xm, eps, bound):
+        """The shared projected Newton loop at ε; stops when a step gains less than 10⁻⁹ max(E, 1)."""
+        solver = ProjectedNewton(system, functools.partial(hess, eps=eps), rtol=1e-9, atol=0.0, floor=1.0)
+        problem = Problem(functools.partial(value_and_grad, eps=eps), bound)
+        with jax.enable_x64(True), openblas_one_thread():
+            x, steps, _, _ = minimise(solver, problem, {"movable": jnp.asarray(xm)}, newton_steps, lambda *a: None)
+        return np.asarray(x["movable"], np.float64), steps
+
+    x = y[patch] / scale
     if polish:
-        x, _ = _newton(lambda z: fun(z, 1e-12), lambda z: hess(z, 1e-12), dof, x, max_iter=newton_steps)
-        y[patch] = x.reshape(-1, 3) * scale
+        x, _ = newton(x, 1e-12, first_flip)
+        y[patch] = x * scale
         return y, int(bad_tets(y, t, g).sum())
     d, n_bad = state(x)
     dmin = float(d.min())
@@ -280,19 +270,18 @@ def untangle_patch(
     for _ in range(max_outer):
         if n_bad == 0 or stall >= 4:  # done, or stuck: a larger patch has more room
             break
-        e_prev = fun(x, eps)[0]
-        fe, he = functools.partial(fun, eps=eps), functools.partial(hess, eps=eps)
-        x, nit = _newton(fe, he, dof, x, max_iter=newton_steps)
+        e_prev = energy(x, eps)
+        x, nit = newton(x, eps, unbounded)
         d, n_bad = state(x)
         dmin = float(d.min())
-        e = fun(x, eps)[0]
+        e = energy(x, eps)
         best, stall = (n_bad, 0) if n_bad < best else (best, stall + 1)
         if log:
             log(f"  patch round: ε={eps:.3g} energy={e:.6g} inverted={n_bad} min det={dmin:.3g} ({nit} Newton steps)")
         sigma = max(1.0 - e / e_prev, 0.1) if np.isfinite(e_prev) and e_prev > 0 else 0.1
         mu = (1.0 - sigma) * float(chi(np.float64(dmin), eps, np))
         eps = max(2.0 * np.sqrt(mu * (mu - dmin)) if dmin < mu else 1e-12, 1e-12)
-    y[patch] = x.reshape(-1, 3) * scale
+    y[patch] = x * scale
     return y, int(bad_tets(y, t, g).sum())
 
 

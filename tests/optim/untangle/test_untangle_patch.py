@@ -207,7 +207,7 @@ def test_local_untangle_with_grads_lifts_a_tet_flat_to_round_off():
     np.testing.assert_array_equal(y2[~movable], y[~movable])
 
 
-@pytest.mark.parametrize("seed", [6, 9, 56])  # cases where the plain round stalls far from 0 (8-14 tets left)
+@pytest.mark.parametrize("seed", [9, 19, 36])  # cases where the plain round stalls far from 0 (9-12 tets left)
 def test_patch_untangle_restarts_small_patches_at_a_large_eps_where_the_rule_stalls(seed):
     """Garanzha's rule starts at a tiny ε when the start is nearly untangled; its steep barrier can
     stall (ABCD's wrench kept one tet so). The small rings restarted at ε = 1 then untangle it."""

@@ -380,6 +380,7 @@ class ProjectedNewton:
     - `backend`: the sparse solver (see :func:`solve_spd`).
     - `floor`: the least energy scale of the `rtol` test (0: purely relative; the patch untangling's
       Garanzha rounds use 1, the energy at the identity).
+    - `mu`: the damping μ of the first solve, (H + μ diag(H)) (see :func:`solve_spd`).
 
     The variables are `{"movable": (n_free, 3)}`, and `{"boundary": (n_bnd, 3)}` when the boundary slides:
     the system's unknowns in that order.
@@ -391,6 +392,7 @@ class ProjectedNewton:
     atol: float = 1e-9
     backend: str = "auto"
     floor: float = 0.0
+    mu: float = 1e-10
 
     def init(self, problem, x):
         """(energy, gradient, accepted steps, whether the last step was taken, converged)."""
@@ -402,7 +404,7 @@ class ProjectedNewton:
         e, g, accepted, _, _ = state
         gv = _flat(g)
         h = self.hess(x)
-        d = -solve_spd(self.system, h, gv, backend=self.backend)
+        d = -solve_spd(self.system, h, gv, self.mu, backend=self.backend)
         slope = float(gv @ d)
         if not slope < 0:  # not a descent direction (numerically singular): more damping
             d = -solve_spd(self.system, h, gv, 1e-4, backend=self.backend)

@@ -10,9 +10,10 @@ minimize to convergence, so the ε schedule can restart, and the patch grows unt
 Each ε is solved by the package's one projected Newton loop (:class:`~..newton.ProjectedNewton` driven by
 :func:`~.._solvers.minimise`): per-tet 12×12 Hessians by ``jax.hessian``, clamped to PSD, summed into the
 3×3 blocks of a :class:`~..newton.NewtonSystem` over the patch's vertices and solved by
-:func:`~..newton.solve_spd`; Armijo backtracking, with no step bound in the ε rounds (the energy is finite on
-inverted tets) and the first flip as the bound when polishing. The energy and gradient are in NumPy: a patch
-has a different size every time, and a compiled energy would be traced again for each.
+:func:`~..newton.solve_spd` with SciPy's SuperLU (small systems; a new pattern every patch), the diagonal
+shifted by 10⁻¹⁰ of its mean; Armijo backtracking with no step bound (the energy is finite on inverted tets;
+when polishing, a step that makes a det ≤ 0 costs +inf). The energy and gradient are in NumPy: a patch has a
+different size every time, and a compiled energy would be traced again for each.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...core import TetMesh, flat_tolerance
-from .._linesearch import max_feasible_step
 from .._solvers import Problem, minimise
 from ..newton._linsolve import openblas_one_thread
 from ..newton._newton import Elements, NewtonSystem, ProjectedNewton
@@ -189,7 +189,7 @@ def untangle_patch(
     ``eps0`` itself.
 
     ``polish``: the patch is untangled already; one Newton solve at ε = 10⁻¹² (a barrier) whose
-    steps start at most 0.8 of the way to the first flip (no det reaches 0), to lift nearly flat tets.
+    line search rejects any step that makes a det ≤ 0, to lift nearly flat tets.
 
     **Arguments:**
 
@@ -234,24 +234,30 @@ def untangle_patch(
         return garanzha_energy_grad(corners(xm, q0), g, w, eps)[0]
 
     def value_and_grad(x, eps):
-        e, gq = garanzha_energy_grad(corners(x["movable"], q0), g, w, eps)
+        q = corners(x["movable"], q0)
+        if polish and np.linalg.det(np.swapaxes(q, 1, 2) @ g).min() <= 0:  # polish: a barrier, no tet may flip
+            return np.inf, {"movable": np.zeros((patch.size, 3))}
+        e, gq = garanzha_energy_grad(q, g, w, eps)
         gm = gq[mov]
         gx = np.stack([np.bincount(lt[mov], weights=gm[:, c], minlength=patch.size) for c in range(3)], axis=1)
         return e, {"movable": gx}
 
     def hess(x, eps):
-        return _tet_blocks(_psd_hessians(corners(x["movable"], q0), g, eps) * wn[:, None, None], blk, system.n_blocks)
+        """The PSD blocks plus 10⁻¹⁰ mean|diag H| on the diagonal: on a steep barrier a shift by the mean
+        damps the small diagonal entries more than μ diag(H) would, and keeps the rounds as they were tuned."""
+        b = _tet_blocks(_psd_hessians(corners(x["movable"], q0), g, eps) * wn[:, None, None], blk, system.n_blocks)
+        d = b[system.diag_blocks][:, [0, 1, 2], [0, 1, 2]]
+        b[system.diag_blocks] += 1e-10 * max(float(np.abs(d).mean()), 1e-30) * np.eye(3)
+        return b
 
     def unbounded(x, dx):  # the Garanzha energy is finite on inverted tets: no step bound
         return np.inf
 
-    def first_flip(x, dx):  # polish: the first step at which one of the patch's tets flips
-        q, dq = corners(x["movable"], q0), corners(dx["movable"], np.zeros_like(q0))
-        return max_feasible_step(np.arange(4 * t.shape[0]).reshape(-1, 4), q.reshape(-1, 3), dq.reshape(-1, 3))
-
     def newton(xm, eps, bound):
         """The shared projected Newton loop at ε; stops when a step gains less than 10⁻⁹ max(E, 1)."""
-        solver = ProjectedNewton(system, functools.partial(hess, eps=eps), rtol=1e-9, atol=0.0, floor=1.0)
+        solver = ProjectedNewton(
+            system, functools.partial(hess, eps=eps), rtol=1e-9, atol=0.0, backend="scipy", floor=1.0, mu=0.0
+        )
         problem = Problem(functools.partial(value_and_grad, eps=eps), bound)
         with jax.enable_x64(True), openblas_one_thread():
             x, steps, _, _ = minimise(solver, problem, {"movable": jnp.asarray(xm)}, newton_steps, lambda *a: None)
@@ -259,7 +265,7 @@ def untangle_patch(
 
     x = y[patch] / scale
     if polish:
-        x, _ = newton(x, 1e-12, first_flip)
+        x, _ = newton(x, 1e-12, unbounded)
         y[patch] = x * scale
         return y, int(bad_tets(y, t, g).sum())
     d, n_bad = state(x)

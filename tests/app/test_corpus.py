@@ -101,3 +101,23 @@ def test_duplicate_names_are_refused(tmp_path, capsys):
     argv = ["parametrize", str(tmp_path / "a/s.vtu"), str(tmp_path / "b/s.vtu"), "--out-dir", str(tmp_path / "o")]
     assert main(argv) == 2
     assert "distinct file names" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_random_corpus_comes_out_injective(tmp_path, monkeypatch):
+    """Issue 33's robustness corpus in small: 7 ordinary random shapes and 3 of the harder family (10–16 thin
+    limbs), one process; every map injective (benchmarks/bench_corpus.py runs the larger corpus)."""
+    pytest.importorskip("skimage", reason="random_limb_shape needs scikit-image (the test extra installs it)")
+    from voldist_jax.geometry import random_limb_shape
+
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    paths = []
+    for family, seeds in (("limbs", range(7)), ("thin", range(3))):
+        for seed in seeds:
+            s = random_limb_shape(seed, family)
+            paths.append(tmp_path / f"{family}_{seed:03d}.obj")
+            trimesh.Trimesh(s.vertices, s.faces, process=False).export(paths[-1])
+    rc = main(["parametrize", *map(str, paths), "--out-dir", str(tmp_path / "maps"), "--quiet"])
+    rows = _rows(tmp_path / "maps")
+    bad = {k: r["error"] or f"K_max {r['K_max']}" for k, r in rows.items() if r["injective"] != "True"}
+    assert rc == 0 and len(rows) == 10 and not bad, bad

@@ -27,6 +27,16 @@ def split_tet(mesh: vj.TetMesh, k: int) -> vj.TetMesh:
     return vj.TetMesh(pts, np.vstack([np.delete(mesh.tets, k, axis=0), new]), name="split")
 
 
+def split_face(mesh: vj.TetMesh, k: int = 0) -> vj.TetMesh:
+    """``mesh`` with boundary triangle ``k`` split at its centroid, and its tet into 3 (one more boundary vertex)."""
+    f = mesh.boundary_faces[k]
+    ti = int(np.flatnonzero(np.isin(mesh.tets, f).sum(axis=1) == 3)[0])
+    t, c = mesh.tets[ti], mesh.n_vertices
+    pts = np.vstack([mesh.points, mesh.points[f].mean(axis=0)])
+    new = [np.where(t == v, c, t) for v in f]  # the face's corners replaced by its centroid in turn: same orientation
+    return vj.TetMesh(pts, np.vstack([np.delete(mesh.tets, ti, axis=0), new]), name="split_face")
+
+
 def test_the_ladder_is_monotone_and_its_ratio_bounded():
     rungs = ladder(10**6)
     assert rungs[0] == bucket_size(0) and all(b > a for a, b in zip(rungs, rungs[1:]))
@@ -80,6 +90,32 @@ def test_a_second_mesh_of_the_bucket_compiles_nothing(solver):
     a, b = vj.cube_mesh(3), split_tet(vj.cube_mesh(3), 80)
     assert (a.n_vertices, a.n_tets) != (b.n_vertices, b.n_tets)
     kw = dict(solver=solver, max_steps=3, progress=lambda s: None)
+    vj.optimize_map(a, _start(a), **kw)
+    with lowered_programs() as traced:
+        r = vj.optimize_map(b, _start(b), **kw)
+    assert r.steps >= 1 and r.points.shape == (b.n_vertices, 3)
+    assert traced == [], f"compiled again for a mesh of the same bucket: {traced}"
+
+
+@pytest.mark.parametrize("solver", ["lbfgs", "newton"])
+@pytest.mark.parametrize("which", ["cube", "split_face"])
+def test_sliding_padded_results_equal_unpadded(solver, which):
+    m = vj.cube_mesh(3) if which == "cube" else split_face(vj.cube_mesh(3))
+    kw = dict(solver=solver, boundary="sphere", linear_solver="scipy", max_steps=6, progress=lambda s: None)
+    a = vj.optimize_map(m, _start(m), pad_buckets=False, **kw)
+    b = vj.optimize_map(m, _start(m), pad_buckets=True, **kw)
+    assert a.steps == b.steps >= 1 and b.points.shape == a.points.shape
+    assert b.energy_after == pytest.approx(a.energy_after, rel=1e-11)
+    assert b.energy_before == pytest.approx(a.energy_before, rel=1e-12)
+    np.testing.assert_allclose(b.points, a.points, rtol=0, atol=1e-10)
+    assert b.n_inverted_after == a.n_inverted_after == 0
+
+
+@pytest.mark.parametrize("solver", ["lbfgs", "newton"])
+def test_a_second_mesh_of_the_bucket_compiles_nothing_sliding(solver):
+    a, b = vj.cube_mesh(3), split_face(vj.cube_mesh(3))  # one more boundary vertex: other boundary variables
+    assert b.boundary_vertices.size == a.boundary_vertices.size + 1
+    kw = dict(solver=solver, boundary="sphere", max_steps=3, progress=lambda s: None)
     vj.optimize_map(a, _start(a), **kw)
     with lowered_programs() as traced:
         r = vj.optimize_map(b, _start(b), **kw)

@@ -50,7 +50,17 @@ from ._objective import (
     value_and_grad_x,
 )
 from ._options import OptimizeOptions, OptimizeResult
-from ._padding import Layout, layout, newton_parts_padded, pad_free, pad_mask, pad_movable, pad_points
+from ._padding import (
+    Layout,
+    layout,
+    newton_parts_padded,
+    pad_bnd,
+    pad_faces,
+    pad_free,
+    pad_mask,
+    pad_points,
+    pad_variables,
+)
 from ._solvers import JaxoptLBFGS, OptimistixSolver, Problem, Solver, minimise, progress_bar, recorder
 from .newton import (
     ProjectedNewton,
@@ -111,17 +121,18 @@ class _Run:
         """The rest geometry, the map parametrization and the variables without the bucket's padding."""
         if self.lay is None:
             return self.rest, self.param, self.x
-        n, m, p = self.lay.n, self.lay.m, self.param
-        param = MapParam(jax.device_put(np.asarray(p.y0)[:n]), jax.device_put(self.free),
+        lay, p = self.lay, self.param
+        param = MapParam(jax.device_put(np.asarray(p.y0)[: lay.n]), jax.device_put(self.free),
                          jax.device_put(self.mesh.boundary_vertices), p.center, p.radius, p.slide)  # fmt: skip
         assert self.rest0 is not None
-        return self.rest0, param, {"movable": jax.device_put(np.asarray(self.x["movable"])[:m])}
+        real = {"movable": lay.m, "boundary": lay.b}
+        return self.rest0, param, {k: jax.device_put(np.asarray(v)[: real[k]]) for k, v in self.x.items()}
 
     def from_real(self, x: dict) -> dict:
         """Variables of :meth:`real_view` padded again (the spare rows as they were)."""
         if self.lay is None:
             return x
-        return pad_movable(x["movable"], self.lay, np.asarray(self.x["movable"])[self.lay.m :])
+        return pad_variables(x, self.lay, self.x)
 
 
 @in_float64  # the flip test, the +inf guard and the bitwise boundary need it
@@ -214,7 +225,7 @@ def _prepare(source: TetMesh, init, opt: OptimizeOptions, fixed, log) -> _Run:
     t_start = time.perf_counter()
     y0 = source.image(init, name="init").astype(np.float64)
     mesh, y0, n_split, n_allb = _refine(source, y0, opt, log)
-    padded = opt.pad_buckets and opt.boundary != "sphere"  # the size buckets (not with a sliding boundary yet)
+    padded = opt.pad_buckets  # the size buckets
     rest0 = rest_geometry(mesh, dtype=jnp.float64, bucket=padded)
     held = _held_vertices(mesh, opt, fixed, source.n_vertices)
     free, bnd = np.flatnonzero(~held), mesh.boundary_vertices
@@ -228,21 +239,22 @@ def _prepare(source: TetMesh, init, opt: OptimizeOptions, fixed, log) -> _Run:
         ybase = sphere_repair.points
     slide = opt.boundary == "sphere"
     # the size bucket: every compiled program sees the padded sizes
-    lay = layout(mesh.n_vertices, mesh.n_tets, free.size) if padded else None
+    lay = layout(mesh.n_vertices, mesh.n_tets, free.size, bnd.size if slide else 0) if padded else None
     rest = rest0 if lay is None else pad_rest_geometry(rest0, lay.n_pad, lay.t_pad)
     scale = mean_scale(rest, jax.device_put(pad_points(y0, lay)))  # the padding tets weigh nothing
     s = float(scale)
-    if lay is not None:  # padded: the boundary rows are no variables (they would be with a sliding boundary)
-        bnd = np.zeros(0, np.int64)
+    ybase_p = pad_points(ybase, lay, s)
+    if lay is not None:  # padded: the boundary rows are variables only with a sliding boundary
+        bnd = pad_bnd(bnd, lay) if slide else np.zeros(0, np.int64)
+        ybase_p[lay.spare_b] = c + r * np.eye(3)[0]  # the spare boundary variables: on the sphere, u ≠ 0
     put = jax.device_put
-    param = MapParam(put(pad_points(ybase, lay, s)), put(pad_free(free, lay)), put(bnd), put(c), put(np.float64(r)),
-                     slide)  # fmt: skip
+    param = MapParam(put(ybase_p), put(pad_free(free, lay)), put(bnd), put(c), put(np.float64(r)), slide)
     movable = ~held
     movable[mesh.boundary_vertices] |= slide
     pinned = pinned_vertices(mesh, movable)
     k_pinned = float("nan")
     if opt.level != "tet":
-        k_pinned = _pinned_report(rest, pad_points(ybase, lay, s), pad_mask(pinned, lay), log)
+        k_pinned = _pinned_report(rest, ybase_p, pad_mask(pinned, lay), log)
     fn = Objective(opt.energy, opt.level, opt.sigma_method)
     args = make_args(rest, param, opt.lam, opt.delta, scale)
     return _Run(opt, log, mesh, y0, rest, held, param, param.variables(), fn, args, scale, pinned, k_pinned,
@@ -300,7 +312,7 @@ def _solve(run: _Run, record) -> tuple[int, int, bool]:
     opt = run.opt
     slide = opt.boundary == "sphere"
     # Newton's sliding stage: no boundary triangle may fold either (see FlipAvoidingBacktracking's cones)
-    cones = jnp.asarray(run.mesh.boundary_faces) if slide and opt.solver == "newton" else None
+    cones = jnp.asarray(pad_faces(run.mesh.boundary_faces, run.lay)) if slide and opt.solver == "newton" else None
     search = FlipAvoidingBacktracking(
         run.param, run.rest.tets, None if run.keep_t is None else ~run.keep_t, cones=cones
     )
@@ -370,7 +382,8 @@ def _newton_solver(run: _Run) -> ProjectedNewton:
     in the sphere's tangent directions (:func:`~voldist_jax.optim.newton.sphere_tangent_blocks`)."""
     opt, param, args = run.opt, run.param, run.args
     slide = "boundary" in run.x
-    unknowns = np.concatenate([run.free, np.asarray(param.bnd)]) if slide else run.free
+    unknowns = np.concatenate([np.asarray(param.free), np.asarray(param.bnd)]) if slide else np.asarray(param.free)
+    n_real = run.free.size + (run.mesh.boundary_vertices.size if slide else 0)  # without the bucket's spares
     spare = None
     if run.lay is None:
         system, t_pattern = newton_parts(run.rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
@@ -379,7 +392,7 @@ def _newton_solver(run: _Run) -> ProjectedNewton:
         parts = newton_parts_padded(run.rest0, run.lay, opt.level, args, unknowns, opt.newton_hessian)
         system, t_pattern, spare = parts
     run.log(
-        f"newton: {3 * unknowns.size} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
+        f"newton: {3 * n_real} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
         f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
         f"linear solver {linear_solver_name(opt.linear_solver)}"
     )
@@ -388,7 +401,9 @@ def _newton_solver(run: _Run) -> ProjectedNewton:
         h = np.asarray(hessian_blocks(opt.energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
         if spare is not None:
             h[spare] = np.eye(3)
-        return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius)) if slide else h
+        if not slide:
+            return h
+        return sphere_tangent_blocks(system, h, np.asarray(xx["boundary"]), float(param.radius), ignore=spare)
 
     return ProjectedNewton(system, hess, opt.rtol, opt.atol, opt.linear_solver)
 

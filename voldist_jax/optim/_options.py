@@ -177,8 +177,8 @@ class OptimizeOptions:
     pad_buckets: bool = option(
         True,
         "pad the arrays of every compiled program up to a ladder of sizes (ratio 1.25), the padding of zero "
-        "weight, so meshes of one size bucket share compiled programs (held or free boundary; results equal "
-        "to round-off)",
+        "weight, so meshes of one size bucket share compiled programs (held, free or sliding boundary; results "
+        "equal to round-off)",
     )
     sigma_method: str = option("jacobi", "3×3 singular-value kernel: jacobi (pure JAX) or lapack", SIGMA_METHODS)
     report_every: int = option(10, "record a history row every N steps", check=lambda v: v >= 1, must=">= 1")

@@ -83,7 +83,12 @@ def tangent_frames(uh: np.ndarray) -> np.ndarray:
 
 
 def sphere_tangent_blocks(
-    system: NewtonSystem, blocks: np.ndarray, u: np.ndarray, radius: float, damping: float = TANGENT_DAMPING
+    system: NewtonSystem,
+    blocks: np.ndarray,
+    u: np.ndarray,
+    radius: float,
+    damping: float = TANGENT_DAMPING,
+    ignore: np.ndarray | None = None,
 ) -> FramedBlocks:
     """The Hessian blocks in the sliding variables: a boundary vertex is y = c + r u/|u| (``MapParam``), so
     with P = dy/du = (r/|u|)(I − ûûᵀ) the blocks become Pᵀ H P (the Gauss–Newton part; the sphere's
@@ -102,6 +107,7 @@ def sphere_tangent_blocks(
     - `u`: the sliding variables, shape `(b, 3)`, float, nonzero rows.
     - `radius`: the sphere's radius r.
     - `damping`: the tangent damping, relative to α (:data:`TANGENT_DAMPING`).
+    - `ignore`: ids of diagonal blocks left out of α (a size bucket's spare unknowns, identity blocks), or None.
 
     **Returns:** the :class:`FramedBlocks`.
     """
@@ -118,7 +124,7 @@ def sphere_tangent_blocks(
     congruence_blocks(out, system.block_rows, system.block_cols, q, nf - nb)  # (P R)ᵀ B (P R); I elsewhere
     # α: the mean diagonal entry in the global frame (Pᵀ H P), as before the frames. The diagonal blocks are
     # PSD, so their diagonal entries are ≥ 0 and sum to the trace, which the frames' rotation keeps.
-    diag = out[system.diag_blocks]
+    diag = out[system.diag_blocks if ignore is None else np.setdiff1d(system.diag_blocks, ignore)]
     alpha = float(np.mean(np.abs(np.einsum("kii->k", diag)))) / 3.0 or 1.0
     on_bnd = system.block_rows[system.diag_blocks] >= nf - nb
     ids = system.diag_blocks[on_bnd]

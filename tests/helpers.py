@@ -49,3 +49,13 @@ def perturbed(n=3, amp=0.15, seed=0):
     inner = ~m.is_boundary_vertex
     y[inner] += amp * rng.normal(size=(inner.sum(), 3))
     return m, y
+
+
+def split_face(mesh: vj.TetMesh, k: int = 0) -> vj.TetMesh:
+    """``mesh`` with boundary triangle ``k`` split at its centroid, and its tet into 3 (one more boundary vertex)."""
+    f = mesh.boundary_faces[k]
+    ti = int(np.flatnonzero(np.isin(mesh.tets, f).sum(axis=1) == 3)[0])
+    t, c = mesh.tets[ti], mesh.n_vertices
+    pts = np.vstack([mesh.points, mesh.points[f].mean(axis=0)])
+    new = [np.where(t == v, c, t) for v in f]  # the face's corners replaced by its centroid in turn: same orientation
+    return vj.TetMesh(pts, np.vstack([np.delete(mesh.tets, ti, axis=0), new]), name="split_face")

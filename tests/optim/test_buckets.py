@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import lowered_programs
+from helpers import split_face
 
 import voldist_jax as vj
 from voldist_jax.core import (
@@ -25,16 +26,6 @@ def split_tet(mesh: vj.TetMesh, k: int) -> vj.TetMesh:
     pts = np.vstack([mesh.points, mesh.points[t].mean(axis=0)])
     new = [[c, t[1], t[2], t[3]], [t[0], c, t[2], t[3]], [t[0], t[1], c, t[3]], [t[0], t[1], t[2], c]]
     return vj.TetMesh(pts, np.vstack([np.delete(mesh.tets, k, axis=0), new]), name="split")
-
-
-def split_face(mesh: vj.TetMesh, k: int = 0) -> vj.TetMesh:
-    """``mesh`` with boundary triangle ``k`` split at its centroid, and its tet into 3 (one more boundary vertex)."""
-    f = mesh.boundary_faces[k]
-    ti = int(np.flatnonzero(np.isin(mesh.tets, f).sum(axis=1) == 3)[0])
-    t, c = mesh.tets[ti], mesh.n_vertices
-    pts = np.vstack([mesh.points, mesh.points[f].mean(axis=0)])
-    new = [np.where(t == v, c, t) for v in f]  # the face's corners replaced by its centroid in turn: same orientation
-    return vj.TetMesh(pts, np.vstack([np.delete(mesh.tets, ti, axis=0), new]), name="split_face")
 
 
 def test_the_ladder_is_monotone_and_its_ratio_bounded():

@@ -224,7 +224,7 @@ def parametrize(
     radius = smallest_enclosing_sphere(mesh.points)[1]  # the ball as large as the source: k = 1 (Eq. 21)
     center = resolve_center(mesh, "centroid")  # the radial start casts its rays from the centroid
     mesh = _split_chords(mesh, opt, st, log)
-    u, srep = _sphere_boundary(mesh, opt, st, log)
+    u, srep = _sphere_boundary(mesh, opt, st, log, oopt.pad_buckets)
     y0, method = _start_map(mesh, u, srep, opt, center, radius, st)
     start, fold0 = measure(mesh, y0).summary, folded_boundary(mesh, y0, center)
     log(f"start ({opt.start}): {start['n_inverted']} of {mesh.n_tets} tets inverted, {fold0} boundary triangles folded")
@@ -262,7 +262,7 @@ def _split_chords(mesh: TetMesh, opt: ParametrizeOptions, st: Stages, log) -> Te
     return mesh
 
 
-def _sphere_boundary(mesh: TetMesh, opt: ParametrizeOptions, st: Stages, log):
+def _sphere_boundary(mesh: TetMesh, opt: ParametrizeOptions, st: Stages, log, pad_buckets: bool = True):
     """The boundary onto the unit sphere (bijective), then relaxed there; returns (u per boundary vertex, report)."""
     bnd, faces = _boundary_faces(mesh)
     with st.time("sphere_map") as entry:
@@ -277,7 +277,8 @@ def _sphere_boundary(mesh: TetMesh, opt: ParametrizeOptions, st: Stages, log):
     if opt.relax_steps and srep.n_folded_after == 0:
         with st.time("sphere_relax") as entry:
             share0 = area_share(mesh.points[bnd], faces, u)
-            u, steps = relax_surface_on_sphere(mesh.points[bnd], faces, u, max_steps=opt.relax_steps, log=log)
+            u, steps = relax_surface_on_sphere(mesh.points[bnd], faces, u, max_steps=opt.relax_steps, log=log,
+                                               pad_buckets=pad_buckets)  # fmt: skip
             share1 = area_share(mesh.points[bnd], faces, u)
             entry.update(
                 steps=steps,

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ..core import EnergyParams, RestGeometry, in_float64, tet_energy
+from ..core import BUCKET_ROWS_FLOOR, EnergyParams, RestGeometry, bucket_size, in_float64, tet_energy
 from ..optim import max_feasible_step
-from ..optim.newton import NewtonSystem, hessian_blocks, run_newton, sphere_tangent_blocks, tet_group
+from ..optim.newton import Elements, NewtonSystem, hessian_blocks, run_newton, sphere_tangent_blocks, tet_group
 from ..optim.untangle import UnitSphereParam, cone_rest_geometry
 
 
@@ -46,6 +45,7 @@ def relax_surface_on_sphere(
     energy: str = "symmetric_dirichlet",
     linear_solver: str = "auto",
     log=None,
+    pad_buckets: bool = True,
 ):
     """Lower the distortion of an *unfolded* sphere image ``u`` of a closed surface, keeping it unfolded.
 
@@ -65,6 +65,9 @@ def relax_surface_on_sphere(
     - `energy`: a name from :data:`voldist_jax.ENERGIES` (of the cone tets).
     - `linear_solver`: one of :data:`~voldist_jax.optim.LINEAR_SOLVERS`.
     - `log`: a callable receiving a line every 10 steps, or None.
+    - `pad_buckets`: pad the cone tets and the vertices up the size ladder
+      (:func:`~voldist_jax.core.bucket_size`), so surfaces of one bucket share every compiled program: the
+      padding tets weigh nothing, the spare vertices (at ``e₁``) belong to no tet and get identity blocks.
 
     **Returns:** `(u, steps)`: shape `(n, 3)`, float64, on the unit sphere with no triangle folded, and the
     Newton steps taken.
@@ -72,10 +75,17 @@ def relax_surface_on_sphere(
 
     log = log or (lambda s: None)
     f = np.asarray(faces, np.int64)
-    rest = cone_rest_geometry(vertices, f)
-    nv = rest.n_vertices
+    u = np.asarray(u, np.float64)
+    nv = int(f.max()) + 2  # the center, then the surface's vertices
+    n_pad, f_pad = (bucket_size(nv), bucket_size(f.shape[0], floor=BUCKET_ROWS_FLOOR)) if pad_buckets else (nv, None)
+    rest = cone_rest_geometry(vertices, f, n_pad, f_pad)
     w = np.asarray(rest.volumes, np.float64)
-    system = NewtonSystem(nv, np.arange(1, nv), [tet_group(rest, w / w.sum())])
+    spare = np.arange(nv, n_pad)  # the bucket's spare vertices: in no tet, each an unknown of its own
+    groups = [tet_group(rest, w / w.sum())]
+    groups.append(Elements(spare[:, None], np.zeros((spare.size, 1, 3)), np.zeros(spare.size), spare))
+    system = NewtonSystem(n_pad, np.arange(1, n_pad), groups)
+    system.groups = system.groups[:1]  # the spare elements only made their diagonal blocks (traced shapes vary)
+    spare_diag = np.flatnonzero((system.block_rows == system.block_cols) & (system.block_rows >= nv - 1))
     a = _ConeArgs(rest, energy)
     params = EnergyParams()
     p = UnitSphereParam()
@@ -85,14 +95,15 @@ def relax_surface_on_sphere(
 
     def hess(x):
         h = np.asarray(hessian_blocks(energy, system.groups, p(x), 1.0, params, system.n_blocks))
+        h[spare_diag] = np.eye(3)
         # undamped: the surface-only relaxation converged in 15 steps on spot; damped 1e-2, the U-bend test took 60
-        return sphere_tangent_blocks(system, h, np.asarray(x["boundary"]), 1.0, damping=0.0)
+        return sphere_tangent_blocks(system, h, np.asarray(x["boundary"]), 1.0, damping=0.0, ignore=spare_diag)
 
     def record(i, accepted, x, force):
         if force or i % 10 == 0:
             log(f"sphere relax step {i}: energy {float(vg(x)[0]):.6g}")
 
-    x0 = {"boundary": jnp.asarray(np.asarray(u, np.float64))}
+    x0 = {"boundary": jax.device_put(np.concatenate([u, np.broadcast_to(np.eye(3)[0], (spare.size, 3))]))}
     bound = lambda x, dx: _cone_max_step(x, dx, rest.tets)
     x, steps, _, _ = run_newton(system, vg, hess, bound, x0, max_steps, rtol, 0.0, record, linear_solver)
-    return np.asarray(p(x))[1:], steps
+    return np.asarray(p(x))[1:nv], steps

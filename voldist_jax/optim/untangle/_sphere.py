@@ -300,21 +300,35 @@ def unfold_surface_on_sphere(vertices, faces, u, max_outer: int = 40, inner_step
     return out[1:], it
 
 
-def cone_rest_geometry(vertices: np.ndarray, faces: np.ndarray) -> RestGeometry:
+def cone_rest_geometry(
+    vertices: np.ndarray, faces: np.ndarray, n_pad: int | None = None, f_pad: int | None = None
+) -> RestGeometry:
     """The cone tets (center = vertex 0, then triangle ``faces`` + 1) with the reference shapes of
     :func:`_cone_rest` (source triangle scaled to the unit sphere's area, apex at depth 1).
+
+    With ``n_pad`` / ``f_pad`` (a size bucket, :func:`~voldist_jax.core.bucket_size`): padded to that many
+    vertices and tets, the padding tets copies of the first cone tet with volume 0 (they weigh nothing and
+    bound no step the first does not), the padding vertices in no tet.
 
     **Arguments:**
 
     - `vertices`: the source surface's vertices, shape `(n, 3)`, float.
     - `faces`: its outward triangles, shape `(f, 3)`, int.
+    - `n_pad`, `f_pad`: the padded vertex count (≥ the real one, `max(faces) + 2`) and tet count (≥ `f`), or
+      None: no padding.
 
-    **Returns:** a :class:`~voldist_jax.core.RestGeometry` of `f` tets over `n + 1` vertices (float64; no
-    vertex weights: only the per-tet energy applies).
+    **Returns:** a :class:`~voldist_jax.core.RestGeometry` of `f` (`f_pad`) tets over `n + 1` (`n_pad`)
+    vertices (float64; no vertex weights: only the per-tet energy applies).
     """
     xt, vol = _cone_rest(np.asarray(vertices, np.float64), np.asarray(faces, np.int64), 1.0)
     tets = np.c_[np.zeros(len(faces), int), np.asarray(faces) + 1]
-    return _reference_geometry(tets, xt, vol, int(np.max(faces)) + 2)
+    nv = int(np.max(faces)) + 2
+    if f_pad is not None and f_pad > len(faces):
+        k = f_pad - len(faces)
+        tets = np.concatenate([tets, np.repeat(tets[:1], k, axis=0)])
+        xt = np.concatenate([xt, np.repeat(xt[:1], k, axis=0)])
+        vol = np.concatenate([vol, np.zeros(k)])
+    return _reference_geometry(tets, xt, vol, max(nv, n_pad or 0))
 
 
 def _reference_geometry(tets, xt, vol, nv: int) -> RestGeometry:

@@ -112,3 +112,44 @@ def test_a_second_mesh_of_the_bucket_compiles_nothing_sliding(solver):
         r = vj.optimize_map(b, _start(b), **kw)
     assert r.steps >= 1 and r.points.shape == (b.n_vertices, 3)
     assert traced == [], f"compiled again for a mesh of the same bucket: {traced}"
+
+
+def _tangled(mesh):
+    """The cube's ball map, its interior vertices moved at random (13 tets of cube_mesh(3) inverted)."""
+    y = _start(mesh)
+    inner = np.flatnonzero(~mesh.is_boundary_vertex)
+    y[inner] += np.random.default_rng(0).normal(0, 0.35, (inner.size, 3))
+    return y
+
+
+@pytest.fixture
+def global_rounds_only(monkeypatch):
+    """untangle_start without its local LP moves and patches: the start is left to the global rounds."""
+    from voldist_jax.core import signed_volumes
+    from voldist_jax.optim.untangle import _untangle
+
+    def unchanged(mesh, y, *args, **kw):
+        return y, int(np.sum(signed_volumes(y, mesh.tets) <= 0))
+
+    monkeypatch.setattr(_untangle, "local_untangle", unchanged)
+    monkeypatch.setattr(_untangle, "patch_untangle", unchanged)
+
+
+@pytest.mark.parametrize("which", ["cube", "split_face"])
+def test_global_untangling_padded_equals_unpadded(global_rounds_only, which):
+    m = vj.cube_mesh(3) if which == "cube" else split_face(vj.cube_mesh(3))
+    y = _tangled(m)
+    assert np.sum(vj.signed_volumes(y, m.tets) <= 0) > 0
+    a, b = (vj.untangle_map(m, y, pad_buckets=p, progress=lambda s: None) for p in (False, True))
+    assert a.untangled and b.untangled and a.untangle_iterations == b.untangle_iterations >= 1
+    # the same ε rounds; each L-BFGS solve stops at its rtol 1e-8 (round-off can end it some steps apart)
+    np.testing.assert_allclose(b.points, a.points, rtol=0, atol=1e-7)
+
+
+def test_global_untangling_of_a_second_mesh_of_the_bucket_compiles_nothing(global_rounds_only):
+    a, b = vj.cube_mesh(3), split_face(vj.cube_mesh(3))
+    vj.untangle_map(a, _tangled(a), progress=lambda s: None)
+    with lowered_programs() as traced:
+        r = vj.untangle_map(b, _tangled(b), progress=lambda s: None)
+    assert r.untangled and r.untangle_iterations >= 1
+    assert traced == [], f"compiled again for a mesh of the same bucket: {traced}"

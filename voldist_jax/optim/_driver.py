@@ -117,16 +117,18 @@ class _Run:
     def y0_padded(self) -> np.ndarray:
         return np.asarray(self.param.y0) if self.lay is not None else self.y0
 
-    def real_view(self) -> tuple[RestGeometry, MapParam, dict]:
-        """The rest geometry, the map parametrization and the variables without the bucket's padding."""
+    def real_view(self, x: dict | None = None) -> tuple[RestGeometry, MapParam, dict]:
+        """The rest geometry, the map parametrization and the variables (``x``, default the run's) without the
+        bucket's padding."""
+        x = self.x if x is None else x
         if self.lay is None:
-            return self.rest, self.param, self.x
+            return self.rest, self.param, x
         lay, p = self.lay, self.param
         param = MapParam(jax.device_put(np.asarray(p.y0)[: lay.n]), jax.device_put(self.free),
                          jax.device_put(self.mesh.boundary_vertices), p.center, p.radius, p.slide)  # fmt: skip
         assert self.rest0 is not None
         real = {"movable": lay.m, "boundary": lay.b}
-        return self.rest0, param, {k: jax.device_put(np.asarray(v)[: real[k]]) for k, v in self.x.items()}
+        return self.rest0, param, {k: jax.device_put(np.asarray(v)[: real[k]]) for k, v in x.items()}
 
     def from_real(self, x: dict) -> dict:
         """Variables of :meth:`real_view` padded again (the spare rows as they were)."""
@@ -269,10 +271,12 @@ def _untangle(run: _Run) -> None:
         return
     opt = run.opt
     run.log(f"start map inverts {n_inv} tets: untangling (Garanzha et al. 2021, then local LP repair)")
-    rest, param, x = run.real_view()  # the untangling works on the mesh itself, without the bucket's padding
+    rest, param, x = run.real_view()  # the local moves and patches work on the mesh itself, without padding
+    # the global rounds (compiled programs) on the bucket's padded problem
+    bucket = None if run.lay is None else (run.rest, run.param, run.from_real, lambda xx: run.real_view(xx)[2])
     x, run.untangled, run.untangle_iterations = untangle_start(
         run.mesh, rest, param, x, run.scale, opt.boundary, opt.untangle_steps, opt.untangle_eps0,
-        run.log, opt.untangle_patch_rings,
+        run.log, opt.untangle_patch_rings, bucket,
     )  # fmt: skip
     run.x = run.from_real(x)
 

@@ -316,7 +316,17 @@ def local_untangle(
 
 
 def untangle_start(
-    mesh, rest, param: MapParam, x, scale, boundary, untangle_steps, untangle_eps0, log, patch_rings: int = 24
+    mesh,
+    rest,
+    param: MapParam,
+    x,
+    scale,
+    boundary,
+    untangle_steps,
+    untangle_eps0,
+    log,
+    patch_rings: int = 24,
+    bucket: tuple | None = None,
 ):
     """Make every tet of the start positive: LP moves, boundary slides (sphere mode), Garanzha on
     growing patches around what is inverted (:func:`~._patch.patch_untangle`), then, if tets are
@@ -337,6 +347,10 @@ def untangle_start(
       largest first ε.
     - `log`: a callable receiving each progress line.
     - `patch_rings`: the largest patch, in vertex rings.
+    - `bucket`: the run's size bucket for the global rounds, or None (unpadded): `(rest, param, pad, unpad)`,
+      the padded :class:`~voldist_jax.core.RestGeometry` and :class:`~voldist_jax.optim.MapParam` and the
+      maps from these variables to the padded ones and back (the spare variables belong to no tet: they
+      do not move, and the rounds give the unpadded ones' results to round-off).
 
     **Returns:** `(x, untangled, rounds)`: the variables, whether every tet is positive (bool), and the
     global ε rounds run (int).
@@ -383,12 +397,13 @@ def untangle_start(
     it = 0
     if n_left:  # first the patches: L-BFGS over the whole mesh can scatter a few hundred inverted
         x, n_left = patches(x)  # tets into thousands (a Sumner cat: 462 → 4,544 in its first round)
+    g_rest, g_param, pad, unpad = bucket or (rest, param, lambda xx: xx, lambda xx: xx)
     for rnd in range(3 if n_left and untangle_steps > 0 else 0):  # untangle_steps = 0: no global rounds
-        pfix = param.held(x)
+        xp = pad(x)
         xi, n_left, k = untangle(
-            rest,
-            pfix,
-            {"movable": x["movable"]},
+            g_rest,
+            g_param.held(xp),
+            {"movable": xp["movable"]},
             scale,
             max_outer=untangle_steps if rnd == 0 else 10,
             log=log,
@@ -397,7 +412,7 @@ def untangle_start(
             eps0=untangle_eps0 if rnd == 0 else None,
         )
         it += k
-        x = {**x, "movable": xi["movable"]}
+        x = unpad({**xp, "movable": xi["movable"]})
         if n_left == 0:
             break
         x, n_left = repair(x)

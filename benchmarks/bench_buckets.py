@@ -6,8 +6,15 @@ tet counts, one bucket; its start inverts 2 tets, and the untangling runs unpadd
 first call compiles; the second, on the other mesh, is the figure (padded, it should compile nothing). Also
 printed: the programs JAX compiled during the second call and the seconds of the first.
 
+With ``--parametrize``: the same for ``parametrize`` (Newton, held then sliding boundary), the second mesh
+also with ``--split`` boundary triangles split at their centroids (other boundary sizes too); printed per
+stage, the seconds of the second call. Both meshes must fall in one bucket of every padded stage (the
+volume, the surface's vertices and triangles, after parametrize's refinements): ``--n 6 --split 3`` does;
+``--n 7`` and ``--n 8`` with 5 splits cross a rung (the surface's triangles, 588 → 598 across 590; the vertices
+across 737), and the second call's compile list shows it.
+
     python benchmarks/bench_buckets.py [--n 7] [--split 5] [--steps 20] [--solvers lbfgs newton]
-        [--write-results]
+        [--parametrize] [--write-results]
 """
 
 from __future__ import annotations
@@ -49,12 +56,30 @@ class H(logging.Handler):
 
 log = logging.getLogger("jax._src.interpreters.pxla")
 log.addHandler(H(logging.DEBUG)); log.setLevel(logging.DEBUG)
-kw = dict(solver=solver, max_steps=steps, pad_buckets=pad, progress=lambda s: None)
-t = time.perf_counter(); ra = vj.optimize_map(a, vj.cube_ball_map(a.points), **kw); first = time.perf_counter() - t
+stages = {}
+if solver == "parametrize":
+    from voldist_jax.parametrization import PARAMETRIZE_OPTIMIZE, ParametrizeOptions, parametrize
+
+    for k in range(n_split):  # boundary triangles split at their centroids: one more boundary vertex each
+        f = b.boundary_faces[(k * 7919) % b.boundary_faces.shape[0]]
+        ti = int(np.flatnonzero(np.isin(b.tets, f).sum(axis=1) == 3)[0])
+        c, t = b.n_vertices, b.tets[ti]
+        pts = np.vstack([b.points, b.points[f].mean(axis=0)])
+        b = vj.TetMesh(pts, np.vstack([np.delete(b.tets, ti, axis=0), [np.where(t == v, c, t) for v in f]]))
+    popt = vj.OptimizeOptions.from_kwargs(PARAMETRIZE_OPTIMIZE, max_steps=steps, pad_buckets=pad)
+    run = lambda m: parametrize(m, ParametrizeOptions(), popt, progress=lambda s: None)
+else:
+    kw = dict(solver=solver, max_steps=steps, pad_buckets=pad, progress=lambda s: None)
+    run = lambda m: vj.optimize_map(m, vj.cube_ball_map(m.points), **kw)
+t = time.perf_counter(); ra = run(a); first = time.perf_counter() - t
 names.clear()
-t = time.perf_counter(); rb = vj.optimize_map(b, vj.cube_ball_map(b.points), **kw); second = time.perf_counter() - t
+t = time.perf_counter(); rb = run(b); second = time.perf_counter() - t
+if solver == "parametrize":
+    stages = {k: round(v["seconds"], 2) for k, v in rb.stages.items() if isinstance(v, dict) and "seconds" in v}
+    rb = rb.optimize
 print(json.dumps({"first": first, "second": second, "compiled": len(names), "steps": rb.steps,
-                  "sizes": [a.n_vertices, a.n_tets, b.n_vertices, b.n_tets], "energy": rb.energy_after, "names": names}))
+                  "sizes": [a.n_vertices, a.n_tets, b.n_vertices, b.n_tets], "energy": rb.energy_after, "names": names,
+                  "stages": stages}))
 """
 
 
@@ -64,8 +89,11 @@ def main() -> None:
     ap.add_argument("--split", type=int, default=5, help="tets of the second mesh split at their centroids")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--solvers", nargs="+", default=["lbfgs", "newton"])
+    ap.add_argument("--parametrize", action="store_true", help="parametrize (held then sliding Newton) instead")
     add_write_results_flag(ap)
     args = ap.parse_args()
+    if args.parametrize:
+        args.solvers = ["parametrize"]
     env = {**os.environ, "VOLDIST_COMPILE_CACHE": "0", "JAX_ENABLE_COMPILATION_CACHE": "false"}
     rows = []
     for solver in args.solvers:
@@ -79,6 +107,8 @@ def main() -> None:
             rows.append(row)
             if r["compiled"]:
                 print("  compiled:", ", ".join(sorted(set(r["names"]))), flush=True)
+            if r["stages"]:
+                print("  stages of the second call, s:", r["stages"], flush=True)
             print(" | ".join(str(c) for c in row), flush=True)
     headers = ["solver", "pad_buckets", "vertices/tets", "first call s", "second call s", "compiled in 2nd",
                "steps", "energy (2nd)"]  # fmt: skip
@@ -88,7 +118,7 @@ def main() -> None:
         "compiled in 2nd: JAX programs compiled during the second call (its 'Compiling ...' debug lines)",
     ]
     if args.write_results:
-        write_results("buckets", headers, rows, notes)
+        write_results("buckets_parametrize" if args.parametrize else "buckets", headers, rows, notes)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Compile once per size bucket in parametrize (issue 33 item 1): the sphere relaxation and the sliding stage
 padded against unpadded (the same results to round-off) and across two shapes of one bucket (no new program)."""
 
+import jax
 import numpy as np
 import pytest
 from conftest import lowered_programs
@@ -31,6 +32,7 @@ def test_relax_padded_equals_unpadded(which):
 
 
 def test_relax_of_a_second_surface_of_the_bucket_compiles_nothing():
+    jax.clear_caches()  # the first mesh's programs compile here, none are left from an earlier test
     sa, sb = _surface(vj.cube_mesh(3)), _surface(split_face(vj.cube_mesh(3)))
     assert sb[0].shape[0] == sa[0].shape[0] + 1
     relax_surface_on_sphere(*sa, max_steps=3)
@@ -40,6 +42,7 @@ def test_relax_of_a_second_surface_of_the_bucket_compiles_nothing():
 
 
 def test_parametrize_sliding_stage_of_a_second_shape_compiles_nothing(monkeypatch):
+    jax.clear_caches()  # the first mesh's programs compile here, none are left from an earlier test
     seen: dict = {}
     sliding = P._sliding_newton
 

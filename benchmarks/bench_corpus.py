@@ -68,12 +68,19 @@ def main(argv=None):
         paths.append(str(path))
         meta = json.loads(info.read_text())
         report = root / "maps" / f"{path.stem}.json"
+        timing = root / "timing" / f"{path.stem}.json"  # this benchmark's own times, kept for a resumed run
         done = report.exists()
         c0, t0 = compile_s[0], time.perf_counter()
         argv_ = ["parametrize", str(path), "--out-dir", str(root / "maps"), "--edge-length", str(a.edge_length)]
         argv_ += ["--quiet"] + (["--max-steps", str(a.max_steps)] if a.max_steps else [])
         voldist(argv_)
         wall, comp = time.perf_counter() - t0, compile_s[0] - c0
+        if not done:
+            timing.parent.mkdir(exist_ok=True)
+            timing.write_text(json.dumps({"seconds": wall, "compile": comp}))
+        elif timing.exists():
+            wall, comp = (json.loads(timing.read_text())[k] for k in ("seconds", "compile"))
+            done = False
         rep = json.loads(report.read_text())
         mesh_s = (rep.get("stages") or {}).get("meshing", {}).get("seconds", float("nan"))
         row = {

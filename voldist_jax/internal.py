@@ -17,6 +17,7 @@ from .optim.newton import _newton as newton
 from .optim.newton import _sliding as sliding
 from .optim.untangle import _patch as patch
 from .optim.untangle import _ring_untangle as ring_untangle
+from .optim.untangle import _untangle as untangling
 from .parametrization import _pipeline as pipeline
 
 __all__ = [
@@ -33,4 +34,5 @@ __all__ = [
     "runner",
     "sliding",
     "svd3",
+    "untangling",
 ]

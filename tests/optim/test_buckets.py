@@ -129,7 +129,7 @@ def _tangled(mesh):
 def global_rounds_only(monkeypatch):
     """untangle_start without its local LP moves and patches: the start is left to the global rounds."""
     from voldist_jax.core import signed_volumes
-    from voldist_jax.optim.untangle import _untangle
+    from voldist_jax.internal import untangling as _untangle
 
     def unchanged(mesh, y, *args, **kw):
         return y, int(np.sum(signed_volumes(y, mesh.tets) <= 0))

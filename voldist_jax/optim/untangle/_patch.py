@@ -26,8 +26,7 @@ import numpy as np
 
 from ...core import TetMesh, flat_tolerance
 from .._solvers import Problem, minimise
-from ..newton._linsolve import openblas_one_thread
-from ..newton._newton import Elements, NewtonSystem, ProjectedNewton
+from ..newton import Elements, NewtonSystem, ProjectedNewton, openblas_one_thread
 from ._garanzha import chi, garanzha_density, garanzha_terms
 
 #: Garanzha et al. 2021's weight θ of the volume term (their 1/128).

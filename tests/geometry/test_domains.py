@@ -4,7 +4,6 @@ pytetwild tetrahedralization and its cache, and the ``voldist mesh`` / ``voldist
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-from conftest import DATA  # noqa: E402
+from conftest import DATA, data_path  # noqa: E402
 
 from voldist_jax._errors import MeshError, SurfaceError, VoldistError  # noqa: E402
 from voldist_jax.internal import cli_domains  # noqa: E402
@@ -36,12 +35,6 @@ from voldist_jax.geometry import (  # noqa: E402  # noqa: E402  # noqa: E402
 )
 
 CAMEL = DATA / "surfaces" / "camel-gallop"
-
-
-def need(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"data file {path} not found (set VOLDIST_DATA to the shared data folder)")
-    return path
 
 
 @pytest.fixture
@@ -126,11 +119,11 @@ def test_wave_surface_closed_outward_and_on_the_radius():
 # ============================================================================ surface checks
 def test_surface_check_rejects_camel_01_and_02_accepts_03():
     with pytest.raises(SurfaceError, match=r"camel-gallop-01\.off: .*5 non-manifold edges \(in > 2 faces\)"):
-        s = read_surface(need(CAMEL / "camel-gallop-01.off"))
+        s = read_surface(data_path("surfaces/camel-gallop/camel-gallop-01.off"))
         check_surface(s.vertices, s.faces, "camel-gallop-01.off")
     with pytest.raises(SurfaceError, match=r"camel-gallop-02\.off: .*1 non-manifold edges .*\[\[2652, 2763\]\]"):
-        mesh_from_surface_file(need(CAMEL / "camel-gallop-02.off"))  # refused before pytetwild runs
-    s = read_surface(need(CAMEL / "camel-gallop-03.off"))
+        mesh_from_surface_file(data_path("surfaces/camel-gallop/camel-gallop-02.off"))  # refused before pytetwild runs
+    s = read_surface(data_path("surfaces/camel-gallop/camel-gallop-03.off"))
     check_surface(s.vertices, s.faces, "camel-gallop-03.off")
 
 
@@ -212,7 +205,7 @@ def test_cli_mesh_cube_and_maps(tmp_path, capsys):
 
 def test_cli_map_keeps_source_tets_as_written(tmp_path):
     """A .t source with 1-based ids and negative tets: OUT has the same raw tets, so read_pair pairs them."""
-    src = need(DATA / "tets" / "qc_tool" / "bunny_attributes.t")
+    src = data_path("tets/qc_tool/bunny_attributes.t")
     out = tmp_path / "bunny_ball.t"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -224,7 +217,14 @@ def test_cli_map_keeps_source_tets_as_written(tmp_path):
 
 def test_cli_mesh_surface_refuses_bad_surface(tmp_path, tmp_cache):
     with pytest.raises(SurfaceError, match="non-manifold"):
-        run_cli("mesh", "surface", need(CAMEL / "camel-gallop-01.off"), "--out", tmp_path / "c.vtu", "--no-repair")
+        run_cli(
+            "mesh",
+            "surface",
+            data_path("surfaces/camel-gallop/camel-gallop-01.off"),
+            "--out",
+            tmp_path / "c.vtu",
+            "--no-repair",
+        )
     with pytest.raises(VoldistError, match="refusing to overwrite"):
         run_cli("mesh", "surface", CAMEL / "camel-gallop-03.off", "--out", CAMEL / "camel-gallop-03.off")
 
@@ -232,7 +232,18 @@ def test_cli_mesh_surface_refuses_bad_surface(tmp_path, tmp_cache):
 @pytest.mark.slow
 def test_cli_mesh_surface_and_wave(tmp_path, tmp_cache):
     out = tmp_path / "camel.vtu"
-    assert run_cli("mesh", "surface", need(CAMEL / "camel-gallop-03.off"), "--out", out, "--edge-length", 0.1) == 0
+    assert (
+        run_cli(
+            "mesh",
+            "surface",
+            data_path("surfaces/camel-gallop/camel-gallop-03.off"),
+            "--out",
+            out,
+            "--edge-length",
+            0.1,
+        )
+        == 0
+    )
     assert read_raw(out).tets.shape[0] > 100
     w = tmp_path / "w.vtu"
     assert (

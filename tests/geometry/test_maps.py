@@ -4,7 +4,6 @@ the cube's closed forms (Eq. 22), affine and Möbius checking maps, and qc_tool'
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import jax
 import numpy as np
@@ -12,7 +11,7 @@ import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-from conftest import DATA  # noqa: E402
+from conftest import data_path  # noqa: E402
 
 from voldist_jax._errors import MapError  # noqa: E402
 from voldist_jax.core import measure, qc_dilatation, signed_volumes  # noqa: E402
@@ -35,14 +34,6 @@ from voldist_jax.geometry import (  # noqa: E402
     wave_radius,
     wave_surface,
 )
-
-QC = DATA / "tets" / "qc_tool"
-
-
-def need(path: Path) -> Path:
-    if not path.exists():
-        pytest.skip(f"data file {path} not found (set VOLDIST_DATA to the shared data folder)")
-    return path
 
 
 def random_directions(n, seed=0):
@@ -227,8 +218,8 @@ def test_ball_map_agrees_with_qc_tool_bunny(record_property):
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        m = read_mesh(need(QC / "bunny_attributes.t"))
-    q = read_raw(need(QC / "bunny_to_ball.t")).points
+        m = read_mesh(data_path("tets/qc_tool/bunny_attributes.t"))
+    q = read_raw(data_path("tets/qc_tool/bunny_to_ball.t")).points
     radius = float(np.linalg.norm(q[m.boundary_vertices], axis=1).max())
     assert abs(radius - 0.6903) < 1e-4
     y, rep = ball_map(m, center="bbox", radius=radius, return_report=True)

@@ -22,7 +22,7 @@ from .._errors import VoldistError
 from ..optim import OptimizeOptions
 from ..parametrization import PARAMETRIZE_OPTIMIZE, BetweenOptions, ParametrizeOptions
 from ._cli_options import add_option_arguments, options_from_args
-from ._volumes import load_volume
+from ._volumes import load_volume, shape_names
 
 #: The matrices of the many-shapes mode: (JSON key, what of a pair's report).
 MATRICES = ("K_max", "K_mean", "C_max", "C_mean")
@@ -90,15 +90,6 @@ def _compare_pair(args) -> int:
     return 0 if res.injective else 1
 
 
-def shape_names(paths) -> list[str]:
-    """The file stems of the shapes (must be distinct: they name the cache files)."""
-    names = [Path(p).stem for p in paths]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise VoldistError(f"compare --out-dir: shapes must have distinct file names, got {dup} more than once")
-    return names
-
-
 def pair_list(n: int, shard: tuple[int, int] | None = None) -> list[tuple[int, int]]:
     """The pairs i < j of ``n`` shapes, every N-th from the I-th for ``shard=(I, N)``.
 
@@ -154,7 +145,7 @@ def _compare_many(args) -> int:
     from ._report import write_json
     from ._runner import parse_shard
 
-    names = shape_names(args.shapes)
+    names = shape_names(args.shapes, "compare --out-dir")
     labels = args.labels.split(",") if args.labels else [n.split("-")[0].split("_")[0] for n in names]
     if len(labels) != len(names):
         raise VoldistError(f"--labels: expected {len(names)} comma-separated labels, got {len(labels)}")

@@ -26,19 +26,6 @@ from .._errors import VoldistError
 COLUMNS = ("shape", "source", "n_tets", "injective", "K_mean", "K_max", "C_mean", "C_max", "seconds", "error")
 
 
-def shape_names(paths) -> list[str]:
-    """The file stems of the shapes, which name their outputs (they must be distinct).
-
-    >>> shape_names(["a/cat.obj", "b/dog.obj"])
-    ['cat', 'dog']
-    """
-    names = [Path(p).stem for p in paths]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise VoldistError(f"parametrize --out-dir: shapes must have distinct file names, got {dup} more than once")
-    return names
-
-
 def results_table(reports: list[dict]) -> tuple[list[str], list[dict]]:
     """The columns and rows of ``results.csv``: one row per report, ``seconds_<stage>`` per stage.
 
@@ -85,13 +72,13 @@ def run_corpus(args, popt, oopt) -> int:
     from ._progress import StageProgress
     from ._report import write_json
     from ._runner import parse_shard
-    from ._volumes import parametrize_one
+    from ._volumes import parametrize_one, shape_names
 
     if args.out is not None or args.json or args.png:
         raise VoldistError(
             "parametrize --out-dir writes DIR/NAME.vtu and DIR/NAME.json per shape: drop --out, --json, --png"
         )
-    names = shape_names(args.sources)
+    names = shape_names(args.sources, "parametrize --out-dir")
     root = Path(args.out_dir)
     check_folder(root, "--out-dir")
     for p in args.sources:

@@ -25,9 +25,8 @@ class StageProgress:
         self.console = console
         self.quiet = quiet
         self.parent: Any = parent
-        self.bars = (not quiet and console.is_terminal) if bars is None else bars
-        if parent is not None:
-            self.bars = bool(console.is_terminal) if bars is None else bars
+        # under a parent (the corpus's bar) the stage bars show even when the lines are quiet
+        self.bars = bool(console.is_terminal and (parent is not None or not quiet)) if bars is None else bars
         self._live: Any = None
         self._task: Any = None
 

@@ -8,6 +8,7 @@ import dataclasses
 import time
 from pathlib import Path
 
+from .._errors import VoldistError
 from ._cli_render import stage_before_after
 from ._progress import StageProgress
 
@@ -59,3 +60,16 @@ def parametrize_one(source, out: Path, outs, popt, oopt, log, edge_length: float
     report["stages"] = stages | report["stages"]
     report["seconds"] = report["seconds"] + (t_mesh if made is not None else 0.0)
     return report
+
+
+def shape_names(paths, what: str) -> list[str]:
+    """The file stems of the shapes, which name their outputs (they must be distinct; ``what`` names the verb).
+
+    >>> shape_names(["a/cat.obj", "b/dog.obj"], "compare --out-dir")
+    ['cat', 'dog']
+    """
+    names = [Path(p).stem for p in paths]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise VoldistError(f"{what}: shapes must have distinct file names, got {dup} more than once")
+    return names

@@ -78,3 +78,26 @@ def test_loss_under_jit_grad_vmap():
     )
     with pytest.raises(vj.VoldistError, match="unknown energy 'nope'"):
         E.get_energy("nope")
+
+
+def test_power_energy_is_the_mean_energy_at_p_1_and_its_power_means_rise_to_the_max():
+    """(K_δ + λC_δ)/s)^p: p = 1, s = 1 is Eq. 28's smooth summand; s·(Σw e^p/Σw)^(1/p) is a power mean of
+    e = K_δ + λC_δ, nondecreasing in p, at most max e, and at least max e·(w_e*/Σw)^(1/p) (the max's own term)."""
+    rng = np.random.default_rng(3)
+    jac = jnp.asarray(np.eye(3) + 0.4 * rng.normal(size=(50, 3, 3)))
+    jac = jac.at[:, :, 0].multiply(jnp.sign(jnp.linalg.det(jac))[:, None])  # det > 0 for all
+    w = jnp.asarray(rng.uniform(0.5, 2.0, 50))
+    e = E.element_energies("K+lambda*C_smooth", jac)
+    assert bool(jnp.all(jnp.isfinite(e)))
+    np.testing.assert_allclose(E.element_energies("(K+lambda*C_smooth)^p", jac), e, rtol=1e-12)
+    s = 2.0
+    prev = 0.0
+    for p in (1.0, 2.0, 4.0, 8.0, 32.0, 128.0):
+        ep = E.element_energies("(K+lambda*C_smooth)^p", jac, E.EnergyParams(power=p, power_scale=s))
+        np.testing.assert_allclose(ep, (e / s) ** p, rtol=1e-10)
+        mp = s * float(E.weighted_mean(ep, w)) ** (1 / p)
+        k = int(jnp.argmax(e))
+        floor = float(e[k]) * float(w[k] / jnp.sum(w)) ** (1 / p)
+        assert prev <= mp <= float(e.max()) + 1e-12 and mp >= floor * (1 - 1e-12), (p, mp)
+        prev = mp
+    assert prev == pytest.approx(float(e.max()), rel=0.05)  # p = 128: within (1/50·2/0.5)^(1/128) of the max

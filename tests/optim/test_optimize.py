@@ -74,3 +74,32 @@ def test_bunny_ball_map_optimizes_to_an_injective_map_on_the_sphere(data):
     assert after["K_mean"] < start["K_mean"] and after["K_max"] < start["K_max"]
     b = m.is_boundary_vertex
     np.testing.assert_allclose(np.linalg.norm(r.points[b], axis=1), 1.0, atol=1e-9)
+
+
+def test_target_max_lowers_max_K_and_keeps_the_best_stage():
+    """cube → ball, boundary fixed: the p-norm stages lower max K below the mean-optimal map's (measured 3.77 →
+    2.57), with K̄ about the same; the result is the stage of lowest max K, the boundary bitwise."""
+    from voldist_jax.geometry import cube_ball_map
+
+    m = cube6(4)
+    y0 = cube_ball_map(m.points)
+    kw = dict(split_boundary_tets=True, max_steps=100)
+    mean = optimize_map(m, y0, **kw)
+    assert mean.target_max is None
+    r = optimize_map(m, y0, target="max", max_p=16, max_steps_per_p=20, **kw)
+    t = r.target_max
+    assert [st["p"] for st in t["stages"]] == [2, 4, 8, 16]
+    assert all(1 <= st["steps"] <= 20 for st in t["stages"])
+    mo = t["mean_optimal"]
+    assert mo["K_max"] == pytest.approx(vj.measure(mean.mesh, mean.points).summary["K_max"], rel=1e-5)
+    after = vj.measure(r.mesh, r.points).summary
+    kept = next(st for st in t["stages"] if st["p"] == t["kept"])
+    assert after["K_max"] == pytest.approx(kept["K_max"], rel=1e-5)
+    assert kept["K_max"] == min(st["K_max"] for st in t["stages"])
+    assert after["K_max"] <= 0.8 * mo["K_max"] and after["K_mean"] <= 1.1 * mo["K_mean"]
+    assert r.n_inverted_after == 0 and r.steps == mean.steps + sum(st["steps"] for st in t["stages"])
+    steps = [h["step"] for h in r.history]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    old = np.arange(m.n_vertices)[m.is_boundary_vertex]
+    assert np.array_equal(r.points[old], y0[old])
+    assert "target max: max K" in r.message

@@ -10,10 +10,14 @@ _TYPES = {"int": int, "float": float, "str": str, "bool": bool}
 
 def add_option_arguments(parser: argparse.ArgumentParser, cls, group: str | None = None) -> None:
     """Add ``--field-name`` for every field of ``cls``; defaults are left unset (None) so that only
-    the flags a user gave override the options."""
+    the flags a user gave override the options. A flag the parser already has (an earlier group's field of the
+    same name: ``compare``'s ``--target`` is :class:`~voldist_jax.BetweenOptions`') stays that group's."""
     target = parser.add_argument_group(group) if group else parser
+    taken = {s for a in parser._actions for s in a.option_strings}
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
+        if flag in taken:
+            continue
         typ = f.type if isinstance(f.type, type) else _TYPES[f.type]
         meta = f.metadata
         help_ = f"{meta.get('help', '')} (default {f.default})"

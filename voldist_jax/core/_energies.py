@@ -33,6 +33,9 @@ class EnergyParams(NamedTuple):
     - `lam`: λ, the weight of C in K + λ C (Eq. 28), a float or a float scalar array.
     - `delta`: δ of :func:`smooth_max` (the smoothed energies), > 0, a float or a float scalar array.
     - `exp_scale`: s of :func:`exp_symmetric_dirichlet`, a float or a float scalar array.
+    - `power`: the exponent p of :func:`qc_plus_qi_power` (the max-targeting stages), a float or a float
+      scalar array, ≥ 1.
+    - `power_scale`: the divisor of :func:`qc_plus_qi_power` (keeps (e/s)^p near 1), > 0.
 
     Each energy reads only the fields it names; array fields are traced under ``jax.jit``.
     """
@@ -40,6 +43,8 @@ class EnergyParams(NamedTuple):
     lam: float | Array = 1.0
     delta: float | Array = 1e-2
     exp_scale: float | Array = 1.0
+    power: float | Array = 1.0
+    power_scale: float | Array = 1.0
 
 
 def smooth_max(a, b, delta):
@@ -174,6 +179,28 @@ def qc_plus_qi_smooth(s, d, p):
 
 
 @_guard
+def qc_plus_qi_power(s, d, p):
+    """((K_δ + λ C_δ) / s)^p, Eq. 28's smooth summand over a scale s, raised to p (params.power).
+
+    Its cell average to the power 1/p, times s, is the p-norm of K_δ + λ C_δ, which tends to the maximum
+    over the domain as p → ∞ (Eq. 11: K(f) is a maximum, Eq. 18 its infimum over maps). Minimizing the
+    average for p = 2, 4, 8, ... lowers the largest dilatations (the optimizer's ``target='max'``); s
+    (params.power_scale) only keeps the terms near 1. p = 1, s = 1 is :func:`qc_plus_qi_smooth`.
+    diag(2,1,1) with λ = 0, p = 2, s = 2: K = 4, (4/2)² = 4.
+
+    **Arguments:**
+
+    - `sigma`: singular values σ1 ≥ σ2 ≥ σ3 of one element's Jacobian, shape `(3,)`, float.
+    - `det`: the signed determinant of that Jacobian, shape `()`, in the dtype of `sigma`.
+    - `params`: :class:`EnergyParams` (read: `params.lam`, `params.delta`, `params.power` and
+      `params.power_scale`).
+
+    **Returns:** the energy, shape `()`, in the dtype of `sigma`; +inf where det ≤ 0 or σ3 = 0.
+    """
+    return (qc_plus_qi_smooth.raw(s, d, p) / p.power_scale) ** p.power
+
+
+@_guard
 def symmetric_dirichlet(s, d, p):
     """Σ σi² + σi⁻² (Smith & Schaefer 2015; libigl SYMMETRIC_DIRICHLET). Identity → 6.
 
@@ -258,6 +285,7 @@ ENERGIES: dict[str, Callable] = {
     "H": condition,
     "K+lambda*C": qc_plus_qi,
     "K+lambda*C_smooth": qc_plus_qi_smooth,
+    "(K+lambda*C_smooth)^p": qc_plus_qi_power,
     "symmetric_dirichlet": symmetric_dirichlet,
     "exp_symmetric_dirichlet": exp_symmetric_dirichlet,
     "amips": amips,

@@ -13,6 +13,7 @@ ENERGY_NAMES = (
     "H",
     "K+lambda*C",
     "K+lambda*C_smooth",
+    "(K+lambda*C_smooth)^p",
     "symmetric_dirichlet",
     "exp_symmetric_dirichlet",
     "amips",

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from ._options import LINEAR_SOLVERS as LINEAR_SOLVERS
     from ._options import NEWTON_HESSIANS as NEWTON_HESSIANS
     from ._options import SOLVERS as SOLVERS
+    from ._options import TARGETS as TARGETS
     from ._options import OptimizeOptions as OptimizeOptions
     from ._options import OptimizeResult as OptimizeResult
     from ._options import check_fields as check_fields

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -108,6 +109,7 @@ class _Run:
     t_start: float = 0.0
     lay: Layout | None = None  # the size bucket (pad_buckets): rest, param, x and args are padded to it
     rest0: RestGeometry | None = None  # the real mesh's rest geometry (rest itself without padding)
+    newton: Any = None  # Newton's (system, pattern seconds, spare blocks), built once per run
 
     @property
     def free(self) -> np.ndarray:
@@ -188,12 +190,15 @@ def optimize_map(
     if bar is not None:
         bar.begin(f"{opt.solver}, {opt.boundary} boundary", opt.max_steps)
     record(0, 0, run.x, True)
+    maxed = None
     try:
-        steps, accepted, converged = _solve(run, record) if solve else (0, 0, False)
+        steps, accepted, converged = _solve(run, record, opt.max_steps) if solve else (0, 0, False)
+        if solve and opt.target == "max":
+            maxed, steps, accepted = _lower_the_max(run, record, bar, steps, accepted)
     finally:
         if bar is not None:
             bar.end()
-    return _result(run, steps, accepted, converged, history)
+    return _result(run, steps, accepted, converged, history, maxed)
 
 
 @in_float64
@@ -311,7 +316,7 @@ def _leave_out_inverted(run: _Run) -> None:
             run.args = mk(None, jax.device_put(~frozen_v))
 
 
-def _solve(run: _Run, record) -> tuple[int, int, bool]:
+def _solve(run: _Run, record, max_steps: int) -> tuple[int, int, bool]:
     """Hand the problem to the chosen solver (every backend is a :class:`~._solvers.Solver`)."""
     opt = run.opt
     slide = opt.boundary == "sphere"
@@ -332,15 +337,70 @@ def _solve(run: _Run, record) -> tuple[int, int, bool]:
     if opt.solver == "newton":
         solver = _newton_solver(run)
     elif opt.solver == "jaxopt_lbfgs":
-        solver = JaxoptLBFGS(opt.max_steps, opt.rtol)
+        solver = JaxoptLBFGS(max_steps, opt.rtol)
     else:
         solver = OptimistixSolver(opt.solver, opt.rtol, opt.atol)
     with openblas_one_thread() if opt.solver == "newton" else contextlib.nullcontext():
-        run.x, steps, accepted, converged = minimise(solver, problem, run.x, opt.max_steps, record)
+        run.x, steps, accepted, converged = minimise(solver, problem, run.x, max_steps, record)
     return steps, accepted, converged
 
 
-def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list) -> OptimizeResult:
+#: The energy of the max-targeting stages (``target='max'``): Eq. 28's smooth summand over a scale, to the p.
+POWER_ENERGY = "(K+lambda*C_smooth)^p"
+
+
+def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[dict, int, int]:
+    """``target='max'``: from the mean-optimal map, minimize the cell average of ((K_δ + λ C_δ)/s)^p for
+    p = 2, 4, ... ≤ ``max_p`` (one solve of ``max_steps_per_p`` steps each; s makes the stage's start energy 1),
+    and keep the variables of the lowest max K. Returns (the report, steps and accepted steps in all)."""
+    opt, monitor = run.opt, _monitor_fn(run)
+    mean_fn, mean_args = run.fn, run.args
+    m = monitor(run.x)
+    kept_p: str | int
+    report: dict = {
+        "mean_optimal": {"K_mean": m["K_mean"], "K_max": m["K_max"], "C_mean": m["C_mean"],
+                         "energy": float(_value_fn(run)(run.x))},
+        "stages": [],
+    }  # fmt: skip
+    best, kept_p = (m["K_max"], run.x), "mean"
+    run.fn = Objective(POWER_ENERGY, opt.level, opt.sigma_method)
+    pargs = points_args(mean_args)
+    p = 2
+    try:
+        while p <= opt.max_p:
+            s0 = (1.0 + opt.lam) * max(m["K_max"], 1.0)  # about the largest term: (e/s0)^p cannot overflow
+            args0 = eqx.tree_at(lambda a: a.params, pargs, mean_args.params._replace(
+                power=jnp.asarray(float(p)), power_scale=jnp.asarray(s0)))  # fmt: skip
+            e0 = float(points_value_and_grad(run.fn, run.param(run.x), args0)[0])
+            s = s0 * e0 ** (1.0 / p) if np.isfinite(e0) and e0 > 0 else s0  # the p-norm: the start energy is 1
+            params = mean_args.params._replace(power=jnp.asarray(float(p)), power_scale=jnp.asarray(s))
+            run.args = eqx.tree_at(lambda a: a.params, mean_args, params)
+            if bar is not None:
+                bar.end()
+                bar.begin(f"max K: p = {p}", opt.max_steps_per_p)
+            stage_record = functools.partial(_shifted, record, steps, accepted)
+            n, acc, conv = _solve(run, stage_record, opt.max_steps_per_p)
+            steps, accepted = steps + n, accepted + acc
+            m = monitor(run.x)
+            report["stages"].append({"p": p, "steps": n, "converged": bool(conv), "K_mean": m["K_mean"],
+                                     "K_max": m["K_max"], "C_mean": m["C_mean"]})  # fmt: skip
+            run.log(f"target max, p = {p}: {n} steps, K̄ {m['K_mean']:.4f}, max K {m['K_max']:.4g}")
+            if m["n_inverted"] == 0 and m["K_max"] < best[0]:
+                best, kept_p = (m["K_max"], run.x), p
+            p *= 2
+    finally:
+        run.fn, run.args = mean_fn, mean_args
+    run.x = best[1]
+    report["kept"] = kept_p
+    return report, steps, accepted
+
+
+def _shifted(record, steps: int, accepted: int, i: int, acc: int, x, force: bool = False) -> None:
+    """``record`` of a later stage: its steps counted after the ``steps`` (``accepted``) of the earlier ones."""
+    record(steps + i, accepted + acc, x, force)
+
+
+def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list, maxed=None) -> OptimizeResult:
     """The optimized points, the energies and the counts."""
     opt, mesh = run.opt, run.mesh
     y = np.array(run.param(run.x), dtype=np.float64)[: mesh.n_vertices]  # without the bucket's padding
@@ -352,6 +412,10 @@ def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list
     msg = "converged" if converged else "step budget reached"
     if not run.untangled:
         msg = "could not untangle the start map (the inverted tets were left out; the rest was optimized: " + msg + ")"
+    if maxed is not None:
+        k0, k1 = maxed["mean_optimal"]["K_max"], _monitor_fn(run)(run.x)["K_max"]
+        which = "the mean-optimal map kept" if maxed["kept"] == "mean" else f"p = {maxed['kept']} kept"
+        msg += f"; target max: max K {k0:.4g} → {k1:.4g} ({which})"
     if n_after:
         msg += f"; {n_after} tets inverted in the result"
     return OptimizeResult(
@@ -361,7 +425,7 @@ def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list
         n_inverted_after=n_after, n_inverted_start=run.n_inv_start, untangled=run.untangled,
         untangle_iterations=run.untangle_iterations, n_split=run.n_split, all_boundary_tets=run.n_allb,
         sphere_repair=run.sphere_repair, n_pinned_vertices=int(run.pinned.sum()), K_max_pinned=run.k_pinned,
-        history=history, message=msg, rest=run.rest if run.rest0 is None else run.rest0,
+        history=history, message=msg, rest=run.rest if run.rest0 is None else run.rest0, target_max=maxed,
     )  # fmt: skip
 
 
@@ -384,25 +448,30 @@ def _monitor_fn(run: _Run):
 def _newton_solver(run: _Run) -> ProjectedNewton:
     """Projected Newton on the run's energy and level; with a sliding boundary its vertices are unknowns too,
     in the sphere's tangent directions (:func:`~voldist_jax.optim.newton.sphere_tangent_blocks`)."""
-    opt, param, args = run.opt, run.param, run.args
+    opt, param, args, energy = run.opt, run.param, run.args, run.fn.energy
     slide = "boundary" in run.x
     unknowns = np.concatenate([np.asarray(param.free), np.asarray(param.bnd)]) if slide else np.asarray(param.free)
     n_real = run.free.size + (run.mesh.boundary_vertices.size if slide else 0)  # without the bucket's spares
-    spare = None
-    if run.lay is None:
-        system, t_pattern = newton_parts(run.rest, param, opt.energy, opt.level, args, unknowns, opt.newton_hessian)
+    if run.newton is not None:  # a later stage (target max): the same unknowns and pattern
+        system, t_pattern, spare = run.newton
+    elif run.lay is None:
+        system, t_pattern = newton_parts(run.rest, param, energy, opt.level, args, unknowns, opt.newton_hessian)
+        spare = None
     else:  # the spare variables of the bucket are unknowns too: an identity block, a zero gradient, no move
         assert run.rest0 is not None
-        parts = newton_parts_padded(run.rest0, run.lay, opt.level, args, unknowns, opt.newton_hessian)
-        system, t_pattern, spare = parts
-    run.log(
-        f"newton: {3 * n_real} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
-        f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
-        f"linear solver {linear_solver_name(opt.linear_solver)}"
-    )
+        system, t_pattern, spare = newton_parts_padded(
+            run.rest0, run.lay, opt.level, args, unknowns, opt.newton_hessian
+        )
+    if run.newton is None:
+        run.log(
+            f"newton: {3 * n_real} unknowns{' (boundary sliding)' if slide else ''}, {system.n_blocks} 3x3 "
+            f"blocks ({opt.newton_hessian} Hessian, {t_pattern:.2f} s), "
+            f"linear solver {linear_solver_name(opt.linear_solver)}"
+        )
+    run.newton = (system, t_pattern, spare)
 
     def hess(xx):
-        h = np.asarray(hessian_blocks(opt.energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
+        h = np.asarray(hessian_blocks(energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
         if spare is not None:
             h[spare] = np.eye(3)
         if not slide:

@@ -218,7 +218,9 @@ def value_and_grad_x(fn: Objective, x, args: ObjectiveArgs, pargs: ObjectiveArgs
     return e, pull_back(args.param, x, gy)
 
 
-def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=None) -> ObjectiveArgs:
+def make_args(
+    rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=None, power: float = 1.0, power_scale: float = 1.0
+) -> ObjectiveArgs:
     """:class:`ObjectiveArgs` with the energy parameters as float64 arrays (so they are traced).
 
     **Arguments:**
@@ -228,6 +230,7 @@ def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=
     - `lam`, `delta`: λ of Eq. 28 and the smooth max's δ.
     - `scale`: the map's mean scale (:func:`mean_scale`).
     - `keep_t`, `keep_v`: bool masks `(t,)` and `(n,)` of the tets and vertices that count; None: all.
+    - `power`, `power_scale`: p and s of the p-norm energy ``(K+lambda*C_smooth)^p`` (the others ignore them).
 
     **Returns:** the :class:`ObjectiveArgs`.
     """
@@ -235,5 +238,7 @@ def make_args(rest, param, lam: float, delta: float, scale, keep_t=None, keep_v=
         lam=jnp.asarray(lam, jnp.float64),
         delta=jnp.asarray(delta, jnp.float64),
         exp_scale=jnp.asarray(1.0, jnp.float64),
+        power=jnp.asarray(power, jnp.float64),
+        power_scale=jnp.asarray(power_scale, jnp.float64),
     )
     return ObjectiveArgs(rest, param, params, jnp.asarray(scale), keep_t, keep_v)

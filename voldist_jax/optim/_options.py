@@ -32,6 +32,8 @@ BOUNDARIES = ("fixed", "sphere", "free")
 LINEAR_SOLVERS = ("auto", "pardiso", "cholmod", "scipy")
 #: The choices of :attr:`OptimizeOptions.newton_hessian`.
 NEWTON_HESSIANS = ("full", "tet")
+#: The choices of :attr:`OptimizeOptions.target`: the mean of the energy, or the max of K (p-norm stages).
+TARGETS = ("mean", "max")
 
 
 def option(default, help: str, choices=None, check: Callable[[Any], bool] | None = None, must: str = ""):
@@ -180,6 +182,18 @@ class OptimizeOptions:
         "weight, so meshes of one size bucket share compiled programs (held, free or sliding boundary; results "
         "equal to round-off)",
     )
+    target: str = option(
+        "mean",
+        "mean: minimize the energy (a cell average; max K of that map is the estimate of Eq. 18); max: then lower "
+        "the largest dilatations, minimizing the cell average of ((K_δ + λ C_δ)/s)^p for p = 2, 4, ... up to "
+        "max_p (its p-th root is a p-norm, whose limit is the max of Eq. 11), and keep the map of lowest max K",
+        TARGETS,
+    )
+    max_p: int = option(32, "target max: the last p of the p-norm stages (p doubles from 2)", check=lambda v: v >= 2,
+                        must=">= 2")  # fmt: skip
+    max_steps_per_p: int = option(
+        40, "target max: the step budget of each p-norm stage", check=lambda v: v >= 1, must=">= 1"
+    )
     sigma_method: str = option("jacobi", "3×3 singular-value kernel: jacobi (pure JAX) or lapack", SIGMA_METHODS)
     report_every: int = option(10, "record a history row every N steps", check=lambda v: v >= 1, must=">= 1")
 
@@ -243,6 +257,9 @@ class OptimizeResult:
       `n_inverted`, `seconds`).
     - `message`: the outcome in words.
     - `rest`: `mesh`'s :class:`~voldist_jax.core.RestGeometry` (float64) the optimizer used.
+    - `target_max`: with `target='max'`, `{"mean_optimal": {K_mean, K_max, C_mean, energy}, "stages": [{p, steps,
+      converged, K_mean, K_max, C_mean}, ...], "kept": p or "mean"}`: the mean-optimal map's figures, each
+      p-norm stage's, and which map the result is (the lowest max K); None with `target='mean'`.
     """
 
     mesh: TetMesh = report(json=False)
@@ -268,6 +285,7 @@ class OptimizeResult:
     history: list = report(json=False)
     message: str = report()
     rest: RestGeometry | None = report(json=False)
+    target_max: dict | None = report()
 
     def as_dict(self) -> dict:
         """The JSON-able fields (``sphere_repair`` as its counts), plus ``options``."""

@@ -345,7 +345,12 @@ def _untangle_held(mesh: TetMesh, y0, oopt: OptimizeOptions, opt: ParametrizeOpt
 def _held_newton(mesh: TetMesh, y, init, oopt: OptimizeOptions, st: Stages, log):
     """ΣK + λC with the boundary held: a start for the sliding stage, so a looser stopping test."""
     held_opt = dataclasses.replace(
-        oopt, boundary="fixed", rtol=max(oopt.rtol, HELD_RTOL), split_boundary_tets=False, untangle_steps=0
+        oopt,
+        boundary="fixed",
+        rtol=max(oopt.rtol, HELD_RTOL),
+        split_boundary_tets=False,
+        untangle_steps=0,
+        target="mean",  # a start for the sliding stage, which targets the max if asked
     )
     held = dataclasses.replace(optimize_map(mesh, y, held_opt, progress=log), init=init)
     st.result("optimize_held", held)

@@ -31,8 +31,9 @@ DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] /
 QUIET = dict(progress=lambda s: None)
 
 
-def row(case, tets, how, s, seconds, p="—"):
-    return (case, tets, how, p, f"{s['K_mean']:.4f}", f"{s['K_max']:.4g}", f"{s['C_mean']:.4f}", f"{seconds:.1f}")
+def row(case, tets, how, s, seconds=None, p="—"):
+    sec = "—" if seconds is None else f"{seconds:.1f}"
+    return (case, tets, how, p, f"{s['K_mean']:.4f}", f"{s['K_max']:.4g}", f"{s['C_mean']:.4f}", sec)
 
 
 def waves(edges, max_p, per_p, out):
@@ -54,7 +55,7 @@ def waves(edges, max_p, per_p, out):
             tets = r.mesh.n_tets
             if r.target_max is not None:
                 for st in r.target_max["stages"]:
-                    out.append(row(case, tets, "  stage", st, float("nan"), st["p"]))
+                    out.append(row(case, tets, "  stage", st, p=st["p"]))
                 out.append(row(case, tets, how, s, sec, f"kept {r.target_max['kept']}"))
             else:
                 out.append(row(case, tets, how, s, sec))
@@ -74,7 +75,7 @@ def shapes(rels, target_tets, max_p, per_p, out):
         tm = res.optimize.target_max
         case = Path(rel).stem + ("" if res.injective else " (NOT injective)")
         if tm is not None:
-            out.append(row(case, res.mesh.n_tets, "parametrize, mean-optimal", tm["mean_optimal"], float("nan")))
+            out.append(row(case, res.mesh.n_tets, "parametrize, mean-optimal", tm["mean_optimal"]))
         out.append(row(case, res.mesh.n_tets, "parametrize, max", res.summary, sec,
                        f"kept {tm['kept']}" if tm else "—"))  # fmt: skip
         print(" | ".join(map(str, out[-1])), flush=True)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import resource
 import sys
 import time
 import warnings
@@ -117,6 +118,7 @@ def row(
         ),
         "mesh s": round(t_mesh, 1),
         "parametrize s": round(time.perf_counter() - t1, 1),
+        "peak GB (process)": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2),
     }
 
 

@@ -173,3 +173,22 @@ def test_sumner_cat_reference_comes_out_injective(data, tmp_path, monkeypatch):
     before, after = res.stages["sphere_relax"]["area_share_min"]
     assert after > max(10.0 * before, 1e-2)
     assert res.injective and res.n_inverted_after == 0 and res.folded_boundary_after == 0
+
+
+def test_cli_target_max_runs_in_the_sliding_stage_and_lowers_max_K(tmp_path, monkeypatch):
+    """``--target max``: the held stage minimizes the mean, the sliding stage then the p-norms of K; the result is
+    injective and its max K is the lowest of the mean-optimal map's and the stages', both reported."""
+    monkeypatch.setenv("VOLDIST_CACHE", str(tmp_path / "cache"))
+    src, out, js = tmp_path / "c.vtu", tmp_path / "o.vtu", tmp_path / "o.json"
+    m = vj.cube_mesh(3)
+    vj.write_mesh(src, m.points, m.tets)
+    argv = ["parametrize", str(src), "--out", str(out), "--json", str(js), "--max-steps", "10"]
+    assert main([*argv, "--target", "max", "--max-p", "4", "--max-steps-per-p", "10", "--quiet"]) == 0
+    d = json.loads(js.read_text())
+    tm = d["optimize"]["target_max"]
+    assert d["injective"] and d["optimize"]["options"]["target"] == "max" and [s["p"] for s in tm["stages"]] == [2, 4]
+    assert d["K_max"] == pytest.approx(min([tm["mean_optimal"]["K_max"]] + [s["K_max"] for s in tm["stages"]]),
+                                       rel=1e-5)  # fmt: skip
+    assert d["K_max"] < tm["mean_optimal"]["K_max"]  # measured: 2.727 → 2.617 (p = 4 kept)
+    y = vj.read_mesh(out).points
+    assert np.all(vj.signed_volumes(y, vj.read_mesh(tmp_path / "o.source.vtu").tets) > 0)

@@ -62,22 +62,26 @@ def waves(edges, max_p, per_p, out):
             print(" | ".join(map(str, out[-1])), flush=True)
 
 
-def shapes(rels, target_tets, max_p, per_p, out):
+def shapes(rels, target_tets, max_p, per_p, mesher, out):
+    from voldist_jax.app import MESHERS
     from voldist_jax.geometry import mesh_surface_keeping_topology
     from voldist_jax.parametrization import PARAMETRIZE_OPTIMIZE as popt
 
     for rel in rels:
-        mesh, _, _ = mesh_surface_keeping_topology(DATA / "surfaces" / rel, 0.04, target_tets=target_tets)
+        mesh, _, _ = mesh_surface_keeping_topology(
+            DATA / "surfaces" / rel, 0.04, target_tets=target_tets, meshers=MESHERS[mesher]
+        )
         t = time.perf_counter()
         opt = vj.OptimizeOptions.from_kwargs(popt, target="max", max_p=max_p, max_steps_per_p=per_p)
         res = vj.parametrize(mesh, optimize=opt, **QUIET)
         sec = time.perf_counter() - t
-        tm = res.optimize.target_max
+        tm = res.optimize.target_max  # None where the sliding stage was rejected and the held map kept
         case = Path(rel).stem + ("" if res.injective else " (NOT injective)")
         if tm is not None:
             out.append(row(case, res.mesh.n_tets, "parametrize, mean-optimal", tm["mean_optimal"]))
-        out.append(row(case, res.mesh.n_tets, "parametrize, max", res.summary, sec,
-                       f"kept {tm['kept']}" if tm else "—"))  # fmt: skip
+            print(" | ".join(map(str, out[-1])), flush=True)
+        how = "parametrize, max" if tm is not None else "parametrize (held map kept: no max stages)"
+        out.append(row(case, res.mesh.n_tets, how, res.summary, sec, f"kept {tm['kept']}" if tm else "—"))
         print(" | ".join(map(str, out[-1])), flush=True)
 
 
@@ -86,6 +90,7 @@ def main(argv=None):
     ap.add_argument("--edges", type=float, nargs="*", default=[0.08, 0.075])
     ap.add_argument("--shapes", nargs="*", default=[])
     ap.add_argument("--target-tets", type=int, default=8000)
+    ap.add_argument("--mesher", default="tetgen", help="shapes: as fig6's config (TetGen reaches the count)")
     ap.add_argument("--max-p", type=int, default=32)
     ap.add_argument("--steps-per-p", type=int, default=40)
     add_write_results_flag(ap)
@@ -93,7 +98,7 @@ def main(argv=None):
     print(f"load average {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
     out: list = []
     waves(a.edges, a.max_p, a.steps_per_p, out)
-    shapes(a.shapes, a.target_tets, a.max_p, a.steps_per_p, out)
+    shapes(a.shapes, a.target_tets, a.max_p, a.steps_per_p, a.mesher, out)
     head = ("case", "tets", "run", "p", "K̄", "max K", "C̄", "seconds")
     print("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head))
     for r in out:

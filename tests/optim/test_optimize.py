@@ -78,7 +78,7 @@ def test_bunny_ball_map_optimizes_to_an_injective_map_on_the_sphere(data):
 
 def test_target_max_lowers_max_K_and_keeps_the_best_stage():
     """cube → ball, boundary fixed: the p-norm stages lower max K below the mean-optimal map's (measured 3.77 →
-    2.57), with K̄ about the same; the result is the stage of lowest max K, the boundary bitwise."""
+    2.43), with K̄ about the same; the result is the stage of lowest max K, the boundary bitwise."""
     from voldist_jax.geometry import cube_ball_map
 
     m = cube6(4)

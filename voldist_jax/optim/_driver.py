@@ -26,6 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.special import logsumexp
 
 from ..core import (
     RestGeometry,
@@ -350,9 +351,11 @@ POWER_ENERGY = "(K+lambda*C_smooth)^p"
 
 
 def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[dict, int, int]:
-    """``target='max'``: from the mean-optimal map, minimize the cell average of ((K_δ + λ C_δ)/s)^p for
-    p = 2, 4, ... ≤ ``max_p`` (one solve of ``max_steps_per_p`` steps each; s makes the stage's start energy 1),
-    and keep the variables of the lowest max K. Returns (the report, steps and accepted steps in all)."""
+    """``target='max'``: from the mean-optimal map, minimize the cell average of ((K_δ + λ C_δ)/s)^p over the
+    vertices (Eq. 15) for p = 2, 4, ... ≤ ``max_p`` (one solve of ``max_steps_per_p`` steps each; s the p-norm at
+    the stage's start, so that term starts at 1), at level ``both`` plus the tet term of the mean energy (the
+    barrier against flat tets), and keep the variables of the lowest max K. Returns (the report, steps and
+    accepted steps in all)."""
     opt, monitor = run.opt, _monitor_fn(run)
     mean_fn, mean_args = run.fn, run.args
     m = monitor(run.x)
@@ -363,16 +366,12 @@ def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[d
         "stages": [],
     }  # fmt: skip
     best, kept_p = (m["K_max"], run.x), "mean"
-    run.fn = Objective(POWER_ENERGY, opt.level, opt.sigma_method)
-    pargs = points_args(mean_args)
+    # at level both the tet term stays Eq. 28's mean (the barrier against flat tets); the p-norm is the vertices'
+    run.fn = Objective(POWER_ENERGY, opt.level, opt.sigma_method, opt.energy if opt.level == "both" else None)
     p = 2
     try:
         while p <= opt.max_p:
-            s0 = (1.0 + opt.lam) * max(m["K_max"], 1.0)  # about the largest term: (e/s0)^p cannot overflow
-            args0 = eqx.tree_at(lambda a: a.params, pargs, mean_args.params._replace(
-                power=jnp.asarray(float(p)), power_scale=jnp.asarray(s0)))  # fmt: skip
-            e0 = float(points_value_and_grad(run.fn, run.param(run.x), args0)[0])
-            s = s0 * e0 ** (1.0 / p) if np.isfinite(e0) and e0 > 0 else s0  # the p-norm: the start energy is 1
+            s = _p_norm(run, p)  # the p-norm term starts at 1
             params = mean_args.params._replace(power=jnp.asarray(float(p)), power_scale=jnp.asarray(s))
             run.args = eqx.tree_at(lambda a: a.params, mean_args, params)
             if bar is not None:
@@ -393,6 +392,20 @@ def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[d
     run.x = best[1]
     report["kept"] = kept_p
     return report, steps, accepted
+
+
+def _p_norm(run: _Run, p: int) -> float:
+    """(Σ w (K + λC)^p / Σ w)^(1/p) over the kept vertices (over the tets at level ``tet``), from the exact
+    maxima of the measure's fields (within δ of the smooth ones), in logs (no overflow)."""
+    f = compiled_fields(run.rest, run.param(run.x))
+    lvl = "t" if run.opt.level == "tet" else "v"
+    e = np.asarray(f[f"K_{lvl}"], np.float64) + run.opt.lam * np.asarray(f[f"C_{lvl}"], np.float64)
+    w = np.asarray(run.rest.volumes if lvl == "t" else run.rest.cell_volumes, np.float64)
+    keep = run.args.keep_t if lvl == "t" else run.args.keep_v
+    ok = np.isfinite(e) & (e > 0) & (w > 0) & (True if keep is None else np.asarray(keep))
+    if not ok.any():
+        return 1.0
+    return float(np.exp(logsumexp(p * np.log(e[ok]), b=w[ok] / w[ok].sum()) / p))
 
 
 def _shifted(record, steps: int, accepted: int, i: int, acc: int, x, force: bool = False) -> None:
@@ -448,7 +461,7 @@ def _monitor_fn(run: _Run):
 def _newton_solver(run: _Run) -> ProjectedNewton:
     """Projected Newton on the run's energy and level; with a sliding boundary its vertices are unknowns too,
     in the sphere's tangent directions (:func:`~voldist_jax.optim.newton.sphere_tangent_blocks`)."""
-    opt, param, args, energy = run.opt, run.param, run.args, run.fn.energy
+    opt, param, args, energy, tet_energy = run.opt, run.param, run.args, run.fn.energy, run.fn.tet_energy
     slide = "boundary" in run.x
     unknowns = np.concatenate([np.asarray(param.free), np.asarray(param.bnd)]) if slide else np.asarray(param.free)
     n_real = run.free.size + (run.mesh.boundary_vertices.size if slide else 0)  # without the bucket's spares
@@ -471,7 +484,14 @@ def _newton_solver(run: _Run) -> ProjectedNewton:
     run.newton = (system, t_pattern, spare)
 
     def hess(xx):
-        h = np.asarray(hessian_blocks(energy, system.groups, param(xx), args.scale, args.params, system.n_blocks))
+        y = param(xx)
+        blocks = functools.partial(hessian_blocks, y=y, scale=args.scale, params=args.params, n_blocks=system.n_blocks)
+        if tet_energy is None or opt.level != "both":
+            h = np.asarray(blocks(energy, system.groups))
+        elif len(system.groups) > 1:  # the tet group first (newton_parts), then the vertex rings
+            h = np.asarray(blocks(tet_energy, system.groups[:1])) + np.asarray(blocks(energy, system.groups[1:]))
+        else:  # the per-tet proxy stands for both terms (weight 2): half of it for each energy
+            h = 0.5 * (np.asarray(blocks(tet_energy, system.groups)) + np.asarray(blocks(energy, system.groups)))
         if spare is not None:
             h[spare] = np.eye(3)
         if not slide:

@@ -121,7 +121,7 @@ class ObjectiveArgs(eqx.Module):
     keep_v: jax.Array | None = None
 
 
-def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method: str = "jacobi"):
+def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method: str = "jacobi", tet_energy=None):
     """The energy of image points ``y``; +inf if any kept tet is inverted (to working precision).
 
     The energies see the map divided by its mean scale (K is scale-free anyway). The vertex (Eq. 15)
@@ -135,6 +135,8 @@ def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method:
     - `y`: image points, shape `(n, 3)`, float64.
     - `args`: the :class:`ObjectiveArgs` (`param` is not used).
     - `sigma_method`: the 3×3 singular-value kernel, ``"jacobi"`` or ``"lapack"``.
+    - `tet_energy`: with level ``"both"``, another energy for the tet term (None: `energy`); ``target='max'``
+      keeps Eq. 28 there as the barrier while the vertex term is the p-norm.
 
     **Returns:** the energy, a scalar array of `y`'s dtype (`inf` where a kept tet is inverted).
     """
@@ -147,12 +149,17 @@ def points_energy(energy: str, level: str, y, args: ObjectiveArgs, sigma_method:
     sig, det = singular_values(jac, sigma_method), determinant(jac)
     inv = is_inverted(jax.lax.stop_gradient(sig[:nt]), det[:nt])
     bad = count_true(inv if args.keep_t is None else inv & args.keep_t) > 0
-    per = lift(get_energy(energy))(sig, det, args.params)
-    e = jnp.zeros((), per.dtype)
+    if tet_energy is None or level != "both":
+        per = lift(get_energy(energy))(sig, det, args.params)
+        per_t, per_v = per[:nt], per[nt:]
+    else:
+        per_t = lift(get_energy(tet_energy))(sig[:nt], det[:nt], args.params)
+        per_v = lift(get_energy(energy))(sig[nt:], det[nt:], args.params)
+    e = jnp.zeros((), per_t.dtype)
     if vertex:
-        e = e + weighted_mean(per[nt:], rest.cell_volumes, args.keep_v)
+        e = e + weighted_mean(per_v, rest.cell_volumes, args.keep_v)
     if level in ("tet", "both"):
-        e = e + weighted_mean(per[:nt], rest.volumes, args.keep_t)
+        e = e + weighted_mean(per_t, rest.volumes, args.keep_t)
     return jnp.where(bad, jnp.inf, e)
 
 
@@ -162,7 +169,8 @@ class Objective(eqx.Module):
     Only the energy's name and its level are part of the function; everything else is in ``args``.
 
     **Fields** (all static): `energy`, a name from :data:`voldist_jax.ENERGIES`; `level`, one of
-    :data:`~voldist_jax.optim.LEVELS`; `sigma_method`, ``"jacobi"`` or ``"lapack"``.
+    :data:`~voldist_jax.optim.LEVELS`; `sigma_method`, ``"jacobi"`` or ``"lapack"``; `tet_energy`, the tet
+    term's energy at level ``"both"`` where it is not `energy` (None: the same).
 
     **Call:** `fn(x, args)` with `x` the variables of `args.param` (a dict of `(m, 3)` arrays) and `args`
     an :class:`ObjectiveArgs`; returns `(E, None)`, `E` a float64 scalar.
@@ -171,9 +179,10 @@ class Objective(eqx.Module):
     energy: str = eqx.field(static=True)
     level: str = eqx.field(static=True)
     sigma_method: str = eqx.field(static=True, default="jacobi")
+    tet_energy: str | None = eqx.field(static=True, default=None)
 
     def __call__(self, x, args: ObjectiveArgs):
-        return points_energy(self.energy, self.level, args.param(x), args, self.sigma_method), None
+        return points_energy(self.energy, self.level, args.param(x), args, self.sigma_method, self.tet_energy), None
 
 
 @eqx.filter_jit
@@ -203,7 +212,9 @@ def points_args(args: ObjectiveArgs) -> ObjectiveArgs:
 def points_value_and_grad(fn: Objective, y, pargs: ObjectiveArgs):
     """(E, ∂E/∂y) of image points ``y`` (``pargs`` from :func:`points_args`): compiled once per energy,
     level and mesh size, whatever the optimization variables are."""
-    return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method))(y)
+    return jax.value_and_grad(lambda yy: points_energy(fn.energy, fn.level, yy, pargs, fn.sigma_method, fn.tet_energy))(
+        y
+    )
 
 
 @eqx.filter_jit

@@ -101,3 +101,22 @@ def test_power_energy_is_the_mean_energy_at_p_1_and_its_power_means_rise_to_the_
         assert prev <= mp <= float(e.max()) + 1e-12 and mp >= floor * (1 - 1e-12), (p, mp)
         prev = mp
     assert prev == pytest.approx(float(e.max()), rel=0.05)  # p = 128: within (1/50·2/0.5)^(1/128) of the max
+
+
+def test_points_energy_with_a_tet_energy_sums_the_vertex_terms_of_one_and_the_tet_terms_of_the_other():
+    """level both with ``tet_energy``: Eq. 15 vertex mean of `energy` + tet mean of `tet_energy` (target max's
+    p-norm on the vertices and Eq. 28's barrier on the tets), each the library's own reduction."""
+    from voldist_jax.optim import make_args, points_energy
+
+    m = cube6(2)
+    rng = np.random.default_rng(1)
+    rest = vj.rest_geometry(m, dtype=jnp.float64)
+    y = jnp.asarray(m.points + 0.05 * rng.normal(size=m.points.shape))
+    args = make_args(rest, None, 1.0, 1e-2, 1.0, power=4.0, power_scale=2.0)
+    got = points_energy("(K+lambda*C_smooth)^p", "both", y, args, tet_energy="symmetric_dirichlet")
+    want = E.vertex_energy(rest, y, "(K+lambda*C_smooth)^p", args.params) + E.tet_energy(rest, y, "symmetric_dirichlet")
+    assert float(got) == pytest.approx(float(want), rel=1e-12)
+    same = points_energy("arap", "both", y, args, tet_energy=None)
+    assert float(same) == pytest.approx(
+        float(E.vertex_energy(rest, y, "arap") + E.tet_energy(rest, y, "arap")), rel=1e-12
+    )

@@ -185,8 +185,9 @@ class OptimizeOptions:
     target: str = option(
         "mean",
         "mean: minimize the energy (a cell average; max K of that map is the estimate of Eq. 18); max: then lower "
-        "the largest dilatations, minimizing the cell average of ((K_δ + λ C_δ)/s)^p for p = 2, 4, ... up to "
-        "max_p (its p-th root is a p-norm, whose limit is the max of Eq. 11), and keep the map of lowest max K",
+        "the largest dilatations, minimizing the cell average of ((K_δ + λ C_δ)/s)^p over the Eq. 15 vertices for "
+        "p = 2, 4, ... up to max_p (its p-th root is a p-norm, whose limit is the max of Eq. 11; at level both the "
+        "tets keep the mean energy, a barrier), and keep the map of lowest max K",
         TARGETS,
     )
     max_p: int = option(32, "target max: the last p of the p-norm stages (p doubles from 2)", check=lambda v: v >= 2,

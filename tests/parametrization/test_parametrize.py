@@ -189,6 +189,6 @@ def test_cli_target_max_runs_in_the_sliding_stage_and_lowers_max_K(tmp_path, mon
     assert d["injective"] and d["optimize"]["options"]["target"] == "max" and [s["p"] for s in tm["stages"]] == [2, 4]
     assert d["K_max"] == pytest.approx(min([tm["mean_optimal"]["K_max"]] + [s["K_max"] for s in tm["stages"]]),
                                        rel=1e-5)  # fmt: skip
-    assert d["K_max"] < tm["mean_optimal"]["K_max"]  # measured: 2.727 → 2.613 (p = 4 kept)
+    assert d["K_max"] < tm["mean_optimal"]["K_max"]  # measured: 2.727 → 2.601 (p = 4 kept)
     y = vj.read_mesh(out).points
     assert np.all(vj.signed_volumes(y, vj.read_mesh(tmp_path / "o.source.vtu").tets) > 0)

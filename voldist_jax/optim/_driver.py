@@ -365,15 +365,24 @@ def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[d
                          "energy": float(_value_fn(run)(run.x))},
         "stages": [],
     }  # fmt: skip
-    best, kept_p = (m["K_max"], run.x), "mean"
+    best, kept_p = (m["K_max"], run.x, run.param), "mean"
+    if "boundary" in run.x:
+        # a sliding boundary is held where the mean stage put it: near-flat boundary triangles on the sphere (a
+        # thin limb's) bound every sliding step to almost nothing, while the interior can still move
+        run.param, run.x, run.newton = run.param.held(run.x), {"movable": run.x["movable"]}, None
+    stage_args = eqx.tree_at(lambda a: a.param, mean_args, run.param)
     # at level both the tet term stays Eq. 28's mean (the barrier against flat tets); the p-norm is the vertices'
     run.fn = Objective(POWER_ENERGY, opt.level, opt.sigma_method, opt.energy if opt.level == "both" else None)
+    if opt.solver == "newton" and opt.newton_hessian == "tet" and opt.level != "tet":
+        # the per-tet proxy cannot stand for the vertices' p-norm: a tet's K is larger than its vertices' ring
+        # averages, and (K/s)^p of the tets would weigh the steps down by orders of magnitude
+        run.opt, run.newton = dataclasses.replace(opt, newton_hessian="full"), None
     p = 2
     try:
         while p <= opt.max_p:
             s = _p_norm(run, p)  # the p-norm term starts at 1
             params = mean_args.params._replace(power=jnp.asarray(float(p)), power_scale=jnp.asarray(s))
-            run.args = eqx.tree_at(lambda a: a.params, mean_args, params)
+            run.args = eqx.tree_at(lambda a: a.params, stage_args, params)
             if bar is not None:
                 bar.end()
                 bar.begin(f"max K: p = {p}", opt.max_steps_per_p)
@@ -385,11 +394,11 @@ def _lower_the_max(run: _Run, record, bar, steps: int, accepted: int) -> tuple[d
                                      "K_max": m["K_max"], "C_mean": m["C_mean"]})  # fmt: skip
             run.log(f"target max, p = {p}: {n} steps, K̄ {m['K_mean']:.4f}, max K {m['K_max']:.4g}")
             if m["n_inverted"] == 0 and m["K_max"] < best[0]:
-                best, kept_p = (m["K_max"], run.x), p
+                best, kept_p = (m["K_max"], run.x, run.param), p
             p *= 2
     finally:
-        run.fn, run.args = mean_fn, mean_args
-    run.x = best[1]
+        run.fn, run.args, run.opt = mean_fn, mean_args, opt
+    run.x, run.param = best[1], best[2]
     report["kept"] = kept_p
     return report, steps, accepted
 

@@ -6,7 +6,7 @@ maps are cached in ``--cache``), then ``map_between`` runs twice on the cached b
 the figure (the first includes JAX compilation).
 
     python benchmarks/bench_between.py [--a sumner-cat/cat-01.obj] [--b sumner-cat/cat-02.obj]
-        [--target-tets 8000] [--target mean|max] [--cache DIR]
+        [--target-tets 8000] [--target mean|max] [--cache DIR] [--verbose] [--write-results]
 
 Data: ``$VOLDIST_DATA`` or ``../shared/data``.
 """
@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
+
+from _results import add_write_results_flag, write_results
 
 DATA = Path(os.environ.get("VOLDIST_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
@@ -28,6 +31,9 @@ def main() -> None:
     ap.add_argument("--target-tets", type=int, default=8000)
     ap.add_argument("--target", default="mean", choices=("mean", "max"))
     ap.add_argument("--cache", default="runs/bench_between")
+    ap.add_argument("--runs", type=int, default=2, help="map_between runs on the cached ball maps (the first compiles)")
+    ap.add_argument("--verbose", action="store_true", help="print map_between's progress lines, timed")
+    add_write_results_flag(ap)
     args = ap.parse_args()
 
     import jax
@@ -53,15 +59,43 @@ def main() -> None:
         b.save(path)
         balls.append(b)
     opt = BetweenOptions(target=args.target)
-    for run in ("first (compiles)", "second"):
-        res = map_between(balls[0], balls[1], opt, progress=lambda s: None)
+    t_start = time.perf_counter()
+
+    def log(line: str) -> None:
+        print(f"  [{time.perf_counter() - t_start:7.1f} s] {line}", flush=True)
+
+    rows, stage_names = [], []
+    for k in range(args.runs):
+        run = "first (compiles)" if k == 0 else f"run {k + 1}"
+        res = map_between(balls[0], balls[1], opt, progress=log if args.verbose else (lambda s: None))
         s = res.summary
-        stages = ", ".join(f"{k} {v['seconds']:.1f}" for k, v in res.stages.items())
+        stages = {name: v["seconds"] for name, v in res.stages.items() if not v.get("cached")}
+        stage_names += [n for n in stages if n not in stage_names]
         print(
-            f"{run}: {res.seconds:.1f} s ({stages}); injective {res.injective}; max K {s['K_max']:.4g}, "
-            f"K̄ {s['K_mean']:.4g}, C̄ {s['C_mean']:.4g}; start max K {res.summary_start['K_max']:.4g}; "
-            f"via-ball bound {res.via_ball['bound']:.4g}"
+            f"{run}: {res.seconds:.1f} s ({', '.join(f'{n} {t:.1f}' for n, t in stages.items())}); injective "
+            f"{res.injective}; max K {s['K_max']:.4g}, K̄ {s['K_mean']:.4g}, C̄ {s['C_mean']:.4g}; start max K "
+            f"{res.summary_start['K_max']:.4g}; via-ball bound {res.via_ball['bound']:.4g}",
+            flush=True,
         )
+        rows.append((run, res, stages))
+    if args.write_results:
+        headers = ["run", "total s", *(f"{n} s" for n in stage_names), "injective", "max K", "K̄", "C̄",
+                   "start max K", "via-ball bound", "tets"]  # fmt: skip
+        table = [
+            [run, f"{res.seconds:.1f}", *(f"{st[n]:.1f}" if n in st else None for n in stage_names), res.injective,
+             f"{res.summary['K_max']:.4g}", f"{res.summary['K_mean']:.4g}", f"{res.summary['C_mean']:.4g}",
+             f"{res.summary_start['K_max']:.4g}", f"{res.via_ball['bound']:.4g}", res.mesh.n_tets]
+            for run, res, st in rows
+        ]  # fmt: skip
+        notes = [
+            f"{args.a} → {args.b}, each meshed to about {args.target_tets} tets (topology-keeping path); both ball "
+            "maps cached (not timed); target " + args.target + ".",
+            "Goal (issue 32 item 5): one pair ≤ 60 s on the 2-core machine once both ball maps exist; the first "
+            "run includes JAX compilation, later runs are the figure.",
+            "start: the composed map g2⁻¹∘R∘g1; via-ball bound: K(A, B³)·K(B, B³) of the two ball maps.",
+        ]
+        write_results("between" + ("" if args.target == "mean" else f"_{args.target}"), headers, table, notes,
+                      argv=sys.argv)  # fmt: skip
 
 
 if __name__ == "__main__":

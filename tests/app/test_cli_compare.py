@@ -74,6 +74,11 @@ def test_many_resume_and_shards(boxes, tmp_path, capsys):
     k = np.asarray(mat["K_max"])
     assert np.allclose(k, k.T) and np.all(np.diag(k) == 1) and k[0, 1] <= 1.01 and k[0, 2] > 1.01
     assert (d / "distances.png").stat().st_size > 0 and (d / "K_max.csv").exists()
+    assert (d / "distances_C_mean.png").stat().st_size > 0
+    assert set(mat["balls"]) == set(mat["names"]) and all(b["K_max"] >= 1 for b in mat["balls"].values())
+    sep = mat["separation"]
+    assert {"log K_max", "log C_mean", "via-ball: log max K, log max C of the ball maps"} <= set(sep)
+    assert sep["log K_max"]["nn_accuracy"] == pytest.approx(2 / 3)  # box-a, box-b nearest each other; slab-c not
     assert len(list((d / "balls").glob("*.npz"))) == 3
     before = (d / "pairs" / "box-a__box-b.json").stat().st_mtime_ns
     capsys.readouterr()
@@ -87,3 +92,23 @@ def test_pair_list_and_separation():
     d = np.array([[0, 1, 3], [1, 0, 3], [3, 3, 0.0]])
     s = label_separation(["a", "a", "b"], d)
     assert s["ratio_inter_intra"] == 3.0 and s["nn_accuracy"] == pytest.approx(2 / 3)
+
+
+def test_fig6_pairs_finish_reports_direct_and_via_ball():
+    """fig6_pairs' headline: the separation of each distance of matrix.json, beside fig6's via-ball figures."""
+    from voldist_jax.experiments import fig6_pairs
+
+    seps = {
+        k: {"ratio_inter_intra": 2.0, "nn_accuracy": 0.5}
+        for k in (
+            "log K_max",
+            "log C_mean",
+            "log K_max, log C_mean",
+            "via-ball: log max K of the ball maps",
+            "via-ball: log max K, log max C of the ball maps",
+        )
+    }
+    metrics = {"n_pairs": 28, "n_injective": 27, "seconds_mean": 50.0, "separation": seps}
+    head = fig6_pairs.finish(None, [{"metrics": metrics}], None)
+    assert head["direct_logK_ratio"] == 2.0 and head["viaball_logK_logC_1nn"] == 0.5
+    assert head["viaball_fig6_ratio"] == 2.33 and head["n_injective"] == 27

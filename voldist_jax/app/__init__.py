@@ -10,6 +10,7 @@ from .._lazy import lazy_exports
 
 if TYPE_CHECKING:
     from ..geometry import write_text as write_text
+    from ._cli_compare import compare_shapes as compare_shapes
     from ._cli_compare import label_separation as label_separation
     from ._cli_compare import pair_list as pair_list
     from ._cli_optimize import history_csv as history_csv

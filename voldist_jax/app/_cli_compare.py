@@ -138,27 +138,93 @@ def label_separation(labels, d: np.ndarray) -> dict:
 
 def _compare_many(args) -> int:
     from rich.console import Console
+
+    names = shape_names(args.shapes, "compare --out-dir")
+    labels = args.labels.split(",") if args.labels else None
+    bopt, oopt, popt = _options(args)
+    from ._runner import parse_shard
+
+    con = Console(stderr=True, quiet=args.quiet)
+    report, failed = compare_shapes(
+        args.shapes, args.out_dir, names=names, labels=labels, between=bopt, optimize=oopt, parametrize=popt,
+        edge_length=args.edge_length, shard=parse_shard(args.shard), console=con, verbose=args.verbose,
+        bar=not args.quiet,
+    )  # fmt: skip
+    if report is not None and not math.isfinite(float(np.sum(report["K_max"]))):
+        raise VoldistError("compare: a pair's max K is not finite (a map is not injective); see matrix.json")
+    return 1 if failed else 0
+
+
+def compare_shapes(
+    shapes,
+    out_dir,
+    *,
+    names=None,
+    labels=None,
+    between: BetweenOptions | None = None,
+    optimize: OptimizeOptions | None = None,
+    parametrize: ParametrizeOptions | None = None,
+    edge_length: float = 0.05,
+    shard: tuple[int, int] | None = None,
+    console=None,
+    verbose: bool = False,
+    bar: bool = True,
+) -> tuple[dict | None, int]:
+    """The many-shapes mode of ``voldist compare``: every pair's map, resumable, then the matrices.
+
+    Each shape's ball map is cached in ``out_dir/balls/NAME.npz`` and each pair's report in
+    ``out_dir/pairs/A__B.json``; a pair whose report is there is not computed again. Once every pair is
+    there, ``matrix.json`` (the K and C matrices, the via-ball bound, the ball maps' own figures and the
+    separation of the labels by each distance), ``K_max.csv``, ``C_mean.csv``, ``distances.png`` (log max K)
+    and ``distances_C_mean.png`` (log C̄) are written.
+
+    **Arguments:**
+
+    - `shapes`: the shapes' files (tet meshes or closed surfaces; ``data:`` paths too), at least two.
+    - `out_dir`: the folder (created; it must not hold an input).
+    - `names`: one distinct name per shape (default: the file stems).
+    - `labels`: one class label per shape (default: each name before its first ``-`` or ``_``).
+    - `between`, `optimize`, `parametrize`: the options of :func:`~voldist_jax.parametrization.map_between`,
+      of the optimizer (default :data:`~voldist_jax.parametrization.PARAMETRIZE_OPTIMIZE`) and of the ball maps.
+    - `edge_length`: a surface input is meshed with this edge length (relative to its bounding-box diagonal).
+    - `shard`: `(I, N)`: only every N-th pair from the I-th (job arrays; None: every pair).
+    - `console`: a `rich` console for the progress lines (default: one on stderr).
+    - `verbose`: also print the stages' progress lines.
+    - `bar`: show a progress bar over the pairs.
+
+    **Returns:** `(report, failed)`: the ``matrix.json`` report (None while pairs are missing) and the number
+    of this call's pairs whose map is not injective.
+
+    **Raises:** :class:`~voldist_jax.VoldistError` for fewer than two shapes, repeated names, a wrong number
+    of labels, or an `out_dir` that holds an input.
+    """
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ..parametrization import BallMap, ball_map_of, map_between
     from ._paths import OutputSet, check_folder
     from ._report import write_json
-    from ._runner import parse_shard
 
-    names = shape_names(args.shapes, "compare --out-dir")
-    labels = args.labels.split(",") if args.labels else [n.split("-")[0].split("_")[0] for n in names]
+    shapes = [str(s) for s in shapes]
+    if len(shapes) < 2:
+        raise VoldistError(f"compare needs at least two shapes, got {len(shapes)}")
+    names = list(names) if names is not None else shape_names(shapes, "compare --out-dir")
+    if len(set(names)) != len(names) or len(names) != len(shapes):
+        raise VoldistError(f"compare: expected {len(shapes)} distinct names, got {names}")
+    labels = list(labels) if labels is not None else [n.split("-")[0].split("_")[0] for n in names]
     if len(labels) != len(names):
         raise VoldistError(f"--labels: expected {len(names)} comma-separated labels, got {len(labels)}")
-    root = Path(args.out_dir)
+    root = Path(out_dir)
     check_folder(root, "--out-dir")
-    for p in args.shapes:
+    for p in shapes:
         if Path(p).resolve().is_relative_to(root.resolve()):
             raise VoldistError(f"--out-dir {root} holds the input {p}: give a folder of its own")
-    bopt, oopt, popt = _options(args)
-    shard = parse_shard(args.shard)
+    bopt = between or BetweenOptions()
+    oopt = optimize or PARAMETRIZE_OPTIMIZE
+    popt = parametrize or ParametrizeOptions()
     pairs = pair_list(len(names), shard)
-    con = Console(stderr=True, quiet=args.quiet)
-    log = con.print if args.verbose else (lambda s: None)
+    con = console if console is not None else Console(stderr=True)
+    log = con.print if verbose else (lambda s: None)
     balls: dict[int, BallMap] = {}
 
     def ball(i: int) -> BallMap:
@@ -167,45 +233,61 @@ def _compare_many(args) -> int:
             if path.exists():
                 balls[i] = BallMap.load(path)
             else:
-                mesh, _ = load_volume(args.shapes[i], args.edge_length, log)
+                mesh, _ = load_volume(shapes[i], edge_length, log)
                 balls[i] = ball_map_of(mesh, popt, oopt, progress=log)
-                outs = OutputSet(inputs=args.shapes)
+                outs = OutputSet(inputs=shapes)
                 outs.stage(path, balls[i].save)
                 outs.commit()
+                con.print(
+                    f"{names[i]}: ball map of {balls[i].mesh.n_tets} tets, max K {balls[i].summary['K_max']:.4g}; "
+                    f"{balls[i].seconds:.1f} s"
+                )
         return balls[i]
 
-    todo = [(i, j) for i, j in pairs if not (root / "pairs" / f"{names[i]}__{names[j]}.json").exists()]
+    def pair_file(i: int, j: int) -> Path:
+        return root / "pairs" / f"{names[i]}__{names[j]}.json"
+
+    todo = [(i, j) for i, j in pairs if not pair_file(i, j).exists()]
     con.print(f"{len(pairs)} pairs{f' (shard {shard[0]}/{shard[1]})' if shard else ''}, {len(pairs) - len(todo)} done")
     failed = 0
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=con,
-        disable=args.quiet,
-    ) as bar:  # fmt: skip
-        task = bar.add_task("pairs", total=len(todo))
+        disable=not bar,
+    ) as progress:  # fmt: skip
+        task = progress.add_task("pairs", total=len(todo))
         for i, j in todo:
-            bar.update(task, description=f"{names[i]} → {names[j]}")
+            progress.update(task, description=f"{names[i]} → {names[j]}")
             res = map_between(ball(i), ball(j), bopt, oopt, progress=log)
             failed += not res.injective
-            rep = res.as_dict() | {"a": names[i], "b": names[j], "sources": [args.shapes[i], args.shapes[j]]}
-            outs = OutputSet(inputs=args.shapes)
-            outs.stage(root / "pairs" / f"{names[i]}__{names[j]}.json", lambda tmp, rep=rep: write_json(tmp, rep))
+            rep = res.as_dict() | {"a": names[i], "b": names[j], "sources": [shapes[i], shapes[j]]}
+            rep["options"] = {"between": bopt.as_dict()}
+            outs = OutputSet(inputs=shapes)
+            outs.stage(pair_file(i, j), lambda tmp, rep=rep: write_json(tmp, rep))
             outs.commit()
             con.print(
                 f"{names[i]} → {names[j]}: {'injective' if res.injective else 'NOT injective'}, "
                 f"max K {res.summary['K_max']:.4g}, K̄ {res.summary['K_mean']:.4g}, C̄ {res.summary['C_mean']:.4g}, "
                 f"via the balls {res.via_ball['bound']:.4g}; {res.seconds:.1f} s"
             )
-            bar.advance(task)
-    done = [p for p in pair_list(len(names)) if (root / "pairs" / f"{names[p[0]]}__{names[p[1]]}.json").exists()]
-    if len(done) < len(pair_list(len(names))):
-        con.print(f"{len(done)} of {len(pair_list(len(names)))} pairs done: the matrices wait for the rest")
-        return 1 if failed else 0
-    _write_matrices(root, names, labels, args.shapes)
-    con.print(f"wrote {root / 'matrix.json'}, K_max.csv, C_mean.csv and distances.png")
-    return 1 if failed else 0
+            progress.advance(task)
+    every = pair_list(len(names))
+    done = [p for p in every if pair_file(*p).exists()]
+    if len(done) < len(every):
+        con.print(f"{len(done)} of {len(every)} pairs done: the matrices wait for the rest")
+        return None, failed
+    report = _write_matrices(root, names, labels, shapes)
+    con.print(f"wrote {root / 'matrix.json'}, K_max.csv, C_mean.csv, distances.png and distances_C_mean.png")
+    return report, failed
 
 
-def _write_matrices(root: Path, names, labels, inputs) -> None:
+def _ball_figures(path: Path) -> dict:
+    """The figures of a cached ball map (its summary), without loading its meshes."""
+    with np.load(path, allow_pickle=False) as z:
+        s = json.loads(str(z["summary"]))
+    return {k: float(s[k]) for k in ("K_max", "K_mean", "C_max", "C_mean")}
+
+
+def _write_matrices(root: Path, names, labels, inputs) -> dict:
     from ._paths import OutputSet
     from ._plots import matrix_plot
     from ._report import write_json
@@ -220,11 +302,17 @@ def _write_matrices(root: Path, names, labels, inputs) -> None:
             mats[k][i, j] = mats[k][j, i] = rep[k]
         injective[i, j] = injective[j, i] = rep["injective"]
         bound[i, j] = bound[j, i] = rep["via_ball"]["bound"]
+    balls = {nm: _ball_figures(root / "balls" / f"{nm}.npz") for nm in names}
+    lk = np.log([balls[nm]["K_max"] for nm in names])
+    lc = np.log([balls[nm]["C_max"] for nm in names])
     dists = {
         "log K_max": np.log(mats["K_max"]),
         "log C_mean": np.log(mats["C_mean"]),
         "log K_max, log C_mean": np.hypot(np.log(mats["K_max"]), np.log(mats["C_mean"])),
         "log via-ball bound": np.log(bound),
+        # the via-ball descriptors (each shape's own ball map): distances between points, not maps
+        "via-ball: log max K of the ball maps": np.abs(lk[:, None] - lk[None]),
+        "via-ball: log max K, log max C of the ball maps": np.hypot(lk[:, None] - lk[None], lc[:, None] - lc[None]),
     }
     report = {
         "names": names,
@@ -232,6 +320,7 @@ def _write_matrices(root: Path, names, labels, inputs) -> None:
         **{k: v.tolist() for k, v in mats.items()},
         "via_ball_bound": bound.tolist(),
         "injective": injective.tolist(),
+        "balls": balls,
         "separation": {k: label_separation(labels, d) for k, d in dists.items()},
     }
     outs = OutputSet(inputs=inputs)
@@ -241,15 +330,15 @@ def _write_matrices(root: Path, names, labels, inputs) -> None:
             ",".join([names[i], *(f"{v:.6g}" for v in mats[k][i])]) for i in range(n)
         ]
         outs.stage(root / f"{k}.csv", lambda tmp, rows=rows: Path(tmp).write_text("\n".join(rows) + "\n"))
-    sep = report["separation"]["log K_max"]
-    title = (
-        f"log max K of the direct maps (upper estimate of log K(A,B)): inter/intra "
-        f"{sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}"
-    )
-    outs.stage(root / "distances.png", lambda tmp: matrix_plot(tmp, names, dists["log K_max"], title, "log max K"))
+    for key, file, what, label in (
+        ("log K_max", "distances.png", "log max K (upper estimate of log K(A,B))", "log max K"),
+        ("log C_mean", "distances_C_mean.png", "log C̄", "log C̄"),
+    ):
+        sep = report["separation"][key]
+        title = f"direct maps, {what}:\ninter/intra {sep['ratio_inter_intra']:.2f}, 1-NN {sep['nn_accuracy']:.2f}"
+        outs.stage(root / file, lambda tmp, d=dists[key], t=title, lab=label: matrix_plot(tmp, names, d, t, lab))
     outs.commit()
-    if not math.isfinite(float(np.sum(dists["log K_max"]))):
-        raise VoldistError("compare: a pair's max K is not finite (a map is not injective); see matrix.json")
+    return report
 
 
 def register(sub):

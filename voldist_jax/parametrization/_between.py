@@ -225,7 +225,6 @@ class _Target:
         self.points = np.asarray(ball.mesh.points, np.float64)
         self.faces = ball.mesh.boundary_faces
         self.image = _TetLocator(ball.points, ball.mesh.tets)
-        self.source: _TetLocator | None = None  # B's own mesh, built when the sliding stage needs it
         self.cones = _ConeLocator(ball.points[self.faces] - ball.center)
 
     def on_surface(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,12 +237,17 @@ class _Target:
         tid, bary, _ = self.image.locate(q)
         return np.einsum("mk,mkj->mj", bary, self.points[self.ball.mesh.tets[tid]])
 
-    def sphere_coords(self, p: np.ndarray) -> np.ndarray:
-        """g2(p) − center for points p on or near B (near: the nearest tet's affine extension)."""
-        if self.source is None:
-            self.source = _TetLocator(self.points, self.ball.mesh.tets)
-        tid, bary, _ = self.source.locate(p)
-        return np.einsum("mk,mkj->mj", bary, self.ball.points[self.ball.mesh.tets[tid]]) - self.ball.center
+    def sphere_coords_on_faces(self, p: np.ndarray, fid: np.ndarray) -> np.ndarray:
+        """g2(p) − center for points p `(m, 3)` in the planes of B's boundary triangles ``fid`` (the affine map
+        of each triangle onto g2's image of it, extended to its plane): exact, without a point location, for
+        the tangent moves of the sliding stage (a point on its triangle goes back to itself)."""
+        q = self.points[self.faces[fid]]
+        e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+        m = np.stack([e1, e2, np.cross(e1, e2)], axis=2)
+        st = np.linalg.solve(m, (p - q[:, 0])[..., None])[..., 0]
+        bary = np.stack([1 - st[:, 0] - st[:, 1], st[:, 0], st[:, 1]], axis=1)
+        w = self.ball.points[self.faces[fid]] - self.ball.center
+        return np.einsum("mk,mkj->mj", bary, w)
 
     def normals(self, fid: np.ndarray) -> np.ndarray:
         p = self.points[self.faces[fid]]
@@ -528,8 +532,9 @@ def _pnorm_value_and_grad(y, rest, p, scale):
 
 def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: OptimizeOptions, log, p=None):
     """L-BFGS on the interior vertices and the tangent moves of the boundary ones (B's surface), each trial
-    point put back on B's surface through g2's sphere coordinates; the optimizer's energy, or with ``p`` the
-    p-norm of K. Returns (map, sphere directions, stats)."""
+    point put back on B's surface through g2's sphere coordinates (the affine chart of each vertex's B
+    triangle at the round's start, so an unmoved point goes back to itself exactly); the optimizer's energy,
+    or with ``p`` the p-norm of K. Returns (map, sphere directions, stats)."""
     rest = rest_geometry(mesh)
     y = np.asarray(y, np.float64)
     scale = mean_scale(rest, jnp.asarray(y))
@@ -547,20 +552,20 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
             e, g = _pnorm_value_and_grad(jnp.asarray(yy), rest, jnp.asarray(float(p)), scale)
         return float(e), np.asarray(g)
 
-    def put_back(pb):
-        u = target.sphere_coords(pb)
+    def put_back(pb, fid):
+        u = target.sphere_coords_on_faces(pb, fid)
         p, fid = target.on_surface(u)
         return p, fid, u / np.linalg.norm(u, axis=1, keepdims=True)
 
     e, g = evaluate(y)
     e_start, steps, rounds = e, 0, 0
-    _, fid, _ = put_back(y[bnd])
+    _, fid = target.on_surface(u_bnd)  # the boundary vertices' triangles of B
     for rounds in range(1, opt.slide_rounds + 1):
         n = target.normals(fid)
         t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
         t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
         frames = np.stack([t1, np.cross(n, t1)], axis=2)  # (nb, 3, 2)
-        yb0, e_round = y[bnd].copy(), e
+        yb0, e_round, fid0 = y[bnd].copy(), e, fid.copy()
         zt = np.zeros((bnd.size, 2))
 
         def grad_z(gy, frames=frames):
@@ -584,7 +589,7 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
             for _ in range(30):
                 yt = y + alpha * dy
                 yt[bnd], fid_t, u_t = put_back(
-                    yb0 + np.einsum("kij,kj->ki", frames, zt + alpha * d[3 * nf :].reshape(-1, 2))
+                    yb0 + np.einsum("kij,kj->ki", frames, zt + alpha * d[3 * nf :].reshape(-1, 2)), fid0
                 )
                 et, gt = evaluate(yt)
                 if np.isfinite(et) and et <= e + 1e-4 * alpha * slope:

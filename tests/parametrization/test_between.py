@@ -99,18 +99,13 @@ def wave():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 32's target max K <= 1.1 K(A) is not met yet: the mean-optimal map ended at max K 7.1 and the "
-    "max mode ends at 4.32 for K(A) = 3 (4.32 measured 2026-12-22 after the sliding stage's put-back became exact; "
-    "4.31 and 7.1 before it): the sliding stage on B's surface converges slowly",
-)
 def test_affine_image_of_non_star(wave):
-    """B = M·A with K(M) = 3, A not star-shaped: max K ≤ 1.1·3 (M itself is a candidate)."""
+    """B = M·A with K(M) = 3, A not star-shaped: max K ≤ 1.1·3 (M itself is a candidate: the affine ICP start
+    finds it, max K 3.11; target max then ends at 2.41, below K(M), measured 2026-12-22)."""
     rx = Rotation.from_euler("x", 0.5).as_matrix()
     m = np.diag([np.sqrt(3.0), 1.0, 1.0]) @ rx  # σ = (√3, 1, 1): K = max(σ1³/det, det/σ3³) = 3
     b = vj.TetMesh(wave.points @ m.T, wave.tets, name="affine")
-    res = map_between(wave, b, vj.BetweenOptions(target="max"), **QUIET)  # measured: max K 4.32
+    res = map_between(wave, b, vj.BetweenOptions(target="max"), **QUIET)
     assert res.summary["K_max"] <= 3.3, res.summary["K_max"]
     check_injective(res, b)
 

@@ -5,8 +5,10 @@ Each shape is a tet mesh or a closed triangle surface (meshed as ``parametrize``
 writes MAP.vtu (the image of A's mesh as used) and MAP.source.vtu (that mesh); exit 0 only if the map is
 injective, else 1. The many-shapes mode caches each shape's ball map in ``DIR/balls/``, each pair's report in
 ``DIR/pairs/`` (a repeated run resumes where it stopped; ``--shard I/N`` runs every N-th pair from the I-th),
-and, once every pair is there, writes ``DIR/matrix.json`` (names, labels, K and C matrices, the separation of
-the labels), ``DIR/K_max.csv``, ``DIR/C_mean.csv`` and ``DIR/distances.png``.
+and, once every pair is there, writes ``DIR/matrix.json`` (names, labels, K and C matrices, the ball maps' own
+figures, the separation of the labels by the direct and the via-ball distances), ``DIR/K_max.csv``,
+``DIR/C_mean.csv``, ``DIR/distances.png`` (log max K) and ``DIR/distances_C_mean.png`` (log C̄).
+:func:`compare_shapes` is that mode as a function (the ``fig6_pairs`` experiment runs through it).
 """
 
 from __future__ import annotations

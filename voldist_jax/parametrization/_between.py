@@ -5,7 +5,10 @@
 1. **Both onto the ball** (:func:`~._pipeline.parametrize`, or cached :class:`BallMap` s): g1 on A, g2 on B.
 2. **Align the balls** by a rotation R: the identity, or (``align='auto'``) the best of the identity and the
    24 rotations taking A's principal axes onto B's, scored by the composed start below (the mean of
-   log K over tets, capped at log 1000, an inverted tet counting as the cap).
+   log K over tets, or with ``target='max'`` their max, capped at log 1000, an inverted tet counting as the
+   cap). With ``align='auto'`` each rotation also gives an *affine* candidate: the affine map nearest to its
+   composed start, refined by affine ICP of A's boundary onto B's surface, A's boundary vertices then on their
+   closest points of B (for B = M·A this is M).
 3. **Composed start** f0 = g2⁻¹∘R∘g1 at A's vertices: an interior vertex by point location in g2's image
    mesh (a KD-tree on tet centroids, then the barycentric test; a point outside every tet takes the
    nearest tet's affine extension); a boundary vertex by central projection of R·g1 onto g2's boundary
@@ -17,6 +20,9 @@
 5. **Sliding**: L-BFGS rounds in which A's boundary vertices move in the tangent planes of B's surface and
    are put back on it through g2's sphere coordinates (p → u = g2(p)/|g2(p)| → central projection →
    g2⁻¹(u)), each trial step no longer than the flip-free bound and rejected if the put-back inverts a tet.
+6. With ``target='max'``, sliding stages on the p-norm of K (p = 4, 8, ... ``max_p``), from whichever of the
+   untangled start and the mean-optimal map has the lower max K; the result is the map of least max K among
+   those and the p-stages' maps (all injective, A's boundary on B's), recorded as stage ``max_target``.
 
 The map is *injective* when no tet of A's (refined) mesh has det ≤ 0 under the relative rule of
 :func:`~voldist_jax.is_inverted` and A's boundary triangles, seen in g2's sphere coordinates, all face
@@ -299,6 +305,40 @@ def _composed(ball_a: BallMap, target: _Target, r: np.ndarray) -> tuple[np.ndarr
     return y, x[bnd]
 
 
+def _affine_candidate(
+    mesh: TetMesh, target: _Target, y_ref: np.ndarray, iterations: int = 30
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """An affine start: the affine map x ↦ Mx + t nearest to the start ``y_ref`` (least squares over A's
+    vertices), refined by affine ICP of A's boundary onto B's surface (closest points, then the least-squares
+    fit again), A's boundary vertices then put on their closest points. Returns (map, the boundary vertices'
+    sphere directions, the rotation of M's polar decomposition), or None when det M ≤ 0. For B = M·A it finds
+    M itself, which a composed start only approaches."""
+    import igl
+
+    x = np.asarray(mesh.points, np.float64)
+    x1 = np.hstack([x, np.ones((len(x), 1))])
+    fit, *_ = np.linalg.lstsq(x1, np.asarray(y_ref, np.float64), rcond=None)
+    bnd = mesh.boundary_vertices
+    pts, faces = np.ascontiguousarray(target.points), np.ascontiguousarray(target.faces)
+    for _ in range(iterations):
+        if np.linalg.det(fit[:3]) <= 0:
+            return None
+        _, fid, closest = igl.point_mesh_squared_distance(np.ascontiguousarray(x1[bnd] @ fit), pts, faces)
+        new, *_ = np.linalg.lstsq(x1[bnd], closest, rcond=None)
+        done = np.abs(new - fit).max() <= 1e-12 * max(np.abs(fit).max(), 1.0)
+        fit = new
+        if done:
+            break
+    if np.linalg.det(fit[:3]) <= 0:
+        return None
+    y = x1 @ fit
+    _, fid, closest = igl.point_mesh_squared_distance(np.ascontiguousarray(y[bnd]), pts, faces)
+    y[bnd] = closest
+    u = target.sphere_coords_on_faces(closest, np.asarray(fid))
+    w, _, vt = np.linalg.svd(fit[:3].T)
+    return y, u / np.linalg.norm(u, axis=1, keepdims=True), w @ vt
+
+
 def _tet_log_k(inv_edges: np.ndarray, tets: np.ndarray, y: np.ndarray) -> np.ndarray:
     """log K per tet of the map (numpy; inverted tets get the cap), for the alignment score."""
     p = y[tets]
@@ -417,16 +457,23 @@ def map_between(
     with st.time("align") as entry:
         cands = candidate_rotations(ball_a.mesh, ball_b.mesh) if opt.align == "auto" else [("identity", np.eye(3))]
         inv_edges = np.linalg.inv(np.swapaxes(mesh.points[mesh.tets][:, 1:] - mesh.points[mesh.tets][:, :1], 1, 2))
-        scores, best = {}, None
+        pick = np.max if opt.target == "max" else np.mean  # the candidates' score: the target's criterion
+        scores: dict[str, float] = {}
+        best: tuple | None = None
         for name, r in cands:
             y, u = _composed(ball_a, target, r)
-            scores[name] = float(np.mean(_tet_log_k(inv_edges, mesh.tets, y)))
-            if best is None or scores[name] < best[0]:
-                best = (scores[name], name, r, y, u)
+            trials = [(name, r, y, u)]
+            fit = _affine_candidate(mesh, target, y) if opt.affine_candidates and opt.align == "auto" else None
+            if fit is not None:
+                trials.append((f"{name}, affine fit", fit[2], fit[0], fit[1]))
+            for cname, cr, cy, cu in trials:
+                scores[cname] = float(pick(_tet_log_k(inv_edges, mesh.tets, cy)))
+                if best is None or scores[cname] < best[0]:
+                    best = (scores[cname], cname, cr, cy, cu)
         assert best is not None
         _, align_name, rot, y0, u_bnd = best
-        entry.update(candidates=len(cands), chosen=align_name, score=best[0])
-    log(f"alignment: {align_name} (score {best[0]:.4g} of {len(cands)} candidates)")
+        entry.update(candidates=len(scores), chosen=align_name, score=best[0])
+    log(f"alignment: {align_name} (score {scores[align_name]:.4g} of {len(scores)} candidates)")
     summary_start = measure(mesh, y0).summary
     log(
         f"composed start: {summary_start['n_inverted']} of {mesh.n_tets} tets inverted, "
@@ -444,18 +491,32 @@ def map_between(
     summary_held = measure(mesh, y).summary
     log(f"held boundary: K̄ {summary_held['K_mean']:.4g}, max K {summary_held['K_max']:.4g}")
 
+    y_untangled, u_untangled = y, u_bnd
     if opt.slide_rounds and summary_held["n_inverted"] == 0:
         with st.time("slide") as entry:
             y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log)
             entry.update(info)
     summary_mean = measure(mesh, y).summary
     if opt.target == "max" and summary_mean["n_inverted"] == 0:
+        # every map here is injective with A's boundary on B's: the estimate is the least max K among the
+        # untangled start, the mean-optimal map and the p-norm stages' maps, and they start from the lower
+        found = [(summary_mean["K_max"], "mean-optimal", y, u_bnd)]
+        k0 = measure(mesh, y_untangled).summary
+        if k0["n_inverted"] == 0:
+            found.append((k0["K_max"], "start", y_untangled, u_untangled))
+        y, u_bnd = min(found, key=lambda f: f[0])[2:]
         p = 4
         while p <= opt.max_p:
             with st.time(f"slide_p{p}") as entry:
                 y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log, p=p)
                 entry.update(info)
+            sp = measure(mesh, y).summary
+            if sp["n_inverted"] == 0:
+                found.append((sp["K_max"], f"p = {p}", y, u_bnd))
             p *= 2
+        k_best, which, y, u_bnd = min(found, key=lambda f: f[0])
+        st.record["max_target"] = {"seconds": 0.0, "chosen": which, "K_max": float(k_best)}
+        log(f"target max: the least max K is the {which} map's, {k_best:.4g}")
 
     with st.time("verdict"):
         summary = measure(mesh, y).summary

@@ -24,6 +24,11 @@ class BetweenOptions:
         "start's score of the identity and the 24 rotations taking A's principal axes onto B's",
         ALIGNMENTS,
     )
+    affine_candidates: bool = option(
+        True,
+        "align auto: also try, for each rotation, the affine map nearest to its composed start, refined by "
+        "affine ICP of A's boundary onto B's surface (the start when B is an affine image of A)",
+    )
     held_steps: int = option(
         100, "Newton steps with A's boundary held where the composed start puts it", check=lambda v: v >= 0, must=">= 0"
     )

@@ -5,7 +5,10 @@
 1. **Both onto the ball** (:func:`~._pipeline.parametrize`, or cached :class:`BallMap` s): g1 on A, g2 on B.
 2. **Align the balls** by a rotation R: the identity, or (``align='auto'``) the best of the identity and the
    24 rotations taking A's principal axes onto B's, scored by the composed start below (the mean of
-   log K over tets, capped at log 1000, an inverted tet counting as the cap).
+   log K over tets, or with ``target='max'`` their max, capped at log 1000, an inverted tet counting as the
+   cap). With ``align='auto'`` each rotation also gives an *affine* candidate: the affine map nearest to its
+   composed start, refined by affine ICP of A's boundary onto B's surface, A's boundary vertices then on their
+   closest points of B (for B = M·A this is M).
 3. **Composed start** f0 = g2⁻¹∘R∘g1 at A's vertices: an interior vertex by point location in g2's image
    mesh (a KD-tree on tet centroids, then the barycentric test; a point outside every tet takes the
    nearest tet's affine extension); a boundary vertex by central projection of R·g1 onto g2's boundary
@@ -17,6 +20,9 @@
 5. **Sliding**: L-BFGS rounds in which A's boundary vertices move in the tangent planes of B's surface and
    are put back on it through g2's sphere coordinates (p → u = g2(p)/|g2(p)| → central projection →
    g2⁻¹(u)), each trial step no longer than the flip-free bound and rejected if the put-back inverts a tet.
+6. With ``target='max'``, sliding stages on the p-norm of K (p = 4, 8, ... ``max_p``), from whichever of the
+   untangled start and the mean-optimal map has the lower max K; the result is the map of least max K among
+   those and the p-stages' maps (all injective, A's boundary on B's), recorded as stage ``max_target``.
 
 The map is *injective* when no tet of A's (refined) mesh has det ≤ 0 under the relative rule of
 :func:`~voldist_jax.is_inverted` and A's boundary triangles, seen in g2's sphere coordinates, all face
@@ -225,7 +231,6 @@ class _Target:
         self.points = np.asarray(ball.mesh.points, np.float64)
         self.faces = ball.mesh.boundary_faces
         self.image = _TetLocator(ball.points, ball.mesh.tets)
-        self.source: _TetLocator | None = None  # B's own mesh, built when the sliding stage needs it
         self.cones = _ConeLocator(ball.points[self.faces] - ball.center)
 
     def on_surface(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,12 +243,17 @@ class _Target:
         tid, bary, _ = self.image.locate(q)
         return np.einsum("mk,mkj->mj", bary, self.points[self.ball.mesh.tets[tid]])
 
-    def sphere_coords(self, p: np.ndarray) -> np.ndarray:
-        """g2(p) − center for points p on or near B (near: the nearest tet's affine extension)."""
-        if self.source is None:
-            self.source = _TetLocator(self.points, self.ball.mesh.tets)
-        tid, bary, _ = self.source.locate(p)
-        return np.einsum("mk,mkj->mj", bary, self.ball.points[self.ball.mesh.tets[tid]]) - self.ball.center
+    def sphere_coords_on_faces(self, p: np.ndarray, fid: np.ndarray) -> np.ndarray:
+        """g2(p) − center for points p `(m, 3)` in the planes of B's boundary triangles ``fid`` (the affine map
+        of each triangle onto g2's image of it, extended to its plane): exact, without a point location, for
+        the tangent moves of the sliding stage (a point on its triangle goes back to itself)."""
+        q = self.points[self.faces[fid]]
+        e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+        m = np.stack([e1, e2, np.cross(e1, e2)], axis=2)
+        st = np.linalg.solve(m, (p - q[:, 0])[..., None])[..., 0]
+        bary = np.stack([1 - st[:, 0] - st[:, 1], st[:, 0], st[:, 1]], axis=1)
+        w = self.ball.points[self.faces[fid]] - self.ball.center
+        return np.einsum("mk,mkj->mj", bary, w)
 
     def normals(self, fid: np.ndarray) -> np.ndarray:
         p = self.points[self.faces[fid]]
@@ -293,6 +303,40 @@ def _composed(ball_a: BallMap, target: _Target, r: np.ndarray) -> tuple[np.ndarr
     b = target.ball
     y[interior] = target.inside(b.center + b.radius * x[interior])
     return y, x[bnd]
+
+
+def _affine_candidate(
+    mesh: TetMesh, target: _Target, y_ref: np.ndarray, iterations: int = 30
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """An affine start: the affine map x ↦ Mx + t nearest to the start ``y_ref`` (least squares over A's
+    vertices), refined by affine ICP of A's boundary onto B's surface (closest points, then the least-squares
+    fit again), A's boundary vertices then put on their closest points. Returns (map, the boundary vertices'
+    sphere directions, the rotation of M's polar decomposition), or None when det M ≤ 0. For B = M·A it finds
+    M itself, which a composed start only approaches."""
+    import igl
+
+    x = np.asarray(mesh.points, np.float64)
+    x1 = np.hstack([x, np.ones((len(x), 1))])
+    fit, *_ = np.linalg.lstsq(x1, np.asarray(y_ref, np.float64), rcond=None)
+    bnd = mesh.boundary_vertices
+    pts, faces = np.ascontiguousarray(target.points), np.ascontiguousarray(target.faces)
+    for _ in range(iterations):
+        if np.linalg.det(fit[:3]) <= 0:
+            return None
+        _, fid, closest = igl.point_mesh_squared_distance(np.ascontiguousarray(x1[bnd] @ fit), pts, faces)
+        new, *_ = np.linalg.lstsq(x1[bnd], closest, rcond=None)
+        done = np.abs(new - fit).max() <= 1e-12 * max(np.abs(fit).max(), 1.0)
+        fit = new
+        if done:
+            break
+    if np.linalg.det(fit[:3]) <= 0:
+        return None
+    y = x1 @ fit
+    _, fid, closest = igl.point_mesh_squared_distance(np.ascontiguousarray(y[bnd]), pts, faces)
+    y[bnd] = closest
+    u = target.sphere_coords_on_faces(closest, np.asarray(fid))
+    w, _, vt = np.linalg.svd(fit[:3].T)
+    return y, u / np.linalg.norm(u, axis=1, keepdims=True), w @ vt
 
 
 def _tet_log_k(inv_edges: np.ndarray, tets: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -413,16 +457,23 @@ def map_between(
     with st.time("align") as entry:
         cands = candidate_rotations(ball_a.mesh, ball_b.mesh) if opt.align == "auto" else [("identity", np.eye(3))]
         inv_edges = np.linalg.inv(np.swapaxes(mesh.points[mesh.tets][:, 1:] - mesh.points[mesh.tets][:, :1], 1, 2))
-        scores, best = {}, None
+        pick = np.max if opt.target == "max" else np.mean  # the candidates' score: the target's criterion
+        scores: dict[str, float] = {}
+        best: tuple | None = None
         for name, r in cands:
             y, u = _composed(ball_a, target, r)
-            scores[name] = float(np.mean(_tet_log_k(inv_edges, mesh.tets, y)))
-            if best is None or scores[name] < best[0]:
-                best = (scores[name], name, r, y, u)
+            trials = [(name, r, y, u)]
+            fit = _affine_candidate(mesh, target, y) if opt.affine_candidates and opt.align == "auto" else None
+            if fit is not None:
+                trials.append((f"{name}, affine fit", fit[2], fit[0], fit[1]))
+            for cname, cr, cy, cu in trials:
+                scores[cname] = float(pick(_tet_log_k(inv_edges, mesh.tets, cy)))
+                if best is None or scores[cname] < best[0]:
+                    best = (scores[cname], cname, cr, cy, cu)
         assert best is not None
         _, align_name, rot, y0, u_bnd = best
-        entry.update(candidates=len(cands), chosen=align_name, score=best[0])
-    log(f"alignment: {align_name} (score {best[0]:.4g} of {len(cands)} candidates)")
+        entry.update(candidates=len(scores), chosen=align_name, score=best[0])
+    log(f"alignment: {align_name} (score {scores[align_name]:.4g} of {len(scores)} candidates)")
     summary_start = measure(mesh, y0).summary
     log(
         f"composed start: {summary_start['n_inverted']} of {mesh.n_tets} tets inverted, "
@@ -440,18 +491,32 @@ def map_between(
     summary_held = measure(mesh, y).summary
     log(f"held boundary: K̄ {summary_held['K_mean']:.4g}, max K {summary_held['K_max']:.4g}")
 
+    y_untangled, u_untangled = y, u_bnd
     if opt.slide_rounds and summary_held["n_inverted"] == 0:
         with st.time("slide") as entry:
             y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log)
             entry.update(info)
     summary_mean = measure(mesh, y).summary
     if opt.target == "max" and summary_mean["n_inverted"] == 0:
+        # every map here is injective with A's boundary on B's: the estimate is the least max K among the
+        # untangled start, the mean-optimal map and the p-norm stages' maps, and they start from the lower
+        found = [(summary_mean["K_max"], "mean-optimal", y, u_bnd)]
+        k0 = measure(mesh, y_untangled).summary
+        if k0["n_inverted"] == 0:
+            found.append((k0["K_max"], "start", y_untangled, u_untangled))
+        y, u_bnd = min(found, key=lambda f: f[0])[2:]
         p = 4
         while p <= opt.max_p:
             with st.time(f"slide_p{p}") as entry:
                 y, u_bnd, info = _slide(mesh, y, u_bnd, target, opt, oopt, log, p=p)
                 entry.update(info)
+            sp = measure(mesh, y).summary
+            if sp["n_inverted"] == 0:
+                found.append((sp["K_max"], f"p = {p}", y, u_bnd))
             p *= 2
+        k_best, which, y, u_bnd = min(found, key=lambda f: f[0])
+        st.record["max_target"] = {"seconds": 0.0, "chosen": which, "K_max": float(k_best)}
+        log(f"target max: the least max K is the {which} map's, {k_best:.4g}")
 
     with st.time("verdict"):
         summary = measure(mesh, y).summary
@@ -528,8 +593,9 @@ def _pnorm_value_and_grad(y, rest, p, scale):
 
 def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: OptimizeOptions, log, p=None):
     """L-BFGS on the interior vertices and the tangent moves of the boundary ones (B's surface), each trial
-    point put back on B's surface through g2's sphere coordinates; the optimizer's energy, or with ``p`` the
-    p-norm of K. Returns (map, sphere directions, stats)."""
+    point put back on B's surface through g2's sphere coordinates (the affine chart of each vertex's B
+    triangle at the round's start, so an unmoved point goes back to itself exactly); the optimizer's energy,
+    or with ``p`` the p-norm of K. Returns (map, sphere directions, stats)."""
     rest = rest_geometry(mesh)
     y = np.asarray(y, np.float64)
     scale = mean_scale(rest, jnp.asarray(y))
@@ -547,20 +613,20 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
             e, g = _pnorm_value_and_grad(jnp.asarray(yy), rest, jnp.asarray(float(p)), scale)
         return float(e), np.asarray(g)
 
-    def put_back(pb):
-        u = target.sphere_coords(pb)
+    def put_back(pb, fid):
+        u = target.sphere_coords_on_faces(pb, fid)
         p, fid = target.on_surface(u)
         return p, fid, u / np.linalg.norm(u, axis=1, keepdims=True)
 
     e, g = evaluate(y)
     e_start, steps, rounds = e, 0, 0
-    _, fid, _ = put_back(y[bnd])
+    _, fid = target.on_surface(u_bnd)  # the boundary vertices' triangles of B
     for rounds in range(1, opt.slide_rounds + 1):
         n = target.normals(fid)
         t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
         t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
         frames = np.stack([t1, np.cross(n, t1)], axis=2)  # (nb, 3, 2)
-        yb0, e_round = y[bnd].copy(), e
+        yb0, e_round, fid0 = y[bnd].copy(), e, fid.copy()
         zt = np.zeros((bnd.size, 2))
 
         def grad_z(gy, frames=frames):
@@ -584,7 +650,7 @@ def _slide(mesh: TetMesh, y, u_bnd, target: _Target, opt: BetweenOptions, oopt: 
             for _ in range(30):
                 yt = y + alpha * dy
                 yt[bnd], fid_t, u_t = put_back(
-                    yb0 + np.einsum("kij,kj->ki", frames, zt + alpha * d[3 * nf :].reshape(-1, 2))
+                    yb0 + np.einsum("kij,kj->ki", frames, zt + alpha * d[3 * nf :].reshape(-1, 2)), fid0
                 )
                 et, gt = evaluate(yt)
                 if np.isfinite(et) and et <= e + 1e-4 * alpha * slope:

@@ -26,7 +26,8 @@ def _cmd_check(args) -> int:
 def register(sub):
     p = sub.add_parser("run", help="run an experiment from a config (configs/*.yaml)")
     p.add_argument(
-        "config", help="a config file, or the name of a shipped one (default, fig1, fig2, fig5, fig6, optimize)"
+        "config",
+        help="a config file, or the name of a shipped one (default, fig1, fig2, fig5, fig6, fig6_pairs, optimize)",
     )
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config value (dotted key)")
     p.add_argument("--out", default="runs", help="output root (default: runs/)")

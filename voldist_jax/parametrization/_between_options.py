@@ -5,13 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..optim import check_fields, option
+from ..optim import TARGETS, check_fields, option
 
 #: The ways :func:`~voldist_jax.parametrization.map_between` aligns the two balls.
 ALIGNMENTS = ("auto", "identity")
-
-#: What the sliding stage of :func:`~voldist_jax.parametrization.map_between` minimizes.
-TARGETS = ("mean", "max")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -430,12 +430,13 @@ def _result(run: _Run, steps: int, accepted: int, converged: bool, history: list
         y[run.held] = run.y0[run.held]  # already equal bitwise; this makes it explicit
     e_before = float(start_energy(run.fn, jax.device_put(run.y0_padded), run.args))
     # inverted by sign, or flat to working precision (the measure's definition): count both
-    n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), _monitor_fn(run)(run.x)["n_inverted"])
+    final = _monitor_fn(run)(run.x)  # one measure of the result for the count and the message
+    n_after = max(int(np.sum(signed_volumes(y, mesh.tets) <= 0)), final["n_inverted"])
     msg = "converged" if converged else "step budget reached"
     if not run.untangled:
         msg = "could not untangle the start map (the inverted tets were left out; the rest was optimized: " + msg + ")"
     if maxed is not None:
-        k0, k1 = maxed["mean_optimal"]["K_max"], _monitor_fn(run)(run.x)["K_max"]
+        k0, k1 = maxed["mean_optimal"]["K_max"], final["K_max"]
         which = "the mean-optimal map kept" if maxed["kept"] == "mean" else f"p = {maxed['kept']} kept"
         msg += f"; target max: max K {k0:.4g} → {k1:.4g} ({which})"
     if n_after:
